@@ -1,6 +1,6 @@
 """Benchmarks of the energy-optimal switching OCP.
 
-``python benchmarks/bench_ocp.py [--cycles comparison asymmetric] [--hessian] [--shooting]``
+``python benchmarks/bench_ocp.py [--cycles comparison asymmetric] [--reference] [--hessian] [--shooting]``
 
 * the two benchmark cycles (``design/ocp_comparison.toml``,
   ``design/ocp_asymmetric.toml``): wall time to a verified schedule, relaxed
@@ -8,6 +8,9 @@
   the issue (verified schedule in < 60 s, integer within 2 % of relaxed, never
   worse than the thesis schedule; asymmetric cycle >= 30 % less IEHEC energy
   than the fixed alternation);
+* ``--reference``: the same cycles with the finer transcription (2 Radau
+  elements per slot) from the thesis warm start alone, the configuration of
+  the first version of the pipeline: wall-time ratio and energy difference;
 * ``--hessian``: the relaxed comparison problem with the exact Hessian and
   with L-BFGS, same warm start;
 * ``--shooting``: direct multiple shooting (CVODES with forward
@@ -34,9 +37,13 @@ from iehec_ocp.ocp.transcription import Collocation, build_modes, optimiser_mode
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_cycle(name: str) -> dict:
-    """Run the pipeline on ``design/ocp_<name>.toml`` and check the issue's targets."""
+def bench_cycle(name: str, **changes) -> dict:
+    """Run the pipeline on ``design/ocp_<name>.toml`` (fields replaced by ``changes``) and check the
+    issue's targets."""
     prob = load_problem(ROOT / "design" / f"ocp_{name}.toml")
+    if changes:
+        prob = replace(prob, **changes)
+        print(f"   (settings changed: {changes})")
     t0 = time.perf_counter()
     sol = solve_problem(prob, log=lambda m: print("   ", m, flush=True))
     wall = time.perf_counter() - t0
@@ -45,15 +52,17 @@ def bench_cycle(name: str) -> dict:
     saving = 1 - s["verified_energy_J"] / s["thesis_energy_J"]
     checks = {
         "verified schedule < 60 s": wall < 60,
-        "integer within 2 % of relaxed (grid)": s["gap"] <= 0.02,
+        "final integer solution within 2 % of the best relaxed optimum": s["gap_sto"] <= 0.02,
         "never worse than the thesis schedule": s["verified_energy_J"] <= s["thesis_energy_J"],
+        "never worse than the sequential schedule": s["verified_energy_J"] <= s["sequential_energy_J"],
         "targets and constraints met on the full model": bool(s["feasible"]),
     }
     if name == "asymmetric":
         checks[">= 30 % less IEHEC energy than the fixed alternation"] = saving >= 0.30
     for k, ok in checks.items():
         print(f"  [{'ok' if ok else 'MISSED'}] {k}")
-    print(f"  wall {wall:.1f} s, saving {100 * saving:.1f} %")
+    print(f"  wall {wall:.1f} s, saving {100 * saving:.1f} % against the thesis schedule; gap on the slot grid "
+          f"{100 * s['gap']:.2f} %, of the final integer solution {100 * s['gap_sto']:.2f} %")
     return {"wall": wall, **s, "checks": checks}
 
 
@@ -153,10 +162,19 @@ def main() -> None:
     ap.add_argument("--cycles", nargs="*", default=["comparison", "asymmetric"])
     ap.add_argument("--hessian", action="store_true", help="exact Hessian against L-BFGS")
     ap.add_argument("--shooting", action="store_true", help="multiple shooting against collocation")
+    ap.add_argument("--reference", action="store_true",
+                    help="also run the finer, single-start configuration (2 Radau elements per slot, thesis warm "
+                         "start only) and print the wall-time ratio and the energy difference")
     args = ap.parse_args()
     for name in args.cycles:
         print(f"== cycle {name}")
-        bench_cycle(name)
+        ours = bench_cycle(name)
+        if args.reference:
+            print(f"== cycle {name}, reference configuration")
+            ref = bench_cycle(name, elements_per_slot=2, starts=("thesis",))
+            print(f"  wall: ours {ours['wall']:.1f} s, reference {ref['wall']:.1f} s, ratio "
+                  f"{ref['wall'] / ours['wall']:.1f}x; verified energy ours {ours['verified_energy_J'] / 1e3:.3f} kJ, "
+                  f"reference {ref['verified_energy_J'] / 1e3:.3f} kJ")
     if args.hessian:
         print("== Hessian: exact against L-BFGS (relaxed comparison problem)")
         bench_hessian()

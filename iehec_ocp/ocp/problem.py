@@ -27,6 +27,7 @@ A problem file is a TOML document::
     valve_dynamics = false     # true: final fixed-mode re-solve on the model with the valve signal
                                # states (relaxation and rounding always use quasi-static valves)
     switch_search = 0          # fixed-mode re-solves allowed for moving switches by one slot
+    starts = ["thesis", "sequential"]  # warm starts of the relaxation (solved in parallel, best kept)
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -50,12 +51,16 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS"]
+__all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
+           "STARTS"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
 #: Allowed values of ``[solver] hessian``.
 HESSIANS = ("limited-memory", "exact")
+#: Allowed warm starts of the relaxation (``[solver] starts``): the thesis's 100 ms alternation and the
+#: few-switch sequential schedule (:mod:`iehec_ocp.ocp.baselines`), both simulated with the velocity PI.
+STARTS = ("thesis", "sequential")
 
 
 class ProblemError(ValueError):
@@ -106,6 +111,7 @@ class OcpProblem:
     max_iter: int = 400
     valve_dynamics: bool = False
     switch_search: int = 0
+    starts: tuple[str, ...] = STARTS
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     source: str = "<problem>"
@@ -128,7 +134,8 @@ _ALLOWED = {
     "problem": {"name", "model", "horizon", "slot", "description"},
     "constraints": {"relief_margin_bar", "p_min_bar", "v_max", "min_dwell_ms", "max_switches", "valves"},
     "objective": {"regularisation"},
-    "solver": {"hessian", "elements_per_slot", "degree", "max_iter", "valve_dynamics", "switch_search"},
+    "solver": {"hessian", "elements_per_slot", "degree", "max_iter", "valve_dynamics", "switch_search",
+               "starts"},
     "initial": None,  # state name -> value (SI), e.g. "lift.x" = 0.0
     "params": None,  # parameter name -> value (SI)
     "targets": {"cylinder", "time", "position_mm", "tolerance_mm"},
@@ -173,6 +180,9 @@ def validate_problem(prob: OcpProblem) -> None:
         raise ProblemError(f"{src}: [problem] horizon = {prob.horizon} is not a multiple of slot = {prob.slot}")
     if prob.valves not in VALVE_OPTIONS:
         raise ProblemError(f"{src}: [constraints] valves = {prob.valves!r}; allowed: {list(VALVE_OPTIONS)}")
+    for st in prob.starts:
+        if st not in STARTS:
+            raise ProblemError(f"{src}: [solver] starts contains {st!r}; allowed: {list(STARTS)}")
     if prob.hessian not in HESSIANS:
         raise ProblemError(f"{src}: [solver] hessian = {prob.hessian!r}; allowed: {list(HESSIANS)}")
     if not prob.targets:
@@ -272,6 +282,12 @@ def load_problem(path: str | Path) -> OcpProblem:
         if not isinstance(sol["valve_dynamics"], bool):
             raise ProblemError(f"{src}: [solver] valve_dynamics = {sol['valve_dynamics']!r} must be true or false")
         kw["valve_dynamics"] = sol["valve_dynamics"]
+    if "starts" in sol:
+        st = sol["starts"]
+        if not isinstance(st, list) or not st or not all(isinstance(x, str) for x in st):
+            raise ProblemError(f"{src}: [solver] starts = {st!r} must be a non-empty list of names from "
+                               f"{list(STARTS)}")
+        kw["starts"] = tuple(st)
     if kw.get("degree", 3) > 9:
         raise ProblemError(f"{src}: [solver] degree = {kw['degree']} must be <= 9")
     initial = {}

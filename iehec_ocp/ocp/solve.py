@@ -23,17 +23,21 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from ..controllers import close_velocity_loop, iehec_topology, load_gains
+from ..controllers import iehec_topology
 from ..energy import energy_account
 from ..model_file import load_model
 from ..schedule import Schedule
-from ..simulate import SimulationError, SimulationResult, Simulator
+from ..simulate import SimulationError, Simulator
 from ..system import SystemModel
+from .baselines import DEFAULT_GAINS, sequential_baseline, thesis_baseline
 from .cia import cia_branch_and_bound, cia_objective, sum_up_rounding
+from .correction import TargetCorrection, correct_targets
+from .parallel import available_workers, race, run_parallel
 from .problem import OcpProblem, ProblemError
 from .transcription import (
     Collocation,
@@ -42,162 +46,15 @@ from .transcription import (
     build_modes,
     check_problem_feasibility,
     optimiser_model,
-    relief_setting,
 )
+from .verification import Verification, modes_to_schedule, verify_schedule
 
 __all__ = ["OcpError", "Verification", "OcpSolution", "solve_problem", "thesis_baseline", "verify_schedule",
            "modes_to_schedule", "DEFAULT_GAINS",
            "fixed_mode_solve", "switch_search", "admissible"]
 
-DEFAULT_GAINS = Path(__file__).resolve().parents[2] / "design" / "thesis_pi.toml"
-
-
 class OcpError(RuntimeError):
     """The OCP is infeasible or the solver failed; the message says which target or constraint."""
-
-
-@dataclass
-class Verification:
-    """A schedule replayed on the full model.
-
-    Attributes
-    ----------
-    result : SimulationResult
-        The simulation.
-    energy_iehec : float
-        IEHEC electric energy (0.90 / 0.86 rule) [J].
-    energy_boost : float
-        Boost-pump electric energy [J] (constant, not optimised).
-    drawn, regenerated : float
-        IEHEC energy drawn and returned [J].
-    bound : float
-        Physical bound of the simulated motion [J].
-    target_errors : dict
-        ``"<cyl>@<t>"`` -> signed position error [m].
-    targets_met : bool
-        Every ``|error| <= tolerance`` (times ``target_slack``).
-    max_pressure, min_pressure : float
-        Extremes over the main nodes [Pa].
-    max_speed : float
-        Largest piston speed [m/s].
-    relief_volume : float
-        Oil over the main relief valve [m^3] (0 if it stays closed).
-    violations : dict
-        Constraint name -> amount by which it is violated (0 = met).
-    """
-
-    result: SimulationResult
-    energy_iehec: float
-    energy_boost: float
-    drawn: float
-    regenerated: float
-    bound: float
-    target_errors: dict
-    targets_met: bool
-    max_pressure: float
-    min_pressure: float
-    max_speed: float
-    relief_volume: float
-    violations: dict
-
-    @property
-    def feasible(self) -> bool:
-        """Targets and constraints met on the full model."""
-        return self.targets_met and all(v <= 0 for v in self.violations.values())
-
-
-def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_ref,
-                      pump: str = "iehec") -> Schedule:
-    """The schedule file of a solution: one row per slot, ``<pump>.omega_ref`` and every valve command,
-    plus a closing row at the end of the horizon (all valves closed, zero speed reference)."""
-    slot_modes = np.asarray(slot_modes, int)
-    h = np.asarray(slot_lengths, float)
-    t = np.concatenate([[0.0], np.cumsum(h)[:-1]])
-    vals = {f"{pump}.omega_ref": np.asarray(omega_ref, float)}
-    for name in modes[0].commands:
-        vals[name] = np.array([modes[m].commands[name] for m in slot_modes])
-    # drop zero-length slots so that the times increase strictly; a last row at the end of the horizon
-    # (valves closed, shaft at rest) makes ``iehec-ocp simulate --schedule`` replay the whole horizon
-    keep = [i for i in range(len(t)) if h[i] > 1e-12]
-    t_end = float(np.sum(h))
-    return Schedule(np.append(t[keep], t_end), {k: np.append(v[keep], 0.0) for k, v in vals.items()})
-
-
-def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule, x0: np.ndarray,
-                    params: np.ndarray, *, p_max: float, rtol: float = 1e-4) -> Verification:
-    """Replay ``schedule`` on the full model and check targets and constraints."""
-    sim = Simulator(plant, rtol=rtol, atol=rtol, dt_out=2e-3)
-    res = sim.run(schedule, problem.horizon, x0=x0, params=params)
-    return _assess(res, plant, problem, p_max)
-
-
-def _assess(res: SimulationResult, plant: SystemModel, problem: OcpProblem, p_max: float) -> Verification:
-    topo = iehec_topology(plant)
-    errs = {}
-    met = True
-    for t in problem.targets:
-        x = float(np.interp(t.time, res.t, res[f"{t.cylinder}.x"]))
-        e = x - t.position
-        errs[f"{t.cylinder}@{t.time:g}s"] = e
-        met &= abs(e) <= t.tolerance
-    nodes = [topo.line1, topo.line2] + [n for c in plant.metadata["components"].values()
-                                         if c["kind"] == "cylinder" for n in (c["ports"]["A"], c["ports"]["B"])]
-    pmax = max(float(np.max(res[f"{n}.p"])) for n in nodes)
-    pmin = min(float(np.min(res[f"{n}.p"])) for n in nodes)
-    vmax = max(float(np.max(np.abs(res[f"{c.name}.v"]))) for c in topo.cylinders)
-    relief = main_relief_valves(plant)
-    relief_vol = sum(float(np.trapezoid(np.clip(res[f"{n}.Q"], 0, None), res.t)) for n in relief)
-    acc = energy_account(res)
-    viol = {"pressure max": max(pmax - p_max, 0.0), "pressure min": max(problem.p_min - pmin, 0.0),
-            "piston speed": max(vmax - problem.v_max, 0.0),
-            "relief flow": relief_vol if relief_vol > 1e-9 else 0.0}  # m^3; below 1 mm^3 is numerical noise
-    return Verification(res, acc.electric.get("iehec", 0.0), acc.electric.get("boost", 0.0), acc.electric_drawn,
-                        acc.electric_regenerated, acc.bound, errs, bool(met), pmax, pmin, vmax, relief_vol, viol)
-
-
-def main_relief_valves(plant: SystemModel) -> list[str]:
-    """Names of the relief valves outside the charge circuit."""
-    comps = plant.metadata["components"]
-    charge_nodes = {n for c in comps.values() if c["kind"] in ("boost_pump", "accumulator")
-                    for n in c["ports"].values()}
-    return [n for n, c in comps.items() if c["kind"] == "relief_valve" and c["ports"]["a"] not in charge_nodes]
-
-
-def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
-                    *, gains_path: str | Path = DEFAULT_GAINS, period: float = 0.1) -> tuple[Verification, Schedule]:
-    """The thesis schedule on the problem's cycle, simulated on the full model.
-
-    Valves alternate cylinder 1, 2, ... every ``period``; each cylinder's
-    velocity reference between two of its targets is the distance over the
-    time, times the number of cylinders (it is connected that fraction of
-    the time); the thesis's velocity PI with feed-forward sets the speed.
-    """
-    topo = iehec_topology(plant)
-    loop = close_velocity_loop(plant, load_gains(gains_path), topology=topo)
-    n_cyl = len(topo.cylinders)
-    from ..controllers import alternating_modes, mode_schedule
-
-    times, modes = alternating_modes(problem.horizon, period, n_cyl)
-    valves = mode_schedule(topo, times, modes)
-    edges = sorted({0.0} | {t.time for t in problem.targets})
-    refs = {}
-    for c in topo.cylinders:
-        mine = sorted((t for t in problem.targets if t.cylinder == c.name), key=lambda t: t.time)
-        x_prev, t_prev = float(x0[plant.state(f"{c.name}.x")]), 0.0
-        v = np.zeros(len(edges))
-        for t in mine:
-            speed = (t.position - x_prev) / (t.time - t_prev) * n_cyl
-            for k, e in enumerate(edges):
-                if t_prev - 1e-9 <= e < t.time - 1e-9:
-                    v[k] = speed
-            x_prev, t_prev = t.position, t.time
-        refs[f"{c.name}.v_ref"] = v
-    sched = valves.merged(Schedule(np.array(edges), refs))
-    x0_loop = np.concatenate([x0, np.zeros(loop.nx - plant.nx)])
-    sim = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3)
-    res = sim.run(sched, problem.horizon, x0=x0_loop, params=params)
-    relief = relief_setting(plant) - problem.relief_margin
-    return _assess(res, loop, problem, relief), sched
 
 
 @dataclass
@@ -209,7 +66,9 @@ class OcpSolution:
     problem : OcpProblem
     modes : tuple of Mode
     relaxed : NlpResult
-        Relaxed optimum (lower bound for this model and grid).
+        Best relaxed optimum found (a lower bound for this model and grid if it is the global one; the
+        relaxation is non-convex, so it is the best of its local optima from the warm starts and from the
+        integer point).
     slot_modes : ndarray of int
         Rounded mode per slot (CIA).
     cia : dict
@@ -220,6 +79,8 @@ class OcpSolution:
         The integer schedule on the full model.
     thesis : Verification
         The thesis schedule with the velocity PI on the same cycle (full model).
+    sequential : Verification
+        The few-switch sequential schedule with the velocity PI (full model).
     timings : dict
         Wall times of each step [s].
     """
@@ -238,6 +99,10 @@ class OcpSolution:
     grid: NlpResult | None = None
     reduced_integer: NlpResult | None = None
     final_stage: str = ""
+    #: shaft-speed reference per slot of the verified schedule (the re-solve's, after the full-model correction)
+    omega_ref: np.ndarray | None = None
+    correction: TargetCorrection | None = None
+    sequential: Verification | None = None
 
     @property
     def gap(self) -> float:
@@ -247,14 +112,16 @@ class OcpSolution:
 
     @property
     def gap_sto(self) -> float:
-        """Relative gap of the final integer solution (may be negative: the switching times leave the
-        slot grid, on which alone the relaxation is a bound; with valve dynamics the model differs)."""
+        """Relative gap ``(final integer solution - relaxed) / |relaxed|`` on the optimiser model.
+
+        Negative when the switching-time solution (off the slot grid) beats the best local optimum the
+        relaxation found; with ``valve_dynamics`` the final model differs from the relaxation's."""
         return (self.integer.energy - self.relaxed.energy) / max(abs(self.relaxed.energy), 1e-9)
 
     def to_schedule(self) -> Schedule:
         """The optimal schedule (``iehec.omega_ref`` and the eight valve commands per slot)."""
-        return modes_to_schedule(self.modes, self.slot_modes, self.integer.slot_lengths, self.integer.omega_ref,
-                                 self.pump)
+        omega = self.integer.omega_ref if self.omega_ref is None else self.omega_ref
+        return modes_to_schedule(self.modes, self.slot_modes, self.integer.slot_lengths, omega, self.pump)
 
     def summary(self) -> dict:
         """Key numbers as a flat dict (J, s)."""
@@ -264,6 +131,7 @@ class OcpSolution:
             "grid_energy_J": self.grid.energy if self.grid is not None else math.nan,
             "gap": self.gap, "gap_sto": self.gap_sto, "verified_energy_J": v.energy_iehec,
             "thesis_energy_J": th.energy_iehec,
+            "sequential_energy_J": self.sequential.energy_iehec if self.sequential is not None else math.nan,
             "bound_J": v.bound, "thesis_bound_J": th.bound, "regularisation_J": self.integer.regularisation,
             "boost_energy_J": v.energy_boost, "switches": int(np.sum(np.diff(self.slot_modes) != 0)),
             "targets_met": v.targets_met, "feasible": v.feasible, **{f"time_{k}_s": t for k, t in self.timings.items()},
@@ -273,12 +141,14 @@ class OcpSolution:
         """A text table of the results."""
         v, th = self.verification, self.thesis
         rows = [
-            ("relaxed optimum (lower bound, quasi-static valves, slot grid)", self.relaxed.energy),
+            ("relaxed optimum (best local, quasi-static valves, slot grid)", self.relaxed.energy),
             ("integer, CIA modes on the slot grid (quasi-static valves)",
              self.grid.energy if self.grid is not None else math.nan),
             (f"integer, final re-solve ({self.final_stage})", self.integer.energy),
             ("integer schedule verified on the full model", v.energy_iehec),
             ("thesis schedule + velocity PI (full model)", th.energy_iehec),
+            ("sequential few-switch schedule + velocity PI (full model)",
+             self.sequential.energy_iehec if self.sequential is not None else math.nan),
             ("physical bound (verified motion)", v.bound),
             ("regularisation (not in the energies above)", self.integer.regularisation),
             ("boost pump, constant (not optimised)", v.energy_boost),
@@ -291,8 +161,16 @@ class OcpSolution:
         lines.append(f"{'gap after switching-time optimisation':<60} {100 * self.gap_sto:>8.2f}%")
         saving = 1 - v.energy_iehec / th.energy_iehec if th.energy_iehec > 0 else math.nan
         lines.append(f"{'saving against the thesis schedule (full model)':<60} {100 * saving:>8.1f}%")
+        if self.sequential is not None and self.sequential.energy_iehec > 0:
+            lines.append(f"{'saving against the sequential schedule (full model)':<60} "
+                         f"{100 * (1 - v.energy_iehec / self.sequential.energy_iehec):>8.1f}%")
+        lines += ["", self.breakdown(), ""]
         lines.append(f"switches: {int(np.sum(np.diff(self.slot_modes) != 0))}; CIA: SUR {self.cia['sur']:.3g} s, "
                      f"B&B {self.cia['bnb']:.3g} s ({self.cia['method']}, optimal={self.cia['optimal']})")
+        if self.correction is not None:
+            c = self.correction
+            lines.append(f"full-model correction: shaft-speed factors {', '.join(f'{f:.4f}' for f in c.factors)} per "
+                         f"target ({c.simulations} simulations)")
         lines.append("targets on the full model (error mm): " + ", ".join(
             f"{k} {e * 1e3:+.2f}" for k, e in v.target_errors.items()) + ("  [met]" if v.targets_met else "  [MISSED]"))
         lines.append("thesis schedule targets (error mm):    " + ", ".join(
@@ -301,6 +179,22 @@ class OcpSolution:
                      f"max |v| {v.max_speed:.3f} m/s, relief {v.relief_volume * 1e6:.2f} cm^3; violations: "
                      + ", ".join(f"{k} {x:.3g}" for k, x in v.violations.items()))
         lines.append("wall times [s]: " + ", ".join(f"{k} {t:.2f}" for k, t in self.timings.items()))
+        return "\n".join(lines)
+
+    def breakdown(self) -> str:
+        """Where the electric energy goes (kJ), optimal schedule against the references, on the full model."""
+        cols = [("optimal", self.verification), ("thesis", self.thesis)]
+        if self.sequential is not None:
+            cols.append(("sequential", self.sequential))
+        accs = [(name, energy_account(v.result)) for name, v in cols]
+        keys = list(dict.fromkeys(k for _, a in accs for k in a.losses))
+        lines = [f"{'where the energy goes [kJ] (full model)':<44}" + "".join(f"{n:>12}" for n, _ in accs)]
+        lines.append(f"{'electric, all sources':<44}"
+                     + "".join(f"{a.electric.get('total', 0.0) / 1e3:>12.3f}" for _, a in accs))
+        for k in keys:
+            lines.append(f"{'  loss: ' + k:<44}" + "".join(f"{a.losses.get(k, 0.0) / 1e3:>12.3f}" for _, a in accs))
+        lines.append(f"{'  stored (compression, accumulator, kinetic, potential)':<44}"
+                     + "".join(f"{sum(a.stored.values()) / 1e3:>12.3f}" for _, a in accs))
         return "\n".join(lines)
 
     def plot(self, out_dir: str | Path) -> list[Path]:
@@ -333,7 +227,8 @@ class OcpSolution:
         ax[1].set_ylabel("valve signal [V]")
         ax[1].legend(fontsize=7)
         ax[2].plot(r.t, r[f"{topo.pump}.omega"], label="optimal (full model)")
-        ax[2].step(t_sl[:-1], self.integer.omega_ref, where="post", label="omega_ref")
+        omega = self.integer.omega_ref if self.omega_ref is None else self.omega_ref
+        ax[2].step(t_sl[:-1], omega, where="post", label="omega_ref (schedule)")
         ax[2].plot(th.t, th[f"{topo.pump}.omega"], alpha=0.5, label="thesis + PI")
         ax[2].set_ylabel("shaft speed [rad/s]")
         ax[2].set_xlabel("time [s]")
@@ -429,31 +324,47 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     timings["setup"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    log(f"[1/5] thesis schedule (100 ms alternation + velocity PI) on the full model, {problem.horizon:g} s ...")
+    log(f"[1/5] reference schedules (velocity PI) on the full model, {problem.horizon:g} s ...")
     try:
         thesis, thesis_sched = thesis_baseline(plant, problem, x0, params)
+        sequential, _ = sequential_baseline(plant, problem, x0, params)
     except SimulationError as exc:
-        raise OcpError(f"the thesis baseline simulation failed: {exc}") from None
+        raise OcpError(f"a reference schedule simulation failed: {exc}") from None
     timings["thesis_sim"] = time.perf_counter() - t1
-    log(f"      thesis IEHEC energy {thesis.energy_iehec / 1e3:.3f} kJ; target errors (mm) "
-        + ", ".join(f"{k} {e * 1e3:+.1f}" for k, e in thesis.target_errors.items()))
+    for label, ref in (("thesis 100 ms alternation", thesis), ("sequential (few switches)", sequential)):
+        log(f"      {label}: IEHEC {ref.energy_iehec / 1e3:.3f} kJ; target errors (mm) "
+            + ", ".join(f"{k} {e * 1e3:+.1f}" for k, e in ref.target_errors.items()))
 
     t1 = time.perf_counter()
-    # the relaxation keeps the full target tolerances (a superset of the fixed-mode problems' feasible
-    # set, which use TOLERANCE_SHARE of them, so still a lower bound; measured: with the tightened
-    # targets the relaxed solves of both 10 s cycles stalled at 800 iterations)
+    # the relaxation has the fixed-mode problems' targets (TOLERANCE_SHARE of each tolerance; the rest absorbs
+    # the full-model mismatch), so that it bounds them: measured on the asymmetric cycle, a relaxation with
+    # the full tolerances sat 7 % below the integer solution of the same mode sequence, all of it from
+    # stopping 2.5 mm short of the targets
     tight = _shifted(problem, {}, TOLERANCE_SHARE)
-    relaxed_nlp = Collocation(red, problem, modes, params, x0r)
-    guess = _warm_start(relaxed_nlp, thesis, plant, modes, topo.pump)
+    relaxed_nlp = Collocation(red, tight, modes, params, x0r)
+    bases = {"thesis": thesis, "sequential": sequential}
+    guesses = [_warm_start(relaxed_nlp, bases[name], plant, modes, topo.pump) for name in problem.starts]
     log(f"[2/5] relaxed OCP: {relaxed_nlp.nlp['x'].numel()} variables, {relaxed_nlp.nlp['g'].numel()} constraints "
         f"(Radau collocation d={problem.degree}, {problem.elements_per_slot} elements/slot, "
-        f"{hessian or problem.hessian} Hessian), built in {relaxed_nlp.build_wall:.2f} s")
+        f"{hessian or problem.hessian} Hessian), built in {relaxed_nlp.build_wall:.2f} s; warm starts "
+        f"{', '.join(problem.starts)} (on {min(available_workers(), len(guesses))} processes)")
     cb = print_level
-    relaxed = relaxed_nlp.solve(guess, hessian=hessian, print_level=cb,
-                                max_iter=min(problem.max_iter, 150) if quick else None)
+    max_it = min(problem.max_iter, 150) if quick else None
+    raced = race([partial(relaxed_nlp.solve, g, hessian=hessian, print_level=cb, max_iter=max_it) for g in guesses],
+                 done=lambda r: r.success)
+    for name, r in zip(problem.starts, raced, strict=True):
+        if r is None:
+            log(f"      from the {name} schedule: stopped (another start had converged)")
+        else:
+            log(f"      from the {name} schedule: {r.status}, {r.iterations} iterations, {r.wall:.2f} s; energy "
+                f"{r.energy / 1e3:.3f} kJ")
+    starts = [r for r in raced if r is not None]
+    solved = [r for r in starts if r.success]
+    # the relaxation is non-convex: keep the best local optimum found
+    relaxed = min(solved, key=lambda r: r.energy) if solved else starts[0]
     timings["relaxed"] = time.perf_counter() - t1
-    log(f"      {relaxed.status}: {relaxed.iterations} iterations, {relaxed.wall:.2f} s; energy "
-        f"{relaxed.energy / 1e3:.3f} kJ (exact rule at the states {relaxed.energy_exact / 1e3:.3f} kJ)")
+    log(f"      relaxed optimum {relaxed.energy / 1e3:.3f} kJ (exact rule at the states "
+        f"{relaxed.energy_exact / 1e3:.3f} kJ)")
     if not relaxed.success:
         raise OcpError(f"{problem.source}: relaxed problem not solved ({relaxed.status}): "
                        f"{relaxed_nlp.worst_violation(relaxed)}")
@@ -493,38 +404,52 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     timings["fixed_grid"] = time.perf_counter() - t1
     log(f"[4/5] fixed modes on the slot grid (shaft speed only): {grid.status}, {grid.iterations} iterations, "
         f"{grid.wall:.2f} s; energy {grid.energy / 1e3:.3f} kJ")
-    if grid.success and grid.energy < relaxed.energy:
-        # the relaxation is non-convex: a local relaxed optimum above an integer point is no bound;
-        # re-solve it from the integer point and keep the better one
-        t2 = time.perf_counter()
-        again = relaxed_nlp.solve(relaxed_nlp.guess(grid.t, grid.x, grid.omega_ref, weights=grid.weights),
-                                  hessian=hessian, print_level=cb)
-        timings["relaxed"] += time.perf_counter() - t2
-        log(f"      relaxed re-solved from the integer point: {again.status}, energy {again.energy / 1e3:.3f} kJ")
+    t1 = time.perf_counter()
+
+    def final_solves():
+        """Fixed-mode re-solves after the slot grid (optionally with valve dynamics), in this process."""
+        warm = grid if grid.success else relaxed
+        fmodel, fx0, integer, fixed_nlp = red, x0r, grid, grid_nlp
+        if problem.valve_dynamics:
+            # final re-solves on the model with the valve signal dynamics: the slot grid from a simulation
+            # of the schedule found so far on that model (a consistent initial trajectory), then the
+            # switching times from that solution
+            fine = optimiser_model(plant, topo, valve_dynamics=True)
+            g_f, g_nlp = fixed_mode_solve(fine, tight, modes, params, x0, slot_modes, warm, hessian=hessian,
+                                          quick=quick, print_level=cb, switching_times=False)
+            log(f"      slot grid with valve dynamics: {g_f.status}, {g_f.iterations} iterations, "
+                f"{g_f.wall:.2f} s; energy {g_f.energy / 1e3:.3f} kJ")
+            if g_f.success:
+                fmodel, fx0, integer, fixed_nlp, warm = fine, x0, g_f, g_nlp, g_f
+        res_s, nlp_s = fixed_mode_solve(fmodel, tight, modes, params, fx0, slot_modes, warm, hessian=hessian,
+                                        quick=quick, print_level=cb,
+                                        simulate_guess=not warm.success or warm is relaxed)
+        log(f"      switching-time optimisation (shaft speed + {len(nlp_s.stages)} stage durations"
+            + (", valve dynamics" if fmodel is not red else "") + f"): {res_s.status}, {res_s.iterations} "
+            f"iterations, {res_s.wall:.2f} s; energy {res_s.energy / 1e3:.3f} kJ")
+        return fmodel, fx0, integer, fixed_nlp, res_s, nlp_s
+
+    tasks = [final_solves]
+    # the relaxation is non-convex: its local optimum can lie above an integer point; re-solve it from the
+    # integer point on the grid (beside the switching-time optimisation) and keep the better one.  Measured:
+    # re-solving it from the switching-time solution averaged onto the grid took 450-780 iterations and still
+    # ended above that solution, so it is not done
+    resolve = grid.success and grid.energy < relaxed.energy
+    if resolve:
+        tasks.append(partial(relaxed_nlp.solve,
+                             relaxed_nlp.guess(grid.t, grid.x, grid.omega_ref, weights=grid.weights),
+                             hessian=hessian, print_level=cb))
+    out = run_parallel(tasks)
+    fmodel, fx0, integer, fixed_nlp, res_s, nlp_s = out[0]
+    if resolve:
+        again = out[1]
+        log(f"      relaxed re-solved from the integer point: {again.status}, {again.iterations} iterations, "
+            f"{again.wall:.2f} s; energy {again.energy / 1e3:.3f} kJ")
         if again.success and again.energy < relaxed.energy:
             relaxed = again
-    t1 = time.perf_counter()
-    warm = grid if grid.success else relaxed
-    fmodel, fx0, reduced_integer = red, x0r, None
-    integer, fixed_nlp = grid, grid_nlp
-    sto_ok = False
-    if problem.valve_dynamics:
-        # final re-solves on the model with the valve signal dynamics: the slot grid from a simulation
-        # of the schedule found so far on that model (a consistent initial trajectory), then the
-        # switching times from that solution
-        fine = optimiser_model(plant, topo, valve_dynamics=True)
-        g_f, g_nlp = fixed_mode_solve(fine, tight, modes, params, x0, slot_modes, warm, hessian=hessian,
-                                      quick=quick, print_level=cb, switching_times=False)
-        log(f"      slot grid with valve dynamics: {g_f.status}, {g_f.iterations} iterations, {g_f.wall:.2f} s; "
-            f"energy {g_f.energy / 1e3:.3f} kJ")
-        if g_f.success:
-            fmodel, fx0, integer, fixed_nlp, warm = fine, x0, g_f, g_nlp, g_f
-    res_s, nlp_s = fixed_mode_solve(fmodel, tight, modes, params, fx0, slot_modes, warm, hessian=hessian,
-                                    quick=quick, print_level=cb, simulate_guess=not warm.success or warm is relaxed)
     timings["fixed_mode"] = time.perf_counter() - t1
-    log(f"      switching-time optimisation (shaft speed + {len(nlp_s.stages)} stage durations"
-        + (", valve dynamics" if fmodel is not red else "") + f"): {res_s.status}, {res_s.iterations} iterations, "
-        f"{res_s.wall:.2f} s; energy {res_s.energy / 1e3:.3f} kJ")
+    reduced_integer = None
+    sto_ok = False
     if res_s.success:
         integer, fixed_nlp, sto_ok = res_s, nlp_s, True
     if not (sto_ok or integer.success):
@@ -543,32 +468,35 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
         reduced_integer = integer
 
     t1 = time.perf_counter()
-    offsets: dict[int, float] = {}
-    for it in range(MAX_CORRECTIONS + 1):
-        sched = modes_to_schedule(modes, slot_modes, integer.slot_lengths, integer.omega_ref, topo.pump)
-        ver = verify_schedule(plant, problem, sched, x0, params, p_max=relaxed_nlp.p_max)
+
+    def verify(omega: np.ndarray) -> Verification:
+        sched = modes_to_schedule(modes, slot_modes, integer.slot_lengths, omega, topo.pump)
+        return verify_schedule(plant, problem, sched, x0, params, p_max=relaxed_nlp.p_max)
+
+    def verify_and_correct():
+        ver = verify(integer.omega_ref)
         log(f"[5/5] verified on the full model: IEHEC {ver.energy_iehec / 1e3:.3f} kJ, targets "
             + ("met" if ver.targets_met else "MISSED") + " (" + ", ".join(
                 f"{k} {e * 1e3:+.2f} mm" for k, e in ver.target_errors.items()) + ")")
-        if ver.targets_met or it == MAX_CORRECTIONS:
-            break
-        # model-mismatch correction: move the optimiser's targets against the full-model error
-        for k, e in enumerate(ver.target_errors.values()):
-            offsets[k] = offsets.get(k, 0.0) - e
-        nlp_c = Collocation(fmodel, _shifted(problem, offsets, TOLERANCE_SHARE), modes, params, fx0,
-                            fixed_modes=slot_modes, switching_times=fixed_nlp.switching_times)
-        trial = nlp_c.solve(nlp_c.guess(integer.t, integer.x, integer.omega_ref,
-                                        stage_durations=_stage_durations(nlp_c, integer)),
-                            hessian=hessian, print_level=cb)
-        log(f"      correction {it + 1}: targets shifted by " + ", ".join(
-            f"{v * 1e3:+.2f}" for v in offsets.values()) + f" mm; {trial.status}, energy {trial.energy / 1e3:.3f} kJ")
-        if not trial.success:
-            break
-        integer = trial
+        if ver.targets_met:
+            return ver, None, integer.omega_ref
+        # model mismatch (valve dynamics, collocation error): shoot on the full model with one speed
+        # factor per target (measured: re-solving the NLP with shifted targets failed to converge)
+        corr = correct_targets(problem, modes, slot_modes, integer.slot_lengths, integer.omega_ref, verify,
+                               n_max=topo.n_max, share=TOLERANCE_SHARE, max_steps=MAX_CORRECTIONS, first=ver,
+                               log=log)
+        ver = corr.verification
+        log(f"      corrected on the full model ({corr.simulations} simulations): IEHEC "
+            f"{ver.energy_iehec / 1e3:.3f} kJ, targets " + ("met" if ver.targets_met else "MISSED") + " ("
+            + ", ".join(f"{k} {e * 1e3:+.2f} mm" for k, e in ver.target_errors.items()) + ")")
+        return ver, corr, corr.omega_ref
+
+    ver, correction, omega_final = verify_and_correct()
     timings["verify"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
     sol = OcpSolution(problem, modes, relaxed, slot_modes, cia, integer, ver, thesis, timings, topo.pump,
-                      thesis_sched, grid=grid, reduced_integer=reduced_integer)
+                      thesis_sched, grid=grid, reduced_integer=reduced_integer, omega_ref=omega_final,
+                      correction=correction, sequential=sequential)
     sol.relaxed_p_max = relaxed_nlp.p_max
     sol.final_stage = (("switching times" if fixed_nlp.switching_times else "slot grid") + ", "
                        + ("valve dynamics" if fmodel is not red else "quasi-static valves"))
@@ -577,7 +505,7 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
 
 #: Share of each target tolerance the fixed-mode re-solve may use (the rest absorbs model mismatch).
 TOLERANCE_SHARE = 0.5
-#: Re-solves that shift the optimiser's targets against the full-model error.
+#: Newton steps of the full-model target correction (:func:`~iehec_ocp.ocp.correction.correct_targets`).
 MAX_CORRECTIONS = 3
 
 

@@ -1,0 +1,132 @@
+"""Verification of a schedule on the full nonlinear model, and the schedule of a mode sequence.
+
+A schedule (shaft-speed reference and every valve command per slot) is
+replayed open loop by the foundation's simulator on the full model (valve
+signal dynamics, all compressible volumes); target errors, constraint
+violations (pressures, piston speed, relief flow) and the energy account are
+reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controllers import iehec_topology
+from ..energy import energy_account
+from ..schedule import Schedule
+from ..simulate import SimulationResult, Simulator
+from ..system import SystemModel
+from .problem import OcpProblem
+from .transcription import Mode
+
+__all__ = ["Verification", "modes_to_schedule", "verify_schedule", "assess_result", "main_relief_valves"]
+
+
+@dataclass
+class Verification:
+    """A schedule replayed on the full model.
+
+    Attributes
+    ----------
+    result : SimulationResult
+        The simulation.
+    energy_iehec : float
+        IEHEC electric energy (0.90 / 0.86 rule) [J].
+    energy_boost : float
+        Boost-pump electric energy [J] (constant, not optimised).
+    drawn, regenerated : float
+        IEHEC energy drawn and returned [J].
+    bound : float
+        Physical bound of the simulated motion [J].
+    target_errors : dict
+        ``"<cyl>@<t>"`` -> signed position error [m].
+    targets_met : bool
+        Every ``|error| <= tolerance`` (times ``target_slack``).
+    max_pressure, min_pressure : float
+        Extremes over the main nodes [Pa].
+    max_speed : float
+        Largest piston speed [m/s].
+    relief_volume : float
+        Oil over the main relief valve [m^3] (0 if it stays closed).
+    violations : dict
+        Constraint name -> amount by which it is violated (0 = met).
+    """
+
+    result: SimulationResult
+    energy_iehec: float
+    energy_boost: float
+    drawn: float
+    regenerated: float
+    bound: float
+    target_errors: dict
+    targets_met: bool
+    max_pressure: float
+    min_pressure: float
+    max_speed: float
+    relief_volume: float
+    violations: dict
+
+    @property
+    def feasible(self) -> bool:
+        """Targets and constraints met on the full model."""
+        return self.targets_met and all(v <= 0 for v in self.violations.values())
+
+
+def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_ref,
+                      pump: str = "iehec") -> Schedule:
+    """The schedule file of a solution: one row per slot, ``<pump>.omega_ref`` and every valve command,
+    plus a closing row at the end of the horizon (all valves closed, zero speed reference)."""
+    slot_modes = np.asarray(slot_modes, int)
+    h = np.asarray(slot_lengths, float)
+    t = np.concatenate([[0.0], np.cumsum(h)[:-1]])
+    vals = {f"{pump}.omega_ref": np.asarray(omega_ref, float)}
+    for name in modes[0].commands:
+        vals[name] = np.array([modes[m].commands[name] for m in slot_modes])
+    # drop zero-length slots so that the times increase strictly; a last row at the end of the horizon
+    # (valves closed, shaft at rest) makes ``iehec-ocp simulate --schedule`` replay the whole horizon
+    keep = [i for i in range(len(t)) if h[i] > 1e-12]
+    t_end = float(np.sum(h))
+    return Schedule(np.append(t[keep], t_end), {k: np.append(v[keep], 0.0) for k, v in vals.items()})
+
+
+def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule, x0: np.ndarray,
+                    params: np.ndarray, *, p_max: float, rtol: float = 1e-4) -> Verification:
+    """Replay ``schedule`` on the full model and check targets and constraints."""
+    sim = Simulator(plant, rtol=rtol, atol=rtol, dt_out=2e-3)
+    res = sim.run(schedule, problem.horizon, x0=x0, params=params)
+    return assess_result(res, plant, problem, p_max)
+
+
+def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem, p_max: float) -> Verification:
+    topo = iehec_topology(plant)
+    errs = {}
+    met = True
+    for t in problem.targets:
+        x = float(np.interp(t.time, res.t, res[f"{t.cylinder}.x"]))
+        e = x - t.position
+        errs[f"{t.cylinder}@{t.time:g}s"] = e
+        met &= abs(e) <= t.tolerance
+    nodes = [topo.line1, topo.line2] + [n for c in plant.metadata["components"].values()
+                                         if c["kind"] == "cylinder" for n in (c["ports"]["A"], c["ports"]["B"])]
+    pmax = max(float(np.max(res[f"{n}.p"])) for n in nodes)
+    pmin = min(float(np.min(res[f"{n}.p"])) for n in nodes)
+    vmax = max(float(np.max(np.abs(res[f"{c.name}.v"]))) for c in topo.cylinders)
+    relief = main_relief_valves(plant)
+    relief_vol = sum(float(np.trapezoid(np.clip(res[f"{n}.Q"], 0, None), res.t)) for n in relief)
+    acc = energy_account(res)
+    viol = {"pressure max": max(pmax - p_max, 0.0), "pressure min": max(problem.p_min - pmin, 0.0),
+            "piston speed": max(vmax - problem.v_max, 0.0),
+            "relief flow": relief_vol if relief_vol > 1e-9 else 0.0}  # m^3; below 1 mm^3 is numerical noise
+    return Verification(res, acc.electric.get("iehec", 0.0), acc.electric.get("boost", 0.0), acc.electric_drawn,
+                        acc.electric_regenerated, acc.bound, errs, bool(met), pmax, pmin, vmax, relief_vol, viol)
+
+
+def main_relief_valves(plant: SystemModel) -> list[str]:
+    """Names of the relief valves outside the charge circuit."""
+    comps = plant.metadata["components"]
+    charge_nodes = {n for c in comps.values() if c["kind"] in ("boost_pump", "accumulator")
+                    for n in c["ports"].values()}
+    return [n for n, c in comps.items() if c["kind"] == "relief_valve" and c["ports"]["a"] not in charge_nodes]
+
