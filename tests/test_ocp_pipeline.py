@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from iehec_ocp.ocp.baselines import sequential_modes
+from iehec_ocp.ocp.baselines import sequential_modes, straight_paths
 from iehec_ocp.ocp.correction import correct_targets, stage_groups
 from iehec_ocp.ocp.parallel import race, run_parallel
 from iehec_ocp.ocp.problem import STARTS, ProblemError, load_problem
@@ -44,6 +44,16 @@ def test_sequential_schedule_covers_each_distance_once_per_interval(plant, topol
     share = {c.name: float(np.sum(durations[first & (modes == k + 1)])) for k, c in enumerate(topology.cylinders)}
     expect = 5.0 * vol["lift"] / (vol["lift"] + vol["tilt"])
     assert share["lift"] == pytest.approx(expect, abs=prob.slot / 2 + 1e-9)
+
+
+def test_straight_paths_reach_every_target(comparison_problem):
+    prob = comparison_problem
+    times, vel = straight_paths(prob, {"lift": 0.0, "tilt": 0.78})
+    dur = np.diff(np.append(times, prob.horizon))
+    for c, x in (("lift", 0.0), ("tilt", 0.78)):
+        for t in sorted((t for t in prob.targets if t.cylinder == c), key=lambda t: t.time):
+            x = x + float(np.sum(vel[c][times < t.time - 1e-9][-1:] * dur[times < t.time - 1e-9][-1:]))
+            assert x == pytest.approx(t.position)
 
 
 def test_stage_groups_own_the_connected_slots_before_each_target(topology, comparison_problem):
@@ -130,5 +140,9 @@ def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     assert sol.gap_sto <= 0.02
     if name == "asymmetric":
         assert v.energy_iehec <= 0.7 * sol.thesis.energy_iehec
+    # the conventional circuit on the same cycle reaches the targets and needs more electric energy in all
+    conv = sol.conventional
+    assert all(abs(e) <= t.tolerance for e, t in zip(conv.target_errors.values(), prob.targets, strict=True))
+    assert v.energy_iehec + v.energy_boost < conv.energy
     # the replayed schedule is the verified one
     assert sol.to_schedule().times[-1] == pytest.approx(prob.horizon)

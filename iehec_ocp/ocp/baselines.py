@@ -11,23 +11,33 @@
 Both serve as the "never worse than" references of the optimiser and as warm
 starts of its relaxation (the relaxation is non-convex: starting from both
 and keeping the better local optimum is cheap insurance).
+
+* :func:`conventional_baseline`: the conventional valve-controlled circuit
+  (constant-pressure pump, one 4/3 proportional valve per cylinder, thesis
+  chapter 6) with its position loop on the same cycle: both cylinders follow
+  the straight paths between their targets at the same time.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..controllers import alternating_modes, close_velocity_loop, iehec_topology, load_gains, mode_schedule
+from ..energy import energy_account
+from ..model_file import load_model
+from ..position_control import close_valve_position_loop, valve_topology
 from ..schedule import Schedule
-from ..simulate import Simulator
+from ..simulate import SimulationResult, Simulator
 from ..system import SystemModel
 from .problem import OcpProblem
 from .transcription import relief_setting
 from .verification import Verification, assess_result
 
-__all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes"]
+__all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes", "straight_paths",
+           "ConventionalRun", "conventional_baseline"]
 
 DEFAULT_GAINS = Path(__file__).resolve().parents[2] / "design" / "thesis_pi.toml"
 
@@ -141,3 +151,79 @@ def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
     times, modes, refs = sequential_modes(plant, problem, x0)
     valves = mode_schedule(iehec_topology(plant), times, modes)
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains_path)
+
+
+def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Velocities of the straight paths between each cylinder's targets, per interval between target times.
+
+    Returns
+    -------
+    times : ndarray
+        Interval start times [s] (``0`` and every target time before the horizon).
+    velocities : dict
+        Cylinder -> velocity per interval [m/s] (0 after its last target).
+    """
+    edges = sorted({0.0, problem.horizon} | {t.time for t in problem.targets})
+    vel = {}
+    for c, x in x_start.items():
+        v = np.zeros(len(edges) - 1)
+        t_prev, x_prev = 0.0, x
+        for t in sorted((t for t in problem.targets if t.cylinder == c), key=lambda t: t.time):
+            for k, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+                if t_prev - 1e-9 <= a and b <= t.time + 1e-9:
+                    v[k] = (t.position - x_prev) / (t.time - t_prev)
+            t_prev, x_prev = t.time, t.position
+        vel[c] = v
+    return np.array(edges[:-1]), vel
+
+
+@dataclass
+class ConventionalRun:
+    """The conventional circuit on an OCP's cycle.
+
+    Attributes
+    ----------
+    result : SimulationResult
+        The simulation (position loop closed).
+    energy : float
+        Electric energy of all its sources over the cycle [J] (the constant-pressure pump).
+    target_errors : dict
+        ``"<cyl>@<t>"`` -> signed position error [m].
+    """
+
+    result: SimulationResult
+    energy: float
+    target_errors: dict
+
+
+def conventional_baseline(problem: OcpProblem, x_start: dict[str, float], *,
+                          model: str | Path | None = None) -> ConventionalRun:
+    """The conventional valve-controlled circuit with its position loop on the problem's cycle.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The cycle (targets); its ``[params]`` overrides that exist in the
+        conventional model (the loads) are applied to it too.
+    x_start : dict
+        Cylinder -> start position [m] (the OCP's initial state).
+    model : path, optional
+        Conventional model file (default ``problem.conventional_model``).
+    """
+    path = model or problem.conventional_model
+    if path is None:
+        raise ValueError(f"{problem.source}: no [problem] conventional_model")
+    plant = load_model(path).system
+    loop = close_valve_position_loop(plant)
+    names = [r.cylinder for r in valve_topology(plant)]
+    missing = sorted({t.cylinder for t in problem.targets} - set(names))
+    if missing:
+        raise ValueError(f"{path}: the conventional circuit has no cylinder {missing}; it drives {names}")
+    times, vel = straight_paths(problem, {c: x_start[c] for c in names})
+    sched = Schedule(times, {f"{c}.v_avg": vel[c] for c in names})
+    x0 = loop.state_with({**{f"{c}.x": x_start[c] for c in names}, **{f"ref.{c}.x": x_start[c] for c in names}})
+    params = {k: v for k, v in problem.params.items() if k in loop.param_index}
+    res = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3).run(sched, problem.horizon, x0=x0, params=params)
+    errs = {f"{t.cylinder}@{t.time:g}s": float(np.interp(t.time, res.t, res[f"{t.cylinder}.x"])) - t.position
+            for t in problem.targets}
+    return ConventionalRun(res, energy_account(res).electric.get("total", 0.0), errs)

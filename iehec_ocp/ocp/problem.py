@@ -5,6 +5,7 @@ A problem file is a TOML document::
     [problem]
     name = "comparison"
     model = "../models/iehec_mass.toml"   # relative to the problem file
+    conventional_model = "../models/conventional_mass.toml"  # optional: the valve-controlled baseline
     horizon = 10.0                        # s
     slot = 0.1                            # s, length of a mode / control slot
 
@@ -112,6 +113,7 @@ class OcpProblem:
     valve_dynamics: bool = False
     switch_search: int = 0
     starts: tuple[str, ...] = STARTS
+    conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     source: str = "<problem>"
@@ -131,7 +133,7 @@ class OcpProblem:
 
 
 _ALLOWED = {
-    "problem": {"name", "model", "horizon", "slot", "description"},
+    "problem": {"name", "model", "horizon", "slot", "description", "conventional_model"},
     "constraints": {"relief_margin_bar", "p_min_bar", "v_max", "min_dwell_ms", "max_switches", "valves"},
     "objective": {"regularisation"},
     "solver": {"hessian", "elements_per_slot", "degree", "max_iter", "valve_dynamics", "switch_search",
@@ -140,6 +142,18 @@ _ALLOWED = {
     "params": None,  # parameter name -> value (SI)
     "targets": {"cylinder", "time", "position_mm", "tolerance_mm"},
 }
+
+
+def _model_path(src: str, path: Path, key: str, value) -> Path:
+    """A model-file path of ``[problem]``, relative to the problem file, that exists."""
+    if not isinstance(value, str):
+        raise ProblemError(f"{src}: [problem] {key} = {value!r} must be a path string")
+    out = Path(value)
+    if not out.is_absolute():
+        out = (path.parent / out).resolve()
+    if not out.exists():
+        raise ProblemError(f"{src}: [problem] {key} = {value!r}: no such file ({out})")
+    return out
 
 
 def _unknown(src: str, table: str, key: str, allowed) -> ProblemError:
@@ -243,18 +257,13 @@ def load_problem(path: str | Path) -> OcpProblem:
     for key in ("model", "horizon", "slot"):
         if key not in prob_t:
             raise ProblemError(f"{src}: [problem] missing key {key!r}")
-    model = prob_t["model"]
-    if not isinstance(model, str):
-        raise ProblemError(f"{src}: [problem] model = {model!r} must be a path string")
-    model_path = Path(model)
-    if not model_path.is_absolute():
-        model_path = (path.parent / model_path).resolve()
-    if not model_path.exists():
-        raise ProblemError(f"{src}: [problem] model = {model!r}: no such file ({model_path})")
+    model_path = _model_path(src, path, "model", prob_t["model"])
+    kw: dict = {}
+    if "conventional_model" in prob_t:
+        kw["conventional_model"] = _model_path(src, path, "conventional_model", prob_t["conventional_model"])
     horizon = _num(src, "[problem] horizon", prob_t["horizon"], positive=True)
     slot = _num(src, "[problem] slot", prob_t["slot"], positive=True)
     con = data.get("constraints", {})
-    kw: dict = {}
     if "relief_margin_bar" in con:
         kw["relief_margin"] = 1e5 * _num(src, "[constraints] relief_margin_bar", con["relief_margin_bar"], nonneg=True)
     if "p_min_bar" in con:

@@ -34,7 +34,7 @@ from ..model_file import load_model
 from ..schedule import Schedule
 from ..simulate import SimulationError, Simulator
 from ..system import SystemModel
-from .baselines import DEFAULT_GAINS, sequential_baseline, thesis_baseline
+from .baselines import DEFAULT_GAINS, ConventionalRun, conventional_baseline, sequential_baseline, thesis_baseline
 from .cia import cia_branch_and_bound, cia_objective, sum_up_rounding
 from .correction import TargetCorrection, correct_targets
 from .parallel import available_workers, race, run_parallel
@@ -81,6 +81,8 @@ class OcpSolution:
         The thesis schedule with the velocity PI on the same cycle (full model).
     sequential : Verification
         The few-switch sequential schedule with the velocity PI (full model).
+    conventional : ConventionalRun or None
+        The conventional valve-controlled circuit on the same cycle (``[problem] conventional_model``).
     timings : dict
         Wall times of each step [s].
     """
@@ -103,6 +105,7 @@ class OcpSolution:
     omega_ref: np.ndarray | None = None
     correction: TargetCorrection | None = None
     sequential: Verification | None = None
+    conventional: ConventionalRun | None = None
 
     @property
     def gap(self) -> float:
@@ -132,6 +135,7 @@ class OcpSolution:
             "gap": self.gap, "gap_sto": self.gap_sto, "verified_energy_J": v.energy_iehec,
             "thesis_energy_J": th.energy_iehec,
             "sequential_energy_J": self.sequential.energy_iehec if self.sequential is not None else math.nan,
+            "conventional_energy_J": self.conventional.energy if self.conventional is not None else math.nan,
             "bound_J": v.bound, "thesis_bound_J": th.bound, "regularisation_J": self.integer.regularisation,
             "boost_energy_J": v.energy_boost, "switches": int(np.sum(np.diff(self.slot_modes) != 0)),
             "targets_met": v.targets_met, "feasible": v.feasible, **{f"time_{k}_s": t for k, t in self.timings.items()},
@@ -164,6 +168,12 @@ class OcpSolution:
         if self.sequential is not None and self.sequential.energy_iehec > 0:
             lines.append(f"{'saving against the sequential schedule (full model)':<60} "
                          f"{100 * (1 - v.energy_iehec / self.sequential.energy_iehec):>8.1f}%")
+        if self.conventional is not None:
+            total = v.energy_iehec + v.energy_boost
+            lines.append(f"{'all electric: optimal IEHEC + boost pump (full model)':<60} {total / 1e3:>9.3f}")
+            lines.append(f"{'all electric: conventional valve-controlled circuit, same cycle':<60} "
+                         f"{self.conventional.energy / 1e3:>9.3f}")
+            lines.append(f"{'  ratio optimal IEHEC / conventional':<60} {total / self.conventional.energy:>9.3f}")
         lines += ["", self.breakdown(), ""]
         lines.append(f"switches: {int(np.sum(np.diff(self.slot_modes) != 0))}; CIA: SUR {self.cia['sur']:.3g} s, "
                      f"B&B {self.cia['bnb']:.3g} s ({self.cia['method']}, optimal={self.cia['optimal']})")
@@ -252,6 +262,9 @@ class OcpSolution:
         ax[1].legend(fontsize=7, ncol=3)
         ax[2].plot(r.t, r[f"{topo.pump}.P_el"] / 1e3, label="P_el optimal")
         ax[2].plot(th.t, th[f"{topo.pump}.P_el"] / 1e3, alpha=0.5, label="P_el thesis")
+        if self.conventional is not None:
+            rc = self.conventional.result
+            ax[2].plot(rc.t, rc["electric.total"] / 1e3, alpha=0.5, label="P_el conventional circuit")
         ax[2].set_ylabel("power [kW]")
         ax[2].set_xlabel("time [s]")
         ax[2].legend(fontsize=7)
@@ -328,12 +341,19 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     try:
         thesis, thesis_sched = thesis_baseline(plant, problem, x0, params)
         sequential, _ = sequential_baseline(plant, problem, x0, params)
+        conventional = None
+        if problem.conventional_model is not None:
+            conventional = conventional_baseline(problem, {c.name: float(x0[plant.state(f"{c.name}.x")])
+                                                           for c in topo.cylinders})
     except SimulationError as exc:
         raise OcpError(f"a reference schedule simulation failed: {exc}") from None
     timings["thesis_sim"] = time.perf_counter() - t1
     for label, ref in (("thesis 100 ms alternation", thesis), ("sequential (few switches)", sequential)):
         log(f"      {label}: IEHEC {ref.energy_iehec / 1e3:.3f} kJ; target errors (mm) "
             + ", ".join(f"{k} {e * 1e3:+.1f}" for k, e in ref.target_errors.items()))
+    if conventional is not None:
+        log(f"      conventional circuit (position loop): electric {conventional.energy / 1e3:.3f} kJ; target errors "
+            "(mm) " + ", ".join(f"{k} {e * 1e3:+.1f}" for k, e in conventional.target_errors.items()))
 
     t1 = time.perf_counter()
     # the relaxation has the fixed-mode problems' targets (TOLERANCE_SHARE of each tolerance; the rest absorbs
@@ -496,7 +516,7 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     timings["total"] = time.perf_counter() - t0
     sol = OcpSolution(problem, modes, relaxed, slot_modes, cia, integer, ver, thesis, timings, topo.pump,
                       thesis_sched, grid=grid, reduced_integer=reduced_integer, omega_ref=omega_final,
-                      correction=correction, sequential=sequential)
+                      correction=correction, sequential=sequential, conventional=conventional)
     sol.relaxed_p_max = relaxed_nlp.p_max
     sol.final_stage = (("switching times" if fixed_nlp.switching_times else "slot grid") + ", "
                        + ("valve dynamics" if fmodel is not red else "quasi-static valves"))
