@@ -31,7 +31,7 @@ import numpy as np
 from iehec_ocp.controllers import iehec_topology
 from iehec_ocp.model_file import load_model
 from iehec_ocp.ocp.problem import Target, load_problem
-from iehec_ocp.ocp.solve import _warm_start, solve_problem, thesis_baseline
+from iehec_ocp.ocp.solve import OcpError, _warm_start, solve_problem, thesis_baseline
 from iehec_ocp.ocp.transcription import Collocation, build_modes, optimiser_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,7 +171,13 @@ def main() -> None:
         ours = bench_cycle(name)
         if args.reference:
             print(f"== cycle {name}, reference configuration")
-            ref = bench_cycle(name, elements_per_slot=2, starts=("thesis",))
+            t0 = time.perf_counter()
+            try:
+                ref = bench_cycle(name, elements_per_slot=2, starts=("thesis",))
+            except OcpError as exc:
+                wall = time.perf_counter() - t0
+                print(f"  reference configuration failed after {wall:.1f} s ({wall / ours['wall']:.1f}x ours): {exc}")
+                continue
             print(f"  wall: ours {ours['wall']:.1f} s, reference {ref['wall']:.1f} s, ratio "
                   f"{ref['wall'] / ours['wall']:.1f}x; verified energy ours {ours['verified_energy_J'] / 1e3:.3f} kJ, "
                   f"reference {ref['verified_energy_J'] / 1e3:.3f} kJ")
