@@ -7,6 +7,7 @@ import csv
 import io
 from pathlib import Path
 
+from iehec_ocp.fileio import write_atomic
 from iehec_ocp.ocp.problem import load_problem
 from iehec_ocp.ocp.solve import solve_problem
 from iehec_ocp.report import Artifact
@@ -14,33 +15,43 @@ from iehec_ocp.report import Artifact
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Energy-optimal switching of the on/off valves and shaft speed (relaxation, CIA, re-solve, verification)"
 ORDER = 35
-MODELS = [str(ROOT / "design" / "ocp_tiny.toml"), str(ROOT / "design" / "ocp_comparison.toml")]
+MODELS = [str(ROOT / "design" / f"ocp_{n}.toml") for n in ("tiny", "comparison", "asymmetric")]
 
 
 def run(out: Path, quick: bool) -> list[Artifact]:
-    """Solve the tiny problem (quick) or the 10 s comparison cycle, verify on the full model."""
-    problem = load_problem(MODELS[0] if quick else MODELS[1])
-    log = io.StringIO()
-    with contextlib.redirect_stdout(log):
-        sol = solve_problem(problem, log=lambda m: print(m))
+    """Solve the tiny problem (quick) or the two 10 s benchmark cycles, each verified on the full model."""
+    problems = [load_problem(MODELS[0])] if quick else [load_problem(m) for m in MODELS[1:]]
     out.mkdir(parents=True, exist_ok=True)
-    (out / "result.txt").write_text(sol.table() + "\n")
-    sol.to_schedule().to_csv(out / "schedule.csv")
-    summary = sol.summary()
+    artifacts, summaries = [], {}
+    for problem in problems:
+        log = io.StringIO()
+        with contextlib.redirect_stdout(log):
+            sol = solve_problem(problem, log=lambda m: print(m))
+        sub = out / problem.name
+        sub.mkdir(parents=True, exist_ok=True)
+        write_atomic(sub / "result.txt", sol.table() + "\n")
+        sol.to_schedule().to_csv(sub / "schedule.csv")
+        summaries[problem.name] = sol.summary()
+        figs = sol.plot(sub)
+        cap = f"problem {problem.name}, {problem.horizon:g} s in {problem.n_slots} slots"
+        artifacts += [
+            Artifact("figure", figs[0], f"Relaxed mode weights, integer modes, valve signals and shaft speed of the "
+                     f"energy-optimal schedule against the thesis schedule with the velocity PI ({cap})."),
+            Artifact("figure", figs[1], f"Positions with their targets, pressures and electric power of the "
+                     f"optimal schedule on the full model against the thesis schedule and the conventional "
+                     f"circuit ({cap})."),
+        ]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["quantity", "value"])
-    for k, v in summary.items():
-        if isinstance(v, int | float):
-            w.writerow([k, repr(float(v))])
-    (out / "summary.csv").write_text(buf.getvalue())
-    figs = sol.plot(out)
-    cap = f"problem {problem.name}, {problem.horizon:g} s in {problem.n_slots} slots"
-    return [
-        Artifact("figure", figs[0], f"Relaxed mode weights, integer modes, valve signals and shaft speed of the "
-                 f"energy-optimal schedule against the thesis schedule with the velocity PI ({cap})."),
-        Artifact("figure", figs[1], f"Positions with their targets, pressures and electric power of the "
-                 f"optimal schedule on the full model against the thesis schedule ({cap})."),
-        Artifact("table", out / "summary.csv", "Energies [J]: relaxed optimum, integer solution, the verified "
-                 "schedule, the thesis schedule, the physical bound, the gap, and the solve times."),
-    ]
+    names = list(summaries)
+    w.writerow(["quantity", *names])
+    for key in summaries[names[0]]:
+        vals = [summaries[n].get(key) for n in names]
+        if all(isinstance(v, int | float) for v in vals):
+            w.writerow([key, *(repr(float(v)) for v in vals)])
+    write_atomic(out / "summary.csv", buf.getvalue())
+    artifacts.append(Artifact("table", out / "summary.csv", "Energies [J] per problem: relaxed optimum, integer "
+                              "solution on the grid and after switching-time optimisation, the verified schedule, "
+                              "the thesis and sequential schedules, the conventional circuit, the physical bound, "
+                              "the gaps, and the solve times [s]."))
+    return artifacts
