@@ -1,20 +1,23 @@
-"""Relax -> round (CIA) -> fixed-mode re-solve -> verify: the switching-OCP pipeline.
+"""Relax -> round (CIA) -> fixed-mode re-solve -> verify and correct: the switching-OCP pipeline.
 
-1. *Thesis baseline and warm start*: the thesis schedule (valves alternating
-   every 100 ms, velocity PI with flow feed-forward; references that meet the
-   targets with the time sharing) is simulated on the full model.
+1. *Reference schedules* (:mod:`~iehec_ocp.ocp.baselines`), simulated on the
+   full model: the thesis's 100 ms alternation and a few-switch sequential
+   schedule, both with the velocity PI, and the conventional valve-controlled
+   circuit on the same cycle.
 2. *Relaxation*: the partially outer-convexified OCP
    (:class:`~iehec_ocp.ocp.transcription.Collocation`) on the quasi-static
-   valve model, warm-started from step 1; its optimum is a lower bound for
-   this model and grid.
+   valve model, raced from the two reference schedules on two cores
+   (:func:`~iehec_ocp.ocp.parallel.race`); the best local optimum is kept.
 3. *Rounding*: sum-up rounding and the exact CIA branch and bound with the
    minimum dwell time and the switch budget.
-4. *Fixed-mode re-solve*: shaft speed and switching times (stage durations)
-   for the rounded mode sequence.
-5. *Verification*: the resulting schedule (``iehec.omega_ref`` and the valve
-   commands) is replayed open loop by the simulator on the full nonlinear
-   model; target errors, constraint violations and the energy drawn are
-   reported.
+4. *Fixed-mode re-solves*: shaft speed on the slot grid, then shaft speed and
+   switching times (stage durations) for the rounded mode sequence; beside
+   the latter the relaxation is re-solved from the integer point.
+5. *Verification*: the schedule (``iehec.omega_ref`` and the valve commands)
+   is replayed open loop by the simulator on the full nonlinear model; where
+   a target is missed, the stage speeds are corrected on the full model
+   (:mod:`~iehec_ocp.ocp.correction`).  Target errors, constraint violations
+   and the energy drawn are reported.
 """
 
 from __future__ import annotations
@@ -430,23 +433,21 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
         """Fixed-mode re-solves after the slot grid (optionally with valve dynamics), in this process."""
         warm = grid if grid.success else relaxed
         fmodel, fx0, integer, fixed_nlp = red, x0r, grid, grid_nlp
-        if problem.valve_dynamics:
-            # final re-solves on the model with the valve signal dynamics: the slot grid from a simulation
-            # of the schedule found so far on that model (a consistent initial trajectory), then the
-            # switching times from that solution
-            fine = optimiser_model(plant, topo, valve_dynamics=True)
-            g_f, g_nlp = fixed_mode_solve(fine, tight, modes, params, x0, slot_modes, warm, hessian=hessian,
-                                          quick=quick, print_level=cb, switching_times=False)
-            log(f"      slot grid with valve dynamics: {g_f.status}, {g_f.iterations} iterations, "
-                f"{g_f.wall:.2f} s; energy {g_f.energy / 1e3:.3f} kJ")
-            if g_f.success:
-                fmodel, fx0, integer, fixed_nlp, warm = fine, x0, g_f, g_nlp, g_f
         res_s, nlp_s = fixed_mode_solve(fmodel, tight, modes, params, fx0, slot_modes, warm, hessian=hessian,
                                         quick=quick, print_level=cb,
                                         simulate_guess=not warm.success or warm is relaxed)
-        log(f"      switching-time optimisation (shaft speed + {len(nlp_s.stages)} stage durations"
-            + (", valve dynamics" if fmodel is not red else "") + f"): {res_s.status}, {res_s.iterations} "
-            f"iterations, {res_s.wall:.2f} s; energy {res_s.energy / 1e3:.3f} kJ")
+        log(f"      switching-time optimisation (shaft speed + {len(nlp_s.stages)} stage durations): "
+            f"{res_s.status}, {res_s.iterations} iterations, {res_s.wall:.2f} s; energy {res_s.energy / 1e3:.3f} kJ")
+        if problem.valve_dynamics and res_s.success:
+            # once more on the model with the valve signal states, from a simulation of that schedule on it
+            # (a consistent initial trajectory); the quasi-static result stays if this one fails
+            fine = optimiser_model(plant, topo, valve_dynamics=True)
+            res_f, nlp_f = fixed_mode_solve(fine, tight, modes, params, x0, slot_modes, res_s, hessian=hessian,
+                                            quick=quick, print_level=cb)
+            log(f"      switching-time optimisation with valve dynamics: {res_f.status}, {res_f.iterations} "
+                f"iterations, {res_f.wall:.2f} s; energy {res_f.energy / 1e3:.3f} kJ")
+            if res_f.success:
+                return fine, x0, res_f, nlp_f, res_f, nlp_f
         return fmodel, fx0, integer, fixed_nlp, res_s, nlp_s
 
     tasks = [final_solves]
