@@ -52,7 +52,8 @@ def bench_cycle(name: str, **changes) -> dict:
     saving = 1 - s["verified_energy_J"] / s["thesis_energy_J"]
     checks = {
         "verified schedule < 60 s": wall < 60,
-        "final integer solution within 2 % of the best relaxed optimum": s["gap_sto"] <= 0.02,
+        "integer within 2 % of the relaxed optimum (slot grid)": s["gap"] <= 0.02,
+        "final integer solution (switching times) within 2 % of it": s["gap_sto"] <= 0.02,
         "never worse than the thesis schedule": s["verified_energy_J"] <= s["thesis_energy_J"],
         "never worse than the sequential schedule": s["verified_energy_J"] <= s["sequential_energy_J"],
         "targets and constraints met on the full model": bool(s["feasible"]),

@@ -129,7 +129,7 @@ def test_problem_starts_are_validated(tmp_path):
 def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     """The issue's two 10 s cycles, full size: verified on the full model, targets and constraints met,
     below both reference schedules, above the physical bound; the asymmetric cycle at least 30 % below
-    the thesis's fixed alternation; the final integer solution within 2 % of the best relaxed optimum."""
+    the thesis's fixed alternation; the integer solution within 2 % of the relaxed optimum."""
     prob = load_problem(ROOT / "design" / f"ocp_{name}.toml")
     sol = solve_problem(prob, log=lambda m: None)
     v = sol.verification
@@ -137,6 +137,7 @@ def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     assert v.energy_iehec < sol.thesis.energy_iehec
     assert v.energy_iehec <= sol.sequential.energy_iehec * 1.02
     assert v.energy_iehec > v.bound > 0
+    assert -1e-6 <= sol.gap <= 0.02  # on the slot grid the relaxation bounds the integer solution
     assert sol.gap_sto <= 0.02
     if name == "asymmetric":
         assert v.energy_iehec <= 0.7 * sol.thesis.energy_iehec
