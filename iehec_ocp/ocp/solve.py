@@ -230,18 +230,24 @@ class OcpSolution:
         ax = axes[:, 0]
         ax[0].set_title(f"Energy-optimal switching ({self.problem.name}): modes, valve signals, shaft speed")
         tr = np.concatenate([[0.0], np.cumsum(np.full(self.problem.n_slots, self.problem.slot))])
+        # one band per mode: the relaxed weight (0 at the bottom of the band, 1 at its top), and the integer mode
         for m, mode in enumerate(self.modes):
-            ax[0].step(tr[:-1], self.relaxed.weights[:, m], where="post", label=f"relaxed w[{mode.name}]")
-        ax[0].step(t_sl[:-1], self.slot_modes, where="post", color="k", lw=1.5, label="integer mode")
-        ax[0].legend(fontsize=7, ncol=2)
+            w_m = np.append(self.relaxed.weights[:, m], self.relaxed.weights[-1, m])
+            ax[0].fill_between(tr, m - 0.4, m - 0.4 + 0.8 * w_m, step="post", alpha=0.35,
+                               label=f"relaxed weight of {mode.name} (band height = 1)")
+        ax[0].step(t_sl, np.append(self.slot_modes, self.slot_modes[-1]), where="post", color="k", lw=1.5,
+                   label="integer mode")
+        ax[0].set_yticks(range(len(self.modes)), [m.name for m in self.modes])
+        ax[0].set_ylim(-0.5, len(self.modes) + 0.4)  # room for the legend above the bands
+        ax[0].legend(fontsize=7, ncol=2, loc="upper right")
         for c in topo.cylinders:
             ax[1].plot(r.t, r[f"{c.valves[0]}.U"], label=f"{c.valves[0]}.U")
-        ax[0].set_ylabel("mode / weight [-]")
+        ax[0].set_ylabel("valve mode")
         ax[1].set_ylabel("valve signal [V]")
         ax[1].legend(fontsize=7)
         ax[2].plot(r.t, r[f"{topo.pump}.omega"], label="optimal (full model)")
         omega = self.integer.omega_ref if self.omega_ref is None else self.omega_ref
-        ax[2].step(t_sl[:-1], omega, where="post", label="omega_ref (schedule)")
+        ax[2].step(t_sl, np.append(omega, omega[-1]), where="post", label="omega_ref (schedule)")
         ax[2].plot(th.t, th[f"{topo.pump}.omega"], alpha=0.5, label="thesis + PI")
         ax[2].set_ylabel("shaft speed [rad/s]")
         ax[2].set_xlabel("time [s]")
