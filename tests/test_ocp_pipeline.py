@@ -10,7 +10,7 @@ import pytest
 
 from iehec_ocp.ocp.baselines import sequential_modes, straight_paths
 from iehec_ocp.ocp.correction import correct_targets, stage_groups
-from iehec_ocp.ocp.parallel import race, run_parallel
+from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
 from iehec_ocp.ocp.problem import STARTS, ProblemError, load_problem
 from iehec_ocp.ocp.solve import solve_problem
 from iehec_ocp.ocp.transcription import build_modes
@@ -111,6 +111,14 @@ def test_parallel_keeps_order_and_race_stops_laggards():
     out = race([_slow, lambda: "fast"], done=lambda r: r == "fast", grace=0.1, min_wait=0.5)
     assert out == [None, "fast"]
     assert time.perf_counter() - t0 < 10.0
+
+
+def test_one_worker_runs_everything_here(monkeypatch):
+    monkeypatch.setenv("IEHEC_OCP_WORKERS", "1")
+    assert available_workers() == 1
+    calls = []
+    assert race([lambda: calls.append(1) or "a", lambda: calls.append(2) or "b"], done=bool) == ["a", "b"]
+    assert calls == [1, 2]  # in this process, in order, none stopped
 
 
 def test_problem_starts_are_validated(tmp_path):
