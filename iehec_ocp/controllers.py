@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .components.actuators import cylinder_areas
+from .fileio import read_toml
 from .schedule import Schedule
 from .smooth import smooth_saturate
 from .system import SystemModel
@@ -176,10 +176,7 @@ def load_gains(path: str | Path) -> PIGains:
         Naming the file and key when a gain is missing or invalid.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read gains: {exc}") from None
+    data = read_toml(path, lambda msg: ValueError(f"{path}: gains: {msg}"))
     table = data.get("pi")
     if not isinstance(table, dict):
         raise ValueError(f"{path}: missing table [pi] with kp and ki")

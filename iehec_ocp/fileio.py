@@ -1,12 +1,14 @@
-"""Output files written whole or not at all."""
+"""File helpers: output files written whole or not at all, and TOML input files read with clear errors."""
 
 from __future__ import annotations
 
 import os
 import tempfile
+import tomllib
+from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["write_atomic"]
+__all__ = ["write_atomic", "read_toml"]
 
 
 def write_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -36,3 +38,29 @@ def write_atomic(path: str | os.PathLike, text: str) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dict:
+    """Read a TOML file; an unreadable file or bad syntax raises ``error(message)`` without a traceback.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    error : callable
+        Builds the exception from a message (``"cannot read the file (...)"`` or
+        ``"not valid TOML: ..."``); the caller adds the file name in its own error format.
+
+    Returns
+    -------
+    dict
+        The parsed document.
+    """
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise error(f"cannot read the file ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"not valid TOML: {exc}") from None

@@ -13,7 +13,6 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -23,7 +22,7 @@ import tomli_w
 from .components import COMPONENT_TYPES
 from .components.base import ParamSpec
 from .crane.load import CraneLoad
-from .fileio import write_atomic
+from .fileio import read_toml, write_atomic
 from .mechanics import MassLoad, MechanicalLoad
 from .netlist import TANK, Circuit, NetlistError
 from .system import SystemModel
@@ -160,15 +159,7 @@ def load_model(path: str | os.PathLike) -> ModelFile:
         range, inconsistent geometry or settings, unknown node names.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ModelFileError(path, "", f"cannot read the file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelFileError(path, "", f"not valid TOML: {exc}") from None
-    return _parse(path, data)
+    return _parse(path, read_toml(path, lambda msg: ModelFileError(path, "", msg)))
 
 
 def _parse(path: Path, data: dict) -> ModelFile:

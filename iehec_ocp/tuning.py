@@ -16,7 +16,6 @@ import csv
 import io
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +27,7 @@ from .analysis.frequency import loop_metrics
 from .analysis.pi_tuning import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
 from .controllers import PIGains, close_velocity_loop, iehec_topology, load_gains
 from .cycles import thesis_cycle
-from .fileio import write_atomic
+from .fileio import read_toml, write_atomic
 from .linearize import linearize
 from .model_file import load_model
 from .schedule import Schedule
@@ -111,12 +110,7 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
         Naming the file, the key, the value and what is allowed.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise TuningSpecError(f"{path}: cannot read the file ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TuningSpecError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path, lambda msg: TuningSpecError(f"{path}: {msg}"))
     for table, keys in data.items():
         if table not in _KEYS:
             raise TuningSpecError(f"{path}: unknown table [{table}]; allowed: {sorted(_KEYS)}")

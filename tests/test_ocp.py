@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from iehec_ocp.ocp.cli import optimize_command
-from iehec_ocp.ocp.problem import ProblemError, Target, load_problem
-from iehec_ocp.ocp.solve import fixed_mode_solve, solve_problem, verify_schedule
+from iehec_ocp.ocp.problem import ProblemError, load_problem
+from iehec_ocp.ocp.solve import TOLERANCE_SHARE, fixed_mode_solve, solve_problem, tightened, verify_schedule
 from iehec_ocp.ocp.transcription import build_modes, optimiser_model, radau_matrices
 from iehec_ocp.schedule import Schedule
 
@@ -150,8 +149,7 @@ def test_integer_optimum_equals_brute_force(tiny, tiny_problem, plant, topology)
     modes = build_modes(topology, tiny_problem.valves)
     red = optimiser_model(plant, topology, valve_dynamics=tiny_problem.valve_dynamics)  # the final model
     x0 = plant.x0[red.metadata["kept_states"]]
-    tight = replace(tiny_problem, targets=tuple(Target(t.cylinder, t.time, t.position, 0.5 * t.tolerance)
-                                                for t in tiny_problem.targets))
+    tight = tightened(tiny_problem, TOLERANCE_SHARE)
     n, m = tiny_problem.n_slots, len(modes)
     need = {t.cylinder for t in tiny_problem.targets}
     best, evaluated = math.inf, 0

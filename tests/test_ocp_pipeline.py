@@ -128,6 +128,9 @@ def test_problem_starts_are_validated(tmp_path):
     path.write_text(text.replace("[solver]", '[solver]\nstarts = ["thesis", "random"]'))
     with pytest.raises(ProblemError, match=r"p\.toml.*starts.*'random'.*allowed.*thesis.*sequential"):
         load_problem(path)
+    path.write_text("[problem\nname = 'x'\n")
+    with pytest.raises(ProblemError, match=r"p\.toml: not valid TOML"):
+        load_problem(path)
     path.write_text(text.replace("[solver]", '[solver]\nstarts = ["sequential"]'))
     assert load_problem(path).starts == ("sequential",)
     assert set(STARTS) == {"thesis", "sequential"}

@@ -1,141 +1,17 @@
 """The LUT log crane: kinematics, cylinder geometry, Lagrangian dynamics and
 the :class:`CraneLoad` adapter that plugs it into the circuit (thesis
-chapter 4, spec section 4)."""
+chapter 4, spec section 4).
 
-from .dynamics import (
-    DEFAULT_BODIES,
-    CraneBodies,
-    EquationsOfMotion,
-    body_positions,
-    coriolis_matrix,
-    coriolis_vector,
-    cylinder_torques,
-    equations_of_motion,
-    forward_dynamics,
-    gravity_vector,
-    kinetic_energy,
-    mass_matrix,
-    potential_energy,
-    static_cylinder_forces,
-)
-from .geometry import (
-    LIFT_BOOM_LIFT_PIN,
-    LIFT_BOOM_TILT_PIN,
-    LIFT_MOUNT,
-    LIFT_PIVOT,
-    PILLAR_LIFT_PIN,
-    TILT_BOOM_TILT_PIN,
-    TILT_MOUNT,
-    CylinderMount,
-    check_mount,
-    cylinder_length,
-    dead_centres,
-    joint_angle_from_length,
-    joint_angle_from_stroke,
-    joint_range,
-    lever_arm,
-    mount_from_pins,
-    mount_report,
-    pin_geometry,
-    stroke_position,
-    stroke_velocity,
-)
-from .kinematics import (
-    DEFAULT_LINKS,
-    CraneLinks,
-    SingularConfigurationError,
-    SingularityReport,
-    check_singularity,
-    dh_transform,
-    effective_outer_link,
-    forward_kinematics,
-    frame_origins,
-    inverse_kinematics,
-    jacobian_base_frame,
-    jacobian_tip_frame,
-    joint_rates,
-    link_transforms,
-    position_jacobian,
-    propagate_velocities,
-    singularity_measure,
-    tip_pose,
-    tip_position,
-    tip_velocity,
-)
-from .load import (
-    CRANE_FILE_DEFAULTS,
-    CraneLoad,
-    bodies_from_params,
-    default_values,
-    gravity_load_report,
-    links_from_params,
-    mounts_from_params,
-)
+The package re-exports the public names of its submodules (each module's own
+``__all__``), so that the lists are written once."""
 
-__all__ = [
-    # kinematics
-    "CraneLinks",
-    "DEFAULT_LINKS",
-    "SingularConfigurationError",
-    "SingularityReport",
-    "dh_transform",
-    "link_transforms",
-    "forward_kinematics",
-    "frame_origins",
-    "tip_position",
-    "tip_pose",
-    "propagate_velocities",
-    "tip_velocity",
-    "jacobian_tip_frame",
-    "jacobian_base_frame",
-    "position_jacobian",
-    "effective_outer_link",
-    "singularity_measure",
-    "check_singularity",
-    "joint_rates",
-    "inverse_kinematics",
-    # geometry
-    "CylinderMount",
-    "LIFT_MOUNT",
-    "TILT_MOUNT",
-    "PILLAR_LIFT_PIN",
-    "LIFT_PIVOT",
-    "LIFT_BOOM_LIFT_PIN",
-    "LIFT_BOOM_TILT_PIN",
-    "TILT_BOOM_TILT_PIN",
-    "mount_from_pins",
-    "pin_geometry",
-    "cylinder_length",
-    "lever_arm",
-    "stroke_position",
-    "stroke_velocity",
-    "joint_angle_from_length",
-    "joint_angle_from_stroke",
-    "dead_centres",
-    "joint_range",
-    "check_mount",
-    "mount_report",
-    # dynamics
-    "CraneBodies",
-    "DEFAULT_BODIES",
-    "EquationsOfMotion",
-    "equations_of_motion",
-    "mass_matrix",
-    "coriolis_matrix",
-    "coriolis_vector",
-    "gravity_vector",
-    "kinetic_energy",
-    "potential_energy",
-    "body_positions",
-    "cylinder_torques",
-    "forward_dynamics",
-    "static_cylinder_forces",
-    # load
-    "CraneLoad",
-    "CRANE_FILE_DEFAULTS",
-    "default_values",
-    "links_from_params",
-    "bodies_from_params",
-    "mounts_from_params",
-    "gravity_load_report",
-]
+from . import dynamics as _dynamics
+from . import geometry as _geometry
+from . import kinematics as _kinematics
+from . import load as _load
+from .dynamics import *  # noqa: F403
+from .geometry import *  # noqa: F403
+from .kinematics import *  # noqa: F403
+from .load import *  # noqa: F403
+
+__all__ = [*_kinematics.__all__, *_geometry.__all__, *_dynamics.__all__, *_load.__all__]

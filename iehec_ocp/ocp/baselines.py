@@ -55,20 +55,9 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     n_cyl = len(topo.cylinders)
     times, modes = alternating_modes(problem.horizon, period, n_cyl)
     valves = mode_schedule(topo, times, modes)
-    edges = sorted({0.0} | {t.time for t in problem.targets})
-    refs = {}
-    for c in topo.cylinders:
-        mine = sorted((t for t in problem.targets if t.cylinder == c.name), key=lambda t: t.time)
-        x_prev, t_prev = float(x0[plant.state(f"{c.name}.x")]), 0.0
-        v = np.zeros(len(edges))
-        for t in mine:
-            speed = (t.position - x_prev) / (t.time - t_prev) * n_cyl
-            for k, e in enumerate(edges):
-                if t_prev - 1e-9 <= e < t.time - 1e-9:
-                    v[k] = speed
-            x_prev, t_prev = t.position, t.time
-        refs[f"{c.name}.v_ref"] = v
-    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(np.array(edges), refs)), gains_path)
+    starts, vel = straight_paths(problem, {c.name: float(x0[plant.state(f"{c.name}.x")]) for c in topo.cylinders})
+    refs = {f"{c}.v_ref": v * n_cyl for c, v in vel.items()}
+    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(starts, refs)), gains_path)
 
 
 def _run_with_pi(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray, sched: Schedule,
@@ -105,21 +94,14 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray) ->
     cyls = topo.cylinders
     slot = problem.slot
     dwell = max(int(np.ceil((problem.min_dwell or 0.0) / slot - 1e-9)), 1)
-    edges = sorted({0.0, problem.horizon} | {t.time for t in problem.targets})
-    pos = {c.name: float(x0[plant.state(f"{c.name}.x")]) for c in cyls}
+    starts, vel = straight_paths(problem, {c.name: float(x0[plant.state(f"{c.name}.x")]) for c in cyls})
+    ends = np.append(starts[1:], problem.horizon)
     times, modes, refs = [], [], {f"{c.name}.v_ref": [] for c in cyls}
     last_first = 0
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for q, (a, b) in enumerate(zip(starts, ends, strict=True)):
         n_slots = int(round((b - a) / slot))
-        moves = []
-        for k, c in enumerate(cyls):
-            nxt = min((t for t in problem.targets if t.cylinder == c.name and t.time > a + 1e-9),
-                      key=lambda t: t.time, default=None)
-            if nxt is None:
-                continue
-            dx = (nxt.position - pos[c.name]) * (b - a) / (nxt.time - a)
-            if abs(dx) > 1e-9:
-                moves.append((k, c, dx, abs(dx) * c.area_line1))
+        moves = [(k, c, vel[c.name][q] * (b - a), abs(vel[c.name][q] * (b - a)) * c.area_line1)
+                 for k, c in enumerate(cyls) if abs(vel[c.name][q] * (b - a)) > 1e-9]
         if not moves or n_slots < 1:
             times.append(a)
             modes.append(0)
@@ -139,7 +121,6 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray) ->
             modes.append(k + 1)
             for c2 in cyls:
                 refs[f"{c2.name}.v_ref"].append(dx / (n * slot) if c2.name == c.name else 0.0)
-            pos[c.name] += dx
             t_b += n * slot
         last_first = moves[-1][0]
     return np.array(times), np.array(modes, int), {k: np.array(v) for k, v in refs.items()}

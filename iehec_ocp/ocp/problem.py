@@ -48,9 +48,10 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from ..fileio import read_toml
 
 __all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
            "STARTS"]
@@ -234,12 +235,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     """
     path = Path(path)
     src = str(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ProblemError(f"{src}: cannot read the problem file ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(f"{src}: TOML syntax error: {exc}") from None
+    data = read_toml(path, lambda msg: ProblemError(f"{src}: {msg}"))
     for table in data:
         if table not in _ALLOWED:
             raise _unknown(src, "<top level>", table, _ALLOWED)

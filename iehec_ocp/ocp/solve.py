@@ -369,7 +369,7 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     # the full-model mismatch), so that it bounds them: measured on the asymmetric cycle, a relaxation with
     # the full tolerances sat 7 % below the integer solution of the same mode sequence, all of it from
     # stopping 2.5 mm short of the targets
-    tight = _shifted(problem, {}, TOLERANCE_SHARE)
+    tight = tightened(problem, TOLERANCE_SHARE)
     relaxed_nlp = Collocation(red, tight, modes, params, x0r)
     bases = {"thesis": thesis, "sequential": sequential}
     guesses = [_warm_start(relaxed_nlp, bases[name], plant, modes, topo.pump) for name in problem.starts]
@@ -476,10 +476,9 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
             relaxed = again
     timings["fixed_mode"] = time.perf_counter() - t1
     reduced_integer = None
-    sto_ok = False
     if res_s.success:
-        integer, fixed_nlp, sto_ok = res_s, nlp_s, True
-    if not (sto_ok or integer.success):
+        integer, fixed_nlp = res_s, nlp_s
+    elif not integer.success:
         raise OcpError(f"{problem.source}: fixed-mode re-solve failed ({res_s.status}): "
                        f"{nlp_s.worst_violation(res_s)}")
 
@@ -610,14 +609,14 @@ def _neighbours(seq: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _shifted(problem: OcpProblem, offsets: dict[int, float], share: float) -> OcpProblem:
+def tightened(problem: OcpProblem, share: float) -> OcpProblem:
+    """The problem with every target tolerance scaled by ``share`` (the optimiser's targets)."""
     from dataclasses import replace
 
     from .problem import Target
 
-    targets = tuple(Target(t.cylinder, t.time, t.position + offsets.get(k, 0.0), t.tolerance * share)
-                    for k, t in enumerate(problem.targets))
-    return replace(problem, targets=targets)
+    return replace(problem, targets=tuple(Target(t.cylinder, t.time, t.position, t.tolerance * share)
+                                          for t in problem.targets))
 
 
 def _stage_durations(nlp: Collocation, res: NlpResult) -> np.ndarray | None:

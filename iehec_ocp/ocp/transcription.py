@@ -352,6 +352,8 @@ class Collocation:
         self.ubg = np.concatenate([np.atleast_1d(np.asarray(v, float)) for v in ubg])
         self._fun_energy = ca.Function("energy", [X], [energy, reg])
         self._fun_grid = ca.Function("grid", [X], [Hslot])
+        self._fun_g = ca.Function("g", [X], [self.nlp["g"]])
+        self._ph_fun: ca.Function | None = None
         self._build_bounds()
         self.build_wall = time.perf_counter() - t_build
 
@@ -474,14 +476,11 @@ class Collocation:
             for T_j, (_, slots) in zip(stage_durations, self.stages, strict=True):
                 h[slots] = T_j / len(slots)
         tc = self.collocation_times(h)
-        zc = []
-        for j in range(self.d):
-            xj = np.column_stack([np.interp(tc[j], t, x[:, k]) for k in range(self.model.nx)])
-            zc.append((xj / self.nom).T.ravel(order="F"))
-        s = []
+        zc, s = [], []
         ph_f = self._ph_si()
         for j in range(self.d):
             xj = np.column_stack([np.interp(tc[j], t, x[:, k]) for k in range(self.model.nx)])
+            zc.append((xj / self.nom).T.ravel(order="F"))
             ph = ph_f(xj.T)
             s.append(np.maximum(ph / self.eta[0], ph * self.eta[1]) / 1e3 + 1e-3)
         parts = [*zc, *s, np.clip(np.asarray(omega_ref, float) / self.n_max, -1, 1)]
@@ -494,11 +493,14 @@ class Collocation:
             parts.append(T)
         return np.concatenate(parts)
 
-    def _ph_si(self) -> ca.Function:
-        topo, model = self.topology, self.model
-        ph = ca.substitute(model.output_expr(f"{topo.pump}.P_hyd"), model.p, ca.DM(self.params))
-        ph = ca.substitute(ph, model.u, ca.DM(model.u0))
-        return lambda X: np.asarray(ca.Function("ph", [model.x], [ph]).map(X.shape[1])(X)).ravel()
+    def _ph_si(self):
+        """``P_hyd`` [W] of the pump at the states ``X`` (SI, one column per point); built once."""
+        if self._ph_fun is None:
+            topo, model = self.topology, self.model
+            ph = ca.substitute(model.output_expr(f"{topo.pump}.P_hyd"), model.p, ca.DM(self.params))
+            ph = ca.substitute(ph, model.u, ca.DM(model.u0))
+            self._ph_fun = ca.Function("ph", [model.x], [ph])
+        return lambda X: np.asarray(self._ph_fun.map(X.shape[1])(X)).ravel()
 
     # -- solve -------------------------------------------------------------------
     def solver(self, *, hessian: str | None = None, max_iter: int | None = None,
@@ -578,7 +580,7 @@ class Collocation:
         pel = np.maximum(ph / self.eta[0], ph * self.eta[1]).reshape((K, d))
         he = np.repeat(h / self.E, self.E)
         e_exact = float(np.sum(he * (pel @ self.B)))
-        g = np.asarray(ca.Function("g", [self.nlp["x"]], [self.nlp["g"]])(xopt)).ravel()
+        g = np.asarray(self._fun_g(xopt)).ravel()
         viol = {}
         gv = np.maximum(self.lbg - g, 0) + np.maximum(g - self.ubg, 0)
         for name in dict.fromkeys(self._gname):
