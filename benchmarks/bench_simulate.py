@@ -19,11 +19,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
-from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-from iehec_ocp.cycles import thesis_cycle
-from iehec_ocp.energy import energy_account
-from iehec_ocp.model_file import load_model
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import Simulator
 
 
 def scipy_bdf(system, schedule, duration, rtol, atol, dt_out=1e-3):

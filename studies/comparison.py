@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from iehec_ocp.comparison import run_comparison
-from iehec_ocp.report import Artifact
+from iehec_ocp.apps.comparison import run_comparison
+from iehec_ocp.apps.report import Artifact
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "IEHEC versus the conventional valve-controlled circuit (thesis 7.3, 7.4)"

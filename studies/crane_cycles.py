@@ -39,19 +39,19 @@ from pathlib import Path
 
 import numpy as np
 
-from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-from iehec_ocp.crane.cartesian import (
+from iehec_ocp.apps.crane_figures import crane_figures
+from iehec_ocp.control.joystick import (
     cartesian_control,
     crane_values,
     joystick_line_cycle,
     path_tracking_error,
     travel_cycle,
 )
-from iehec_ocp.crane.figures import crane_figures
-from iehec_ocp.cycles import thesis_cycle
-from iehec_ocp.energy import energy_account
-from iehec_ocp.model_file import load_model
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -186,7 +186,7 @@ _CAPTIONS = {
 
 def run(out: Path, quick: bool):
     """Report entry point: run :func:`main` and list its figures and tables."""
-    from iehec_ocp.report import Artifact
+    from iehec_ocp.apps.report import Artifact
 
     main(["--out", str(out)] + (["--quick"] if quick else []))
     arts = []

@@ -7,10 +7,10 @@ import csv
 import io
 from pathlib import Path
 
-from iehec_ocp.fileio import write_atomic
+from iehec_ocp.apps.report import Artifact
+from iehec_ocp.io.files import write_atomic
 from iehec_ocp.ocp.problem import load_problem
 from iehec_ocp.ocp.solve import solve_problem
-from iehec_ocp.report import Artifact
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Energy-optimal switching of the on/off valves and shaft speed (relaxation, CIA, re-solve, verification)"

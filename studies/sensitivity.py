@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from iehec_ocp.plotting import new_figure, save_figure
-from iehec_ocp.report import Artifact
-from iehec_ocp.sweep import SweepSpec, run_sweep
+from iehec_ocp.apps.plotting import new_figure, save_figure
+from iehec_ocp.apps.report import Artifact
+from iehec_ocp.apps.sweep.engine import SweepSpec, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Sensitivity: energy saving vs payload mass, valve size and valve period"
@@ -29,7 +29,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     """One sweep per axis (others at their defaults); a figure and a table each."""
     arts = []
     for axis, (coarse, fine, label) in AXES.items():
-        spec = SweepSpec(name=axis, function="iehec_ocp.sweep_cases:comparison_energy",
+        spec = SweepSpec(name=axis, function="iehec_ocp.apps.sweep.cases:comparison_energy",
                          grid={axis: coarse if quick else fine})
         res = run_sweep(spec, progress=False)
         table = res.to_csv(out / f"sweep_{axis}.csv")

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-from iehec_ocp.cycles import thesis_cycle
-from iehec_ocp.energy import energy_account
-from iehec_ocp.model_file import load_model
-from iehec_ocp.plotting import thesis_figures
-from iehec_ocp.report import Artifact
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.apps.plotting import thesis_figures
+from iehec_ocp.apps.report import Artifact
+from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Thesis chapter 7: the 20 s cycle on the mass-load circuit"

@@ -6,8 +6,8 @@ import dataclasses
 import warnings
 from pathlib import Path
 
-from iehec_ocp.report import Artifact
-from iehec_ocp.tuning import load_tuning_spec, run_tuning
+from iehec_ocp.apps.report import Artifact
+from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "PI tuning of the cylinder-velocity loop (MIGO, Ms <= 1.4) and its verification"

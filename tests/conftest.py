@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-from iehec_ocp.cycles import thesis_cycle
-from iehec_ocp.model_file import load_model
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = ROOT / "models" / "iehec_mass.toml"

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from iehec_ocp.components import cylinder_areas
-from iehec_ocp.energy import energy_account
-from iehec_ocp.mechanics import GRAVITY
-from iehec_ocp.schedule import Schedule
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.load import GRAVITY
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import Simulator
 
 BAR = 1e5
 RPM = 2 * math.pi / 60
@@ -142,7 +142,7 @@ def test_dynamic_relief_poppet_caps_pressure(tmp_path):
 
     import tomli_w
 
-    from iehec_ocp.model_file import load_model
+    from iehec_ocp.io.model_file import load_model
 
     from .conftest import DEFAULT_MODEL
 

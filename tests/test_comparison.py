@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from iehec_ocp.comparison import PHASES, run_comparison
+from iehec_ocp.apps.comparison import PHASES, run_comparison
 
 from .conftest import ROOT
 

@@ -8,18 +8,18 @@ import pytest
 from iehec_ocp.components import (
     IEHEC,
     CheckValve,
-    Context,
     Cylinder,
     GasAccumulator,
     OnOffValve,
     PilotCheckValve,
     ReliefValve,
     accumulator_oil_volume,
-    effective_bulk_modulus,
     flow_coefficient,
     orifice_flow,
 )
-from iehec_ocp.units import split_key
+from iehec_ocp.model.component import Context
+from iehec_ocp.model.fluid import effective_bulk_modulus
+from iehec_ocp.model.units import split_key
 
 BAR = 1e5
 LPM = 1e-3 / 60

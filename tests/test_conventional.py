@@ -13,16 +13,16 @@ import pytest
 from iehec_ocp.components import (
     COMPONENT_TYPES,
     ConstantPressurePump,
-    Context,
     ProportionalValve43,
     flow_coefficient,
 )
 from iehec_ocp.components.proportional import EDGES
-from iehec_ocp.energy import energy_account
-from iehec_ocp.model_file import load_model
-from iehec_ocp.schedule import Schedule
-from iehec_ocp.simulate import simulate
-from iehec_ocp.units import split_key
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.component import Context
+from iehec_ocp.model.units import split_key
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import simulate
 
 BAR = 1e5
 LPM = 1e-3 / 60

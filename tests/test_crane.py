@@ -1,5 +1,5 @@
 """Tests of the log-crane kinematics, cylinder geometry, Lagrangian dynamics
-and the CraneLoad adapter (iehec_ocp.crane, thesis chapter 4)."""
+and the CraneLoad adapter (iehec_ocp.loads.crane, thesis chapter 4)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from iehec_ocp.crane import (
+from iehec_ocp.loads.crane import (
     CRANE_FILE_DEFAULTS,
     DEFAULT_BODIES,
     DEFAULT_LINKS,
@@ -49,8 +49,8 @@ from iehec_ocp.crane import (
     tip_position,
     tip_velocity,
 )
-from iehec_ocp.mechanics import GRAVITY
-from iehec_ocp.units import split_key
+from iehec_ocp.model.load import GRAVITY
+from iehec_ocp.model.units import split_key
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(20240607)
@@ -410,7 +410,7 @@ def test_toml_fragment_declares_every_parameter():
 
 def test_crane_model_file_builds_and_holds_still():
     """The fragment merged into the mass-load model file gives a working circuit."""
-    mf_mod = pytest.importorskip("iehec_ocp.model_file")
+    mf_mod = pytest.importorskip("iehec_ocp.io.model_file")
     tomli_w = pytest.importorskip("tomli_w")
     base = ROOT / "models" / "iehec_mass.toml"
     if not base.exists():

@@ -17,17 +17,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-from iehec_ocp.crane import (
-    SingularConfigurationError,
-    check_singularity,
-    joint_angle_from_stroke,
-    joint_rates,
-    lever_arm,
-    position_jacobian,
-    tip_position,
-)
-from iehec_ocp.crane.cartesian import (
+from iehec_ocp.apps.crane_figures import crane_figures
+from iehec_ocp.control.joystick import (
     SINGULAR_BAND,
     TIP_INPUTS,
     cartesian_control,
@@ -39,12 +30,21 @@ from iehec_ocp.crane.cartesian import (
     path_tracking_error,
     travel_cycle,
 )
-from iehec_ocp.crane.figures import crane_figures
-from iehec_ocp.crane.load import links_from_params, mounts_from_params
-from iehec_ocp.cycles import thesis_cycle
-from iehec_ocp.energy import energy_account
-from iehec_ocp.model_file import load_model
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.loads.crane import (
+    SingularConfigurationError,
+    check_singularity,
+    joint_angle_from_stroke,
+    joint_rates,
+    lever_arm,
+    position_jacobian,
+    tip_position,
+)
+from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import Simulator
 
 from .conftest import DEFAULT_GAINS, DEFAULT_MODEL, ROOT
 
@@ -199,7 +199,7 @@ def test_cartesian_layer_maps_a_pure_tip_x_command_to_the_inverse_jacobian(crane
 
 
 def test_singularity_guard_is_exact_outside_the_band_and_bounded_inside():
-    from iehec_ocp.crane.load import default_values
+    from iehec_ocp.loads.crane.load import default_values
 
     vals = default_values()
     links = links_from_params(vals)
@@ -255,7 +255,7 @@ def test_joystick_cycle_plan(crane_topology, crane_plant, crane_loop):
     # flow split: the IEHEC delivers the same flow in both windows, a_i |v_i| / d_i
     links = links_from_params(vals)
     lift, tilt = mounts_from_params(vals)
-    from iehec_ocp.crane import inverse_kinematics
+    from iehec_ocp.loads.crane import inverse_kinematics
 
     checked = 0
     for k in range(len(cyc.duties)):

@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from iehec_ocp.linearize import (
+from iehec_ocp.analysis.linearize import (
     TrimError,
     holding_point,
     hydraulic_natural_frequency,
@@ -19,8 +19,8 @@ from iehec_ocp.linearize import (
     signal_label,
     trim,
 )
-from iehec_ocp.schedule import Schedule
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.simulation.simulator import Simulator
 
 SPEED = 0.05
 MID = 0.265  # half of the lift's 530 mm stroke

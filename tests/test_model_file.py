@@ -11,8 +11,8 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from iehec_ocp.model_file import ModelFileError, load_model
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.io.model_file import ModelFileError, load_model
+from iehec_ocp.simulation.simulator import Simulator
 
 from .conftest import DEFAULT_MODEL, ROOT
 
@@ -79,7 +79,7 @@ def test_bad_toml_and_missing_file(tmp_path):
 
 def test_cli_reports_bad_model_without_traceback(tmp_path):
     path = _write(tmp_path, CASES["rod >= bore"][0])
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "simulate", str(path),
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", str(path),
                            "--out", str(tmp_path / "out"), "--quiet"],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2
@@ -139,8 +139,8 @@ def _apply(data, vals):
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(vals=valid_sets())
 def test_random_valid_parameters_run_and_stay_bounded(tmp_path_factory, vals):
-    from iehec_ocp.controllers import close_velocity_loop, iehec_topology, load_gains
-    from iehec_ocp.cycles import thesis_cycle
+    from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+    from iehec_ocp.simulation.cycles import thesis_cycle
 
     tmp = tmp_path_factory.mktemp("h")
     path = _write(tmp, lambda d: _apply(d, vals), "random.toml")

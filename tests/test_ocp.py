@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from iehec_ocp.ocp.cli import optimize_command
+from iehec_ocp.apps.optimize_cli import optimize_command
+from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.solve import TOLERANCE_SHARE, fixed_mode_solve, solve_problem, tightened, verify_schedule
 from iehec_ocp.ocp.transcription import build_modes, optimiser_model, radau_matrices
-from iehec_ocp.schedule import Schedule
 
 from .conftest import ROOT
 
@@ -182,7 +182,7 @@ def test_cli_writes_a_replayable_schedule(tmp_path, capsys, plant):
     # `iehec-ocp simulate --schedule` replays it: same IEHEC energy as the verification
     import json
 
-    from iehec_ocp.cli import main
+    from iehec_ocp.apps.cli import main
 
     rep = tmp_path / "replay"
     assert main(["simulate", str(ROOT / "models" / "iehec_mass.toml"), "--schedule", str(out / "schedule.csv"),

@@ -1,4 +1,4 @@
-"""Tests for iehec_ocp.analysis.pi_tuning (checked independently with numpy)."""
+"""Tests for iehec_ocp.tuning.pi_design (checked independently with numpy)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from iehec_ocp.analysis.frequency import LoopMetrics
-from iehec_ocp.analysis.pi_tuning import (
+from iehec_ocp.tuning.pi_design import (
     FOPTDFit,
     PIDesign,
     fit_foptd,

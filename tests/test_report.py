@@ -26,7 +26,7 @@ class _Links(HTMLParser):
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "report", "--quick", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "report", "--quick", "--out", str(out)],
                           capture_output=True, text=True, cwd=ROOT, timeout=1500)
     return out, proc
 
@@ -58,9 +58,9 @@ def test_every_referenced_file_exists_and_is_not_empty(quick_report):
 
 def test_sweep_command_reports_failed_cases(tmp_path):
     spec = tmp_path / "s.toml"
-    spec.write_text('[sweep]\nname = "m"\nfunction = "iehec_ocp.sweep_cases:comparison_energy"\n'
+    spec.write_text('[sweep]\nname = "m"\nfunction = "iehec_ocp.apps.sweep.cases:comparison_energy"\n'
                     '[grid]\nmass = [-1.0, 300.0]\n')
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "sweep", str(spec), "--workers", "2",
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "sweep", str(spec), "--workers", "2",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
     rows = (tmp_path / "o" / "m.csv").read_text().splitlines()

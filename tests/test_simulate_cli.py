@@ -6,10 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from iehec_ocp.controllers import alternating_modes, mode_schedule
-from iehec_ocp.cycles import direction_signal, thesis_cycle
-from iehec_ocp.schedule import Schedule, ScheduleError
-from iehec_ocp.simulate import Simulator
+from iehec_ocp.control.velocity_pi import alternating_modes, mode_schedule
+from iehec_ocp.io.schedule import Schedule, ScheduleError
+from iehec_ocp.simulation.cycles import direction_signal, thesis_cycle
+from iehec_ocp.simulation.simulator import Simulator
 
 from .conftest import DEFAULT_MODEL, ROOT
 
@@ -84,7 +84,7 @@ def test_simulation_is_deterministic_and_files_are_whole(closed_loop, topology, 
 
 def test_cli_simulate_writes_everything(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "simulate", str(DEFAULT_MODEL),
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", str(DEFAULT_MODEL),
                            "--cycle", "thesis", "--duration", "0.6", "--out", str(out),
                            "--quiet"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -97,7 +97,7 @@ def test_cli_replays_a_schedule_file(tmp_path, topology):
     sched = mode_schedule(topology, [0.0, 0.2], [1, 2]).merged(
         Schedule.constant({"iehec.omega_ref": 100.0}))
     path = sched.to_csv(tmp_path / "s.csv")
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "simulate", str(DEFAULT_MODEL),
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", str(DEFAULT_MODEL),
                            "--schedule", str(path), "--duration", "0.4", "--out",
                            str(tmp_path / "o"), "--quiet", "--no-figures"],
                           capture_output=True, text=True, cwd=ROOT, timeout=300)
@@ -107,18 +107,18 @@ def test_cli_replays_a_schedule_file(tmp_path, topology):
 
 
 def test_cli_compare_and_conventional_simulate(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "compare", "--out", str(tmp_path / "c"),
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "compare", "--out", str(tmp_path / "c"),
                            "--quiet"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     for f in ("comparison_energy.csv", "comparison.txt", "figures/comparison_energy.png",
               "figures/conventional_power.pdf", "figures/iehec_positions.png"):
         assert (tmp_path / "c" / f).stat().st_size > 0, f
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "simulate", "models/conventional_mass.toml",
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", "models/conventional_mass.toml",
                            "--cycle", "comparison", "--duration", "1", "--out", str(tmp_path / "s"), "--quiet"],
                           capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "s" / "energy.csv").stat().st_size > 0
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "simulate", "models/conventional_mass.toml",
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", "models/conventional_mass.toml",
                            "--out", str(tmp_path / "t"), "--quiet"], capture_output=True, text=True, cwd=ROOT,
                           timeout=300)
     assert proc.returncode == 2 and "comparison" in proc.stderr and "Traceback" not in proc.stderr

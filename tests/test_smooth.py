@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from iehec_ocp.smooth import logistic, signed_sqrt, smooth_clamp01, smooth_saturate, softplus
+from iehec_ocp.model.smooth import logistic, signed_sqrt, smooth_clamp01, smooth_saturate, softplus
 
 DP_LIN = 0.5e5
 

@@ -1,4 +1,4 @@
-"""Tests of the parameter-sweep engine (iehec_ocp.sweep)."""
+"""Tests of the parameter-sweep engine (iehec_ocp.apps.sweep.engine)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from iehec_ocp.sweep import (
+from iehec_ocp.apps.sweep.engine import (
     SweepResult,
     SweepSpec,
     SweepSpecError,
@@ -23,7 +23,7 @@ from iehec_ocp.sweep import (
     run_sweep,
 )
 
-FUNC = "iehec_ocp.sweep:example_case"
+FUNC = "iehec_ocp.apps.sweep.engine:example_case"
 
 
 def _comparable(result: SweepResult) -> list[tuple]:
@@ -177,7 +177,7 @@ def test_any_executor_and_progress_bar(capsys):
 
 
 def test_run_sweep_rejects_bad_function_before_submitting():
-    spec = SweepSpec(name="bad", function="iehec_ocp.sweep:no_such_case", grid={"mass": [1]})
+    spec = SweepSpec(name="bad", function="iehec_ocp.apps.sweep.engine:no_such_case", grid={"mass": [1]})
 
     class Exploding(cf.Executor):
         def submit(self, *a, **k):  # pragma: no cover - must not be reached
@@ -279,11 +279,11 @@ def test_from_toml_errors(tmp_path, text, key, fragments):
 @pytest.mark.parametrize(
     ("function", "fragments"),
     [
-        ("iehec_ocp.sweep.example_case", ["malformed path", "package.module:function"]),
+        ("iehec_ocp.apps.sweep.engine.example_case", ["malformed path", "package.module:function"]),
         ("iehec_ocp/sweep:example_case", ["malformed path"]),
         ("iehec_ocp.no_such_module:f", ["cannot import module 'iehec_ocp.no_such_module'"]),
-        ("iehec_ocp.sweep:exmple_case", ["no attribute 'exmple_case'", "'example_case'?"]),
-        ("iehec_ocp.sweep:RESERVED_COLUMNS", ["is a tuple, not a callable"]),
+        ("iehec_ocp.apps.sweep.engine:exmple_case", ["no attribute 'exmple_case'", "'example_case'?"]),
+        ("iehec_ocp.apps.sweep.engine:RESERVED_COLUMNS", ["is a tuple, not a callable"]),
     ],
 )
 def test_from_toml_bad_function_path(tmp_path, function, fragments):

@@ -7,8 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from iehec_ocp.controllers import load_gains
-from iehec_ocp.tuning import TuningSpecError, load_tuning_spec, run_tuning
+from iehec_ocp.control.velocity_pi import load_gains
+from iehec_ocp.tuning.run import TuningSpecError, load_tuning_spec, run_tuning
 
 from .conftest import ROOT
 
@@ -112,12 +112,12 @@ def test_spec_errors(tmp_path, text, words):
 
 def test_cli_tune_and_linearize(tmp_path):
     spec = _spec(tmp_path, "phase_margin", name="pm")
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "tune", str(spec.source), "--no-verify",
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "tune", str(spec.source), "--no-verify",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "pm_gains.toml").exists()
     assert (tmp_path / "o" / "figures" / "pm_bode.png").stat().st_size > 0
-    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.cli", "linearize", "models/iehec_mass.toml",
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "linearize", "models/iehec_mass.toml",
                            "--out", str(tmp_path / "l")], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "hydraulic natural frequency" in proc.stdout
@@ -130,9 +130,9 @@ def test_trim_and_loop_plant_on_the_crane():
 
     import control
 
-    from iehec_ocp.linearize import trim
-    from iehec_ocp.model_file import load_model
-    from iehec_ocp.tuning import GridPoint, velocity_plant
+    from iehec_ocp.analysis.linearize import trim
+    from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.tuning.run import GridPoint, velocity_plant
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     crane = load_model(ROOT / "models" / "iehec_crane.toml").system

@@ -399,7 +399,7 @@ def loop_metrics(
     plant : control.LTI
         SISO plant ``G``.
     controller : control.LTI or float or object with ``controller()``
-        SISO controller ``C`` (e.g. a :class:`~iehec_ocp.analysis.pi_tuning.PIDesign`).
+        SISO controller ``C`` (e.g. a :class:`~iehec_ocp.tuning.pi_design.PIDesign`).
     omega : array_like, optional
         Grid [rad/s] for ``Ms`` / ``Mt``; default :func:`frequency_grid` of
         ``plant`` and ``L``.

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..smooth import softplus
-from .base import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.component import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.smooth import softplus
 
 __all__ = ["GasAccumulator", "accumulator_oil_volume"]
 

@@ -7,8 +7,8 @@ import math
 
 import casadi as ca
 
-from ..smooth import logistic, softplus
-from .base import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.component import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.smooth import logistic, softplus
 
 __all__ = ["Cylinder", "stribeck_friction", "end_stop_force", "cylinder_areas"]
 

@@ -8,9 +8,9 @@ import math
 
 import casadi as ca
 
-from ..smooth import smooth_clamp01, softplus
-from .base import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
-from .restrictors import flow_coefficient, orifice_flow, throttling_loss
+from iehec_ocp.components.restrictors import flow_coefficient, orifice_flow, throttling_loss
+from iehec_ocp.model.component import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
+from iehec_ocp.model.smooth import smooth_clamp01, softplus
 
 __all__ = ["ProportionalValve43", "ConstantPressurePump", "edge_opening", "EDGES",
            "OPENING_EPS", "COMPENSATOR_EPS"]
@@ -142,7 +142,7 @@ class ConstantPressurePump(Component):
 
     ``Q = q_max clamp01((p_set - dp) / dp_band)``,  ``dp = p_b - p_a``
 
-    smoothed by :func:`~iehec_ocp.smooth.smooth_clamp01`: full flow at or
+    smoothed by :func:`~iehec_ocp.model.smooth.smooth_clamp01`: full flow at or
     below ``p_set - dp_band``, zero flow at ``p_set`` (the cut-off pressure,
     reached when dead-headed), so the delivered pressure stays within
     ``dp_band`` below the setting while the demand is below ``q_max``.  The

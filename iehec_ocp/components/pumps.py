@@ -6,8 +6,8 @@ import math
 
 import casadi as ca
 
-from ..smooth import smooth_saturate
-from .base import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
+from iehec_ocp.model.component import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
+from iehec_ocp.model.smooth import smooth_saturate
 
 __all__ = ["IEHEC", "BoostPump", "electric_power"]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..smooth import signed_sqrt
-from .base import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.component import Component, Context, Equations, ParamSpec
+from iehec_ocp.model.smooth import signed_sqrt
 
 __all__ = ["flow_coefficient", "orifice_flow", "throttling_loss", "Orifice"]
 

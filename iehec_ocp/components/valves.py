@@ -7,9 +7,9 @@ import math
 
 import casadi as ca
 
-from ..smooth import signed_sqrt, smooth_clamp01, smooth_ramp, smooth_union
-from .base import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
-from .restrictors import orifice_flow, throttling_loss
+from iehec_ocp.components.restrictors import orifice_flow, throttling_loss
+from iehec_ocp.model.component import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
+from iehec_ocp.model.smooth import signed_sqrt, smooth_clamp01, smooth_ramp, smooth_union
 
 __all__ = ["OnOffValve", "CheckValve", "PilotCheckValve", "ReliefValve", "check_opening"]
 

@@ -25,16 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controllers import alternating_modes, close_velocity_loop, iehec_topology, load_gains, mode_schedule
-from ..energy import energy_account
-from ..model_file import load_model
-from ..position_control import close_valve_position_loop, valve_topology
-from ..schedule import Schedule
-from ..simulate import SimulationResult, Simulator
-from ..system import SystemModel
-from .problem import OcpProblem
-from .transcription import relief_setting
-from .verification import Verification, assess_result
+from iehec_ocp.control.position import close_valve_position_loop, valve_topology
+from iehec_ocp.control.velocity_pi import (
+    alternating_modes,
+    close_velocity_loop,
+    iehec_topology,
+    load_gains,
+    mode_schedule,
+)
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.transcription import relief_setting
+from iehec_ocp.ocp.verification import Verification, assess_result
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
 __all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes", "straight_paths",
            "ConventionalRun", "conventional_baseline"]

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .cia_search import (
+from iehec_ocp.ocp.cia_search import (
     OBJ_RTOL,
     build_rules,
     count_switches,

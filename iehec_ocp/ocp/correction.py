@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .problem import OcpProblem
-from .transcription import Mode
+from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.transcription import Mode
 
 __all__ = ["TargetCorrection", "stage_groups", "correct_targets"]
 

@@ -51,7 +51,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..fileio import read_toml
+from iehec_ocp.io.files import read_toml
 
 __all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
            "STARTS"]

@@ -31,18 +31,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controllers import iehec_topology
-from ..energy import energy_account
-from ..model_file import load_model
-from ..schedule import Schedule
-from ..simulate import SimulationError, Simulator
-from ..system import SystemModel
-from .baselines import DEFAULT_GAINS, ConventionalRun, conventional_baseline, sequential_baseline, thesis_baseline
-from .cia import cia_branch_and_bound, cia_objective, sum_up_rounding
-from .correction import TargetCorrection, correct_targets
-from .parallel import available_workers, race, run_parallel
-from .problem import OcpProblem, ProblemError
-from .transcription import (
+from iehec_ocp.control.velocity_pi import iehec_topology
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.ocp.baselines import (
+    DEFAULT_GAINS,
+    ConventionalRun,
+    conventional_baseline,
+    sequential_baseline,
+    thesis_baseline,
+)
+from iehec_ocp.ocp.cia import cia_branch_and_bound, cia_objective, sum_up_rounding
+from iehec_ocp.ocp.correction import TargetCorrection, correct_targets
+from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
+from iehec_ocp.ocp.problem import OcpProblem, ProblemError
+from iehec_ocp.ocp.transcription import (
     Collocation,
     Mode,
     NlpResult,
@@ -50,7 +54,9 @@ from .transcription import (
     check_problem_feasibility,
     optimiser_model,
 )
-from .verification import Verification, modes_to_schedule, verify_schedule
+from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import SimulationError, Simulator
 
 __all__ = ["OcpError", "Verification", "OcpSolution", "solve_problem", "thesis_baseline", "verify_schedule",
            "modes_to_schedule", "DEFAULT_GAINS",
@@ -215,7 +221,7 @@ class OcpSolution:
 
         Returns the PNG paths (a PDF of the same stem sits beside each).
         """
-        from ..plotting import new_figure, save_figure
+        from iehec_ocp.apps.plotting import new_figure, save_figure
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -613,7 +619,7 @@ def tightened(problem: OcpProblem, share: float) -> OcpProblem:
     """The problem with every target tolerance scaled by ``share`` (the optimiser's targets)."""
     from dataclasses import replace
 
-    from .problem import Target
+    from iehec_ocp.ocp.problem import Target
 
     return replace(problem, targets=tuple(Target(t.cylinder, t.time, t.position, t.tolerance * share)
                                           for t in problem.targets))

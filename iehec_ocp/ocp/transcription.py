@@ -2,7 +2,7 @@
 
 The optimiser's model is the assembled circuit with quasi-static valves: the
 eight valve-signal states are replaced by their commands with
-``casadi.substitute`` on the :class:`~iehec_ocp.system.SystemModel`
+``casadi.substitute`` on the :class:`~iehec_ocp.model.system.SystemModel`
 expressions (no equation is copied by hand); all pressures, the shaft speed
 and the piston states stay states, scaled by ``state_nominal``.
 
@@ -40,9 +40,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..controllers import IehecTopology, iehec_topology
-from ..system import SystemModel
-from .problem import OcpProblem, ProblemError
+from iehec_ocp.control.velocity_pi import IehecTopology, iehec_topology
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.ocp.problem import OcpProblem, ProblemError
 
 __all__ = ["Mode", "build_modes", "quasi_static_valves", "optimiser_model", "Collocation", "NlpResult",
            "radau_matrices", "relief_setting", "check_problem_feasibility"]

@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..controllers import iehec_topology
-from ..energy import energy_account
-from ..schedule import Schedule
-from ..simulate import SimulationResult, Simulator
-from ..system import SystemModel
-from .problem import OcpProblem
-from .transcription import Mode
+from iehec_ocp.control.velocity_pi import iehec_topology
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.transcription import Mode
+from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
 __all__ = ["Verification", "modes_to_schedule", "verify_schedule", "assess_result", "main_relief_valves"]
 

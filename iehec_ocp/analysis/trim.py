@@ -1,0 +1,473 @@
+"""Operating points (trim) of an IEHEC circuit.
+
+:func:`trim` finds the steady motion of the open-loop plant: one cylinder
+selected (its on/off valves open), its piston moving at a constant speed
+through a given position, the shaft-speed reference solved for (CasADi
+Newton, then KINSOL, then a least-squares fallback; a second start in the
+other quadrant of thesis Fig. 3.2 for lowering loads).  :func:`holding_point`
+is the state with every valve closed and each piston holding its load.  A
+:class:`TrimError` names the residual that did not vanish.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from iehec_ocp.control.velocity_pi import IehecTopology, iehec_topology
+from iehec_ocp.model.system import SystemModel
+
+__all__ = ["TrimError", "OperatingPoint", "trim", "holding_point", "TRIM_TOL"]
+
+#: Largest accepted scaled residual ``|xdot_i| / nominal_i`` [1/s] of a trim point.
+TRIM_TOL = 1e-6
+
+
+class TrimError(ValueError):
+    """No steady state: the message names the residual that did not vanish."""
+
+
+# ---------------------------------------------------------------------------
+# operating point
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A steady state of a :class:`~iehec_ocp.model.system.SystemModel`.
+
+    Attributes
+    ----------
+    x, u, p : numpy.ndarray
+        State, input and parameter vectors (SI).
+    names : dict
+        ``{"states": ..., "inputs": ..., "params": ...}`` name tuples.
+    xdot : numpy.ndarray
+        ``f(x, u, p)`` at the point (zero except the piston positions'
+        ``dx/dt = v``).
+    residual : float
+        Largest scaled residual ``|xdot_i| / nominal_i`` [1/s] over the
+        equations that must vanish.
+    cylinder : str
+        Active cylinder (empty when all valves are closed).
+    info : dict
+        Solver facts (method, iterations, worst residual name).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    names: dict[str, tuple[str, ...]]
+    xdot: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    residual: float = 0.0
+    cylinder: str = ""
+    info: dict = field(default_factory=dict)
+
+    def state(self, name: str) -> float:
+        """Value of one state by name."""
+        return float(self.x[self.names["states"].index(name)])
+
+    def input(self, name: str) -> float:
+        """Value of one input by name."""
+        return float(self.u[self.names["inputs"].index(name)])
+
+    def table(self) -> str:
+        """Plain-text table of states (with their derivatives) and non-zero inputs."""
+        lines = [f"{'state':<18}{'value':>14}{'d/dt':>14}"]
+        xdot = self.xdot if self.xdot.size == self.x.size else np.full(self.x.size, np.nan)
+        for n, v, d in zip(self.names["states"], self.x, xdot, strict=True):
+            if n.endswith(".p"):
+                lines.append(f"{n:<18}{v / 1e5:>10.4f} bar{d / 1e5:>10.3g} b/s")
+            else:
+                lines.append(f"{n:<18}{v:>14.6g}{d:>14.3g}")
+        lines.append(f"{'input':<18}{'value':>14}")
+        for n, v in zip(self.names["inputs"], self.u, strict=True):
+            if v != 0.0:
+                lines.append(f"{n:<18}{v:>14.6g}")
+        lines.append(f"max scaled residual {self.residual:.3g} 1/s")
+        return "\n".join(lines)
+
+
+def _cylinder_states(system: SystemModel, name: str) -> dict[str, str]:
+    comps = system.metadata.get("components", {})
+    if name not in comps or comps[name]["kind"] != "cylinder":
+        cyl = [n for n, c in comps.items() if c["kind"] == "cylinder"]
+        raise ValueError(f"{system.name}: no cylinder {name!r}; cylinders are {cyl}")
+    ports = comps[name]["ports"]
+    body = ports.get("body", name)
+    mech = system.metadata.get("mechanics")
+    # the states that carry the slot's motion: the piston x, v of a mass load, the
+    # joint angle and rate of the crane
+    sx, sv = mech.slot_states(body) if mech is not None else (f"{body}.x", f"{body}.v")
+    out = {"x": sx, "v": sv, "pA": f"{ports['A']}.p", "pB": f"{ports['B']}.p",
+           "nodeA": ports["A"], "nodeB": ports["B"], "body": body}
+    for key in ("x", "v", "pA", "pB"):
+        system.state(out[key])  # KeyError with suggestions when the layout differs
+    return out
+
+
+def _valve_inputs(topo: IehecTopology, active: str | None, u_on: float) -> dict[str, float]:
+    return {f"{v}.U_in": (u_on if c.name == active else 0.0)
+            for c in topo.cylinders for v in c.valves}
+
+
+def _initial_guess(system, topo, p, x, cylinder, speed, cyl_states, role, flip=False) -> None:
+    """Fill pressures and the shaft speed of ``x`` (in place) from the load."""
+    pi = system.param_index
+    p_charge = p[pi["relief20.crack"]] if "relief20.crack" in pi else 20e5
+    a_a, a_b = role.area_piston, role.area_rod
+    body = cyl_states["body"]
+    m = p[pi[f"load.{body}.mass"]] if f"load.{body}.mass" in pi else 0.0
+    sign = p[pi[f"load.{body}.gravity_sign"]] if f"load.{body}.gravity_sign" in pi else 0.0
+    f_load = -sign * m * 9.81  # force the hydraulics must supply (+ pushes out)
+    damp = sum(p[pi[f"{cylinder}.{k}"]] for k in ("damping", "viscous_friction")
+               if f"{cylinder}.{k}" in pi)
+    f_need = f_load + damp * speed + (210.0 if speed > 0 else -210.0 if speed < 0 else 0.0)
+    # the low-pressure chamber sits near the charge pressure, the other holds the load
+    # flip: the other quadrant (e.g. a lowering load that the charge pressure over the
+    # area difference holds, so the rod chamber drives it down)
+    if (f_need >= 0) != flip:
+        pB = p_charge
+        pA = (f_need + pB * a_b) / a_a
+    else:
+        pA = p_charge
+        pB = (pA * a_a - f_need) / a_b
+    x[system.state(cyl_states["pA"])] = pA
+    x[system.state(cyl_states["pB"])] = pB
+    line_a = topo.line1 if role.sign > 0 else topo.line2
+    line_b = topo.line2 if role.sign > 0 else topo.line1
+    x[system.state(f"{line_a}.p")] = pA
+    x[system.state(f"{line_b}.p")] = pB
+    for node in ("charge",):
+        if f"{node}.p" in system.state_index:
+            x[system.state(f"{node}.p")] = p_charge
+    if "hp_relief.p" in system.state_index:
+        x[system.state("hp_relief.p")] = max(pA, pB)
+    a_line1 = a_a if role.sign > 0 else a_b
+    a_line2 = a_b if role.sign > 0 else a_a
+    # the pump flow matches the chamber that is not balanced through the charge line
+    q_pump = role.sign * (a_line2 if flip else a_line1) * speed
+    x[system.state(f"{topo.pump}.omega")] = q_pump / (topo.radian_volume * topo.eta_vol)
+
+
+def trim(
+    system: SystemModel,
+    *,
+    cylinder: str,
+    speed: float,
+    position: float,
+    direction: int | None = None,
+    inputs: Mapping[str, float] | None = None,
+    params: Mapping[str, float] | np.ndarray | None = None,
+    x_guess: np.ndarray | Mapping[str, float] | None = None,
+    tol: float = TRIM_TOL,
+) -> OperatingPoint:
+    """Steady motion of the open-loop plant with one cylinder selected.
+
+    The active cylinder's on/off valves are commanded fully open (``u_max``),
+    all others closed; valve signals equal their commands.  The active piston
+    is at ``position`` moving at ``speed`` (a parameter of the steady state:
+    all derivatives vanish except ``dx/dt = v``); every other cylinder is at
+    rest at its position in ``x_guess`` (default: the model's initial state)
+    with its rod-chamber pressure held at the ``x_guess`` value and its
+    piston-chamber pressure solved from its force balance (its closed
+    chambers are otherwise undetermined).  Unknowns: every other pressure,
+    the shaft speed and the shaft-speed reference ``<pump>.omega_ref``.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant (with the input ``<pump>.omega_ref``).
+    cylinder : str
+        Active cylinder name (e.g. ``"lift"``).
+    speed : float
+        Piston velocity [m/s] (+ = extension).
+    position : float
+        Piston position [m] (inside the stroke).
+    direction : int, optional
+        +1 / -1: a check that ``speed`` has this sign (a convenience for
+        callers that give ``abs(speed)``: the speed is then signed).
+    inputs : mapping, optional
+        Other input values held (e.g. ``{"lift.F_ext": 1000.0}``).
+    params : mapping or array_like, optional
+        Parameter overrides by name, or a whole parameter vector.
+    x_guess : array_like or mapping, optional
+        Initial guess / fixed values of the states (full vector or overrides
+        of the model's initial state).  Pressures and the shaft speed not
+        given are guessed from the load (holding pressure, charge pressure)
+        and the flow ``A v / (V_p eta_vol)``.
+    tol : float, optional
+        Largest accepted scaled residual ``|xdot_i| / nominal_i`` [1/s].
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    TrimError
+        If no steady state exists (e.g. the flow needs a shaft speed above
+        ``n_max``) or the residual does not vanish; the message names the
+        state equation and its residual.
+    ValueError
+        On an unknown cylinder or invalid arguments.
+    """
+    topo = iehec_topology(system)
+    cs = _cylinder_states(system, cylinder)
+    role = topo.cylinder(cylinder)
+    if not (math.isfinite(speed) and math.isfinite(position)):
+        raise ValueError(f"speed and position must be finite, got {speed}, {position}")
+    if direction is not None:
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be +1 or -1, got {direction!r}")
+        speed = direction * abs(speed)
+    if not 0.0 <= position <= role.stroke:
+        raise ValueError(f"position {position} m is outside the stroke [0, {role.stroke}] of {cylinder!r}")
+    p = (system.params_with(params) if params is None or isinstance(params, Mapping)
+         else np.asarray(params, float).copy())
+    u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, cylinder, topo.u_max)})
+    i_ref = system.input(f"{topo.pump}.omega_ref")
+    i_omega = system.state(f"{topo.pump}.omega")
+    given: set[str] = set()
+    if x_guess is None:
+        x = system.x0.copy()
+    elif isinstance(x_guess, Mapping):
+        x = system.state_with(x_guess)
+        given = set(x_guess)
+    else:
+        x = np.asarray(x_guess, float).copy()
+        given = set(system.state_names)
+    x_fill = x.copy()
+    _initial_guess(system, topo, p, x_fill, cylinder, speed, cs, role)
+    for i, n in enumerate(system.state_names):
+        if n not in given:
+            x[i] = x_fill[i]
+    # physical pre-check: the pump speed the flow needs must be reachable
+    omega_need = x_fill[i_omega]
+    n_max = p[system.param(f"{topo.pump}.n_max")] if f"{topo.pump}.n_max" in system.param_index \
+        else topo.n_max
+    if abs(omega_need) >= n_max:
+        tau = p[system.param(f"{topo.pump}.tau")] if f"{topo.pump}.tau" in system.param_index else 1.0
+        res = (math.copysign(n_max, omega_need) - omega_need) / tau
+        raise TrimError(
+            f"no steady state of {cylinder!r} at {speed} m/s: residual of {topo.pump}.omega "
+            f"(d omega/dt) = {res:.4g} rad/s^2 does not vanish: the flow needs "
+            f"omega = {omega_need:.4g} rad/s > n_max = {n_max:.4g} rad/s")
+
+    label = f"{cylinder!r} at {speed} m/s, x = {position} m"
+    x_start = x.copy()
+    try:
+        fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
+        u[i_ref] = x[i_omega]
+        return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+    except TrimError:
+        if given:
+            raise
+    # second start in the other quadrant of Fig. 3.2
+    x = x_start
+    _initial_guess(system, topo, p, x, cylinder, speed, cs, role, flip=True)
+    fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
+    u[i_ref] = x[i_omega]
+    return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+
+
+def _slot_values(system: SystemModel, p: np.ndarray | None, slot: str, position: float,
+                 velocity: float) -> dict[str, float]:
+    """Mechanical state values putting ``slot`` at ``position`` moving at ``velocity``."""
+    mech = system.metadata.get("mechanics")
+    if mech is None:
+        return {f"{slot}.x": position, f"{slot}.v": velocity}
+    p = system.p0 if p is None else p
+    values = {n[len("load."):]: float(p[i]) for i, n in enumerate(system.param_names) if n.startswith("load.")}
+    return mech.slot_state_values(values, slot, position, velocity)
+
+
+def _steady_layout(system: SystemModel, topo: IehecTopology, x: np.ndarray, u: np.ndarray,
+                   moving: Mapping[str, tuple[float, float]],
+                   p: np.ndarray | None = None) -> tuple[dict[int, float], set[int]]:
+    """Fixed states and identically satisfied equations of a steady state.
+
+    Cylinders in ``moving`` get ``(position, speed)``; the others are at rest at
+    their ``x`` position with the rod-chamber pressure fixed (their closed
+    chambers' continuity equations vanish identically; the piston-chamber
+    pressure is solved from the force balance).  Valve signals equal their
+    commands; the piston kinematics ``dx/dt = v`` hold by construction.
+    """
+    fixed: dict[int, float] = {}
+    dropped: set[int] = set()
+    for c in topo.cylinders:
+        s = _cylinder_states(system, c.name)
+        ix, iv = system.state(s["x"]), system.state(s["v"])
+        dropped.add(ix)
+        if c.name in moving:
+            vals = _slot_values(system, p, s["body"], *moving[c.name])
+            fixed[ix], fixed[iv] = vals[s["x"]], vals[s["v"]]
+        else:
+            fixed[ix], fixed[iv] = x[ix], 0.0
+            ib = system.state(s["pB"])
+            fixed[ib] = x[ib]
+            dropped.update({system.state(s["pA"]), ib})
+        for v in c.valves:
+            iu = system.state(f"{v}.U")
+            fixed[iu] = u[system.input(f"{v}.U_in")]
+            dropped.add(iu)
+    for node, crack in _check_fed_relief_nodes(system):
+        # a relief line behind check valves holds whatever pressure it was charged to while
+        # its relief is closed: the steady state is not unique.  Hold it 3 bar below the
+        # relief setting, where both the relief and the check valves are shut (their smooth
+        # openings are below exp(-15)), so no flow is lost into it.
+        i = system.state(f"{node}.p")
+        fixed[i] = crack - 3e5
+        dropped.add(i)
+    for i, val in fixed.items():
+        x[i] = val
+    return fixed, dropped
+
+
+def _check_fed_relief_nodes(system: SystemModel) -> list[tuple[str, float]]:
+    """Nodes fed only through check valves and drained only by relief valves, with the
+    lowest cracking pressure of those reliefs."""
+    comps = system.metadata.get("components", {})
+    touching: dict[str, list[tuple[str, str]]] = {}
+    for c in comps.values():
+        for port, node in c["ports"].items():
+            touching.setdefault(node, []).append((c["kind"], port))
+    comps = dict(comps)
+    out = []
+    for node, uses in touching.items():
+        if f"{node}.p" not in system.state_index:
+            continue
+        kinds = {k for k, _ in uses}
+        if "relief_valve" in kinds and kinds <= {"check_valve", "relief_valve"} and all(
+                (k == "check_valve" and port == "b") or (k == "relief_valve" and port == "a")
+                for k, port in uses):
+            cracks = [system.p0[system.param(f"{n}.crack")] for n, c in comps.items()
+                      if c["kind"] == "relief_valve" and c["ports"]["a"] == node]
+            out.append((node, min(cracks)))
+    return out
+
+
+def _solve_steady(system: SystemModel, x: np.ndarray, u: np.ndarray, p: np.ndarray,
+                  fixed: Mapping[int, float], dropped: set[int], i_ref: int | None, tol: float,
+                  cylinder: str, what: str) -> OperatingPoint:
+    """Newton (then KINSOL, then least squares) on the scaled residuals ``f_i / nominal_i``."""
+    free = [i for i in range(system.nx) if i not in fixed]
+    eqs = [i for i in range(system.nx) if i not in dropped]
+    n_unknown = len(free) + (i_ref is not None)
+    if n_unknown != len(eqs):
+        raise TrimError(f"{system.name}: steady-state problem is not square ({n_unknown} unknowns, "
+                        f"{len(eqs)} equations); circuit layout not supported")
+    nom = np.asarray(system.state_nominal, float)
+    ref_nom = 300.0
+    z = ca.SX.sym("z", n_unknown)
+    x_expr = ca.SX(x.reshape(-1, 1))
+    for k, i in enumerate(free):
+        x_expr[i] = z[k] * nom[i]
+    u_expr = ca.SX(u.reshape(-1, 1))
+    if i_ref is not None:
+        u_expr[i_ref] = z[-1] * ref_nom
+    xdot = ca.substitute(system.xdot, ca.vertcat(system.x, system.u, system.p),
+                         ca.vertcat(x_expr, u_expr, ca.DM(p)))
+    res = ca.vertcat(*[xdot[i] / nom[i] for i in eqs])
+    rf = ca.Function("trim_res", [z], [res])
+    z0 = x[free] / nom[free]
+    if i_ref is not None:
+        z0 = np.concatenate([z0, [u[i_ref] / ref_nom]])
+
+    z_sol, method, ok = None, "", False
+    quiet = {"error_on_fail": False, "show_eval_warnings": False}
+    for solver, opts in (("newton", {"abstol": 1e-12, "max_iter": 200, **quiet}),
+                         ("kinsol", {"abstol": 1e-12, "strategy": "linesearch", "verbose": False,
+                                     "disable_internal_warnings": True, **quiet})):
+        try:
+            G = ca.rootfinder("trim_rf", solver, rf, opts)
+            cand = np.asarray(G(z0)).ravel()
+        except RuntimeError:
+            continue
+        r = np.asarray(rf(cand)).ravel()
+        if np.all(np.isfinite(r)) and np.max(np.abs(r)) <= tol:
+            z_sol, method, ok = cand, solver, True
+            break
+    if not ok:
+        # least squares fallback (the closest point when no root exists)
+        nlp = {"x": z, "f": 0.5 * ca.sumsqr(res)}
+        S = ca.nlpsol("trim_ls", "ipopt", nlp,
+                      {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-16,
+                       "ipopt.max_iter": 500, "ipopt.sb": "yes", "show_eval_warnings": False})
+        z_sol = np.asarray(S(x0=z0)["x"]).ravel()
+        method = "ipopt least squares"
+    r = np.asarray(rf(z_sol)).ravel()
+    for k, i in enumerate(free):
+        x[i] = z_sol[k] * nom[i]
+    if i_ref is not None:
+        u[i_ref] = z_sol[-1] * ref_nom
+    xd = np.asarray(system.f(x, u, p)).ravel()
+    scaled = np.abs(xd) / nom
+    scaled[sorted(dropped)] = 0.0  # hold by construction (dx/dt = v, closed chambers, U = U_in)
+    worst = int(np.argmax(np.where(np.isfinite(scaled), scaled, np.inf)))
+    worst_val = float(scaled[worst])
+    name = system.state_names[worst]
+    if not np.isfinite(worst_val) or worst_val > tol:
+        raise TrimError(
+            f"no steady state of {what}: residual of {name} (d/dt) = {xd[worst]:.4g} "
+            f"{system.units.get(name, '')}/s (scaled {worst_val:.3g} 1/s > tol {tol:g}) "
+            f"does not vanish ({method})")
+    return OperatingPoint(
+        x=x, u=u, p=p,
+        names={"states": system.state_names, "inputs": system.input_names,
+               "params": system.param_names},
+        xdot=xd, residual=worst_val, cylinder=cylinder,
+        info={"method": method, "worst": name, "residual_norm": float(np.linalg.norm(r))},
+    )
+
+
+def holding_point(system: SystemModel, *, cylinder: str, position: float,
+                  params: Mapping[str, float] | np.ndarray | None = None,
+                  x_guess: np.ndarray | Mapping[str, float] | None = None,
+                  inputs: Mapping[str, float] | None = None,
+                  tol: float = TRIM_TOL) -> OperatingPoint:
+    """Steady state with all valves closed and the shaft at rest (holding).
+
+    ``cylinder`` is at rest at ``position``; every cylinder's rod-chamber
+    pressure is held at its ``x_guess`` value (default: initial state) and its
+    piston-chamber pressure balances its load; the line, relief and charge
+    pressures are solved (``<pump>.omega_ref = 0``).  Used by the analytic
+    hydraulic-frequency check.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant.
+    cylinder : str
+        Cylinder placed at ``position`` [m] (the others stay at their initial
+        positions).
+    position : float
+        Piston position [m].
+    params, x_guess, inputs, tol
+        As in :func:`trim`.
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    TrimError
+        If the residual does not vanish.
+    """
+    topo = iehec_topology(system)
+    cs = _cylinder_states(system, cylinder)
+    p = (system.params_with(params) if params is None or isinstance(params, Mapping)
+         else np.asarray(params, float).copy())
+    u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, None, topo.u_max),
+                            f"{topo.pump}.omega_ref": 0.0})
+    x = system.state_with(x_guess) if isinstance(x_guess, Mapping) or x_guess is None \
+        else np.asarray(x_guess, float).copy()
+    for name, value in _slot_values(system, p, cs["body"], position, 0.0).items():
+        x[system.state(name)] = value
+    x[system.state(f"{topo.pump}.omega")] = 0.0
+    fixed, dropped = _steady_layout(system, topo, x, u, {}, p)
+    return _solve_steady(system, x, u, p, fixed, dropped, None, tol, "",
+                         f"{cylinder!r} held at x = {position} m")

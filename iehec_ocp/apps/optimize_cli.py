@@ -1,0 +1,100 @@
+"""``iehec-ocp optimize PROBLEM [--out DIR]``: energy-optimal switching schedule.
+
+Exit status: 0 the verified schedule meets targets and constraints on the
+full model; 1 it was computed but misses a target or a constraint on the full
+model (written anyway, the table says which); 2 a bad problem file or an
+infeasible problem detected before solving; 3 IPOPT found the problem
+infeasible or failed (the message names the most violated target or
+constraint).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["optimize_command", "add_optimize_parser", "run_from_args"]
+
+
+def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> int:
+    """Solve a problem file, verify on the full model and write the results.
+
+    Writes to ``out_dir``: ``schedule.csv`` (replay with ``iehec-ocp simulate
+    MODEL --schedule``), ``thesis_schedule.csv``, ``result.txt`` (the table),
+    ``summary.json``, ``verification.csv`` (the full-model simulation) and
+    ``figures/``.
+
+    Parameters
+    ----------
+    problem_path : str
+        The TOML problem file.
+    out_dir : str
+        Output directory (created).
+    quick : bool
+        Looser iteration limits (smoke runs).
+
+    Returns
+    -------
+    int
+        Exit status (see the module docstring).
+    """
+    from iehec_ocp.io.schedule import ScheduleError
+    from iehec_ocp.ocp.problem import ProblemError, load_problem
+    from iehec_ocp.ocp.solve import OcpError, solve_problem
+
+    try:
+        problem = load_problem(problem_path)
+        print(f"problem {problem.name} ({problem_path}): horizon {problem.horizon:g} s, {problem.n_slots} slots, "
+              f"{len(problem.targets)} targets, valves {problem.valves!r}, {problem.hessian} Hessian", flush=True)
+        sol = solve_problem(problem, quick=quick, log=lambda m: print(m, flush=True), print_level=5)
+    except (ProblemError, ScheduleError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OcpError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sol.to_schedule().to_csv(out / "schedule.csv")
+    if sol.thesis_schedule is not None:
+        sol.thesis_schedule.to_csv(out / "thesis_schedule.csv")
+    table = sol.table()
+    (out / "result.txt").write_text(table + "\n")
+    (out / "summary.json").write_text(json.dumps(sol.summary(), indent=2, default=float) + "\n")
+    sol.verification.result.to_csv(out / "verification.csv")
+    figs = sol.plot(out / "figures")
+    print(table)
+    print(f"wrote {out / 'schedule.csv'} (replay: iehec-ocp simulate {problem.model} --schedule "
+          f"{out / 'schedule.csv'}), result.txt, summary.json, verification.csv, {len(figs)} figures")
+    if not sol.verification.feasible:
+        bad = [k for k, v in sol.verification.violations.items() if v > 0]
+        if not sol.verification.targets_met:
+            bad.append("targets")
+        print(f"warning: on the full model the schedule violates {bad}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def add_optimize_parser(sub) -> None:
+    """Add the ``optimize`` sub-command to an ``argparse`` sub-parser collection."""
+    p = sub.add_parser("optimize",
+                       help="energy-optimal valve-switching schedule and shaft speed, verified on the full model")
+    p.add_argument("problem", help="problem file (TOML), e.g. design/ocp_comparison.toml")
+    p.add_argument("--out", default="out/ocp", help="output directory (default out/ocp)")
+    p.add_argument("--quick", action="store_true", help="looser iteration limits")
+    p.set_defaults(func=run_from_args)
+
+
+def run_from_args(args) -> int:
+    """Entry point for parsed ``argparse`` arguments."""
+    return optimize_command(args.problem, args.out, quick=args.quick)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="iehec-ocp")
+    add_optimize_parser(ap.add_subparsers(dest="cmd", required=True))
+    a = ap.parse_args()
+    sys.exit(a.func(a))

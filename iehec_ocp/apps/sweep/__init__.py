@@ -1,0 +1,2 @@
+"""Parameter sweeps: the spec (TOML), the engine (process pool or Dask) and
+the case functions."""

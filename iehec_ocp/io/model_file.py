@@ -1,0 +1,342 @@
+"""Model files (TOML): load, validate, convert units, save.
+
+A model file holds the whole circuit: fluid, pressure nodes, components with
+their ports and parameters, the mechanical load and the initial state.
+Every numeric key is SI unless its suffix names an engineering unit
+(:mod:`iehec_ocp.model.units`).  Loading validates everything and raises
+:class:`ModelFileError`, whose message names the file, the key, the value
+and what is allowed.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import tomli_w
+
+from iehec_ocp.components import COMPONENT_TYPES
+from iehec_ocp.io.files import read_toml, write_atomic
+from iehec_ocp.loads.crane.load import CraneLoad
+from iehec_ocp.loads.mass import MassLoad
+from iehec_ocp.model.component import ParamSpec
+from iehec_ocp.model.load import MechanicalLoad
+from iehec_ocp.model.netlist import TANK, Circuit, NetlistError
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.units import split_key
+
+__all__ = ["ModelFileError", "ModelFile", "load_model", "LOAD_TYPES", "register_load"]
+
+#: Mechanical load types by the ``[load] type`` key.
+LOAD_TYPES: dict[str, type[MechanicalLoad]] = {"mass": MassLoad, "crane": CraneLoad}
+
+_TOP_KEYS = {"model", "fluid", "nodes", "initial", "components", "load"}
+_MODEL_KEYS = {"name", "description", "circuit"}
+_FLUID = (
+    ParamSpec("rho", "oil density [kg/m^3]", "positive", "kg/m^3"),
+    ParamSpec("beta_e_bar", "effective bulk modulus of every volume", "positive", "Pa"),
+    ParamSpec("p_atm_bar", "atmospheric pressure (gauge -> absolute)", "positive", "Pa"),
+    ParamSpec("p_cav_bar", "absolute-pressure scale of the cavitation floor", "positive", "Pa"),
+    ParamSpec("dp_lin_bar", "laminar transition of orifice flows", "positive", "Pa"),
+)
+
+
+def register_load(cls: type[MechanicalLoad]) -> type[MechanicalLoad]:
+    """Register a mechanical load class under its ``kind``."""
+    LOAD_TYPES[cls.kind] = cls
+    return cls
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used; the message says where and why."""
+
+    def __init__(self, path: str | os.PathLike, where: str, message: str):
+        self.path = str(path)
+        self.where = where
+        super().__init__(f"{self.path}: {where}: {message}" if where else f"{self.path}: {message}")
+
+
+def _suggest(key: str, allowed) -> str:
+    close = difflib.get_close_matches(key, list(allowed), n=2)
+    return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+
+
+def _check_value(path, where: str, spec: ParamSpec, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ModelFileError(path, where, f"{spec.key} = {value!r}: must be a number "
+                             f"({spec.description})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ModelFileError(path, where, f"{spec.key} = {value!r}: must be finite")
+    rule = spec.check
+    bad = {
+        "positive": (v <= 0, "must be > 0"),
+        "nonnegative": (v < 0, "must be >= 0"),
+        "fraction": (not 0 < v <= 1, "must be in (0, 1]"),
+        "sign": (v not in (-1.0, 1.0), "must be +1 or -1"),
+        "any": (False, ""),
+    }[rule]
+    if bad[0]:
+        raise ModelFileError(path, where, f"{spec.key} = {value!r}: {bad[1]} ({spec.description})")
+    return v * split_key(spec.key)[1]
+
+
+def _read_params(path, where: str, table: dict, specs, extra_allowed=()) -> dict[str, float]:
+    """Validate one table against its parameter specs; return SI values."""
+    allowed = {s.key for s in specs} | set(extra_allowed)
+    for key in table:
+        if key not in allowed:
+            raise ModelFileError(path, where, f"unknown key {key!r}{_suggest(key, allowed)}; "
+                                 f"allowed keys: {sorted(allowed)}")
+    out = {}
+    for spec in specs:
+        name = split_key(spec.key)[0]
+        if spec.key not in table:
+            if spec.optional:
+                out[name] = spec.default
+                continue
+            raise ModelFileError(path, where, f"missing key {spec.key!r} ({spec.description})")
+        out[name] = _check_value(path, where, spec, table[spec.key])
+    return out
+
+
+@dataclass
+class ModelFile:
+    """A loaded, validated model file.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        Where it was read from.
+    data : dict
+        The file's content as parsed (file units), for saving.
+    circuit : Circuit
+        The validated netlist with SI values.
+    """
+
+    path: Path
+    data: dict
+    circuit: Circuit = field(repr=False)
+
+    @cached_property
+    def system(self) -> SystemModel:
+        """The assembled :class:`SystemModel` (built once)."""
+        return self.circuit.build()
+
+    @property
+    def name(self) -> str:
+        """Model name from ``[model] name``."""
+        return self.data["model"]["name"]
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the model (without comments) to ``path``, whole or not at all."""
+        path = Path(path)
+        text = tomli_w.dumps(self.data)
+        write_atomic(path, text)
+        return path
+
+
+def load_model(path: str | os.PathLike) -> ModelFile:
+    """Load and validate a model file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A TOML model file (see ``models/``).
+
+    Returns
+    -------
+    ModelFile
+        With ``.system`` the assembled model.
+
+    Raises
+    ------
+    ModelFileError
+        For a missing file, bad TOML, missing or unknown keys, values out of
+        range, inconsistent geometry or settings, unknown node names.
+    """
+    path = Path(path)
+    return _parse(path, read_toml(path, lambda msg: ModelFileError(path, "", msg)))
+
+
+def _parse(path: Path, data: dict) -> ModelFile:
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise ModelFileError(path, "top level", f"unknown table [{key}]"
+                                 f"{_suggest(key, _TOP_KEYS)}; allowed: {sorted(_TOP_KEYS)}")
+    for key in ("model", "fluid", "nodes", "components"):
+        if key not in data:
+            raise ModelFileError(path, "top level", f"missing table [{key}]")
+    model = data["model"]
+    for key in model:
+        if key not in _MODEL_KEYS:
+            raise ModelFileError(path, "[model]", f"unknown key {key!r}{_suggest(key, _MODEL_KEYS)}")
+    if "name" not in model:
+        raise ModelFileError(path, "[model]", "missing key 'name'")
+
+    fluid = _read_params(path, "[fluid]", data["fluid"], _FLUID)
+
+    nodes: dict[str, float] = {}
+    vol_spec = (ParamSpec("volume_L", "fixed volume of the node (hose, line, dead volume)",
+                          "positive", "m^3"),)
+    for name, table in data["nodes"].items():
+        if name == TANK:
+            raise ModelFileError(path, f"[nodes.{name}]", "'tank' is the reservoir (0 bar) and "
+                                 "must not be declared as a node")
+        if not isinstance(table, dict):
+            raise ModelFileError(path, f"[nodes] {name}", "must be a table {volume_L = ...}")
+        nodes[name] = _read_params(path, f"[nodes.{name}]", table, vol_spec)["volume"]
+    valid_nodes = sorted(set(nodes) | {TANK})
+
+    # ---- load ----------------------------------------------------------
+    load = None
+    load_values: dict[str, float] = {}
+    if "load" in data:
+        lt = data["load"]
+        kind = lt.get("type")
+        if kind not in LOAD_TYPES:
+            raise ModelFileError(path, "[load]", f"type = {kind!r}: allowed types are "
+                                 f"{sorted(LOAD_TYPES)}")
+        slots = [k for k, v in lt.items() if isinstance(v, dict)]
+        options = {k: v for k, v in lt.items() if isinstance(v, str | bool) and k != "type"}
+        cls = LOAD_TYPES[kind]
+        load = cls(slots, options)
+        glob = {k: v for k, v in lt.items() if not isinstance(v, dict | str | bool)}
+        load_values.update(_read_params(path, "[load]", glob, cls.global_params))
+        for slot in slots:
+            vals = _read_params(path, f"[load.{slot}]", lt[slot], cls.slot_params)
+            load_values.update({f"{slot}.{k}": v for k, v in vals.items()})
+        _check_load(path, load, load_values)
+
+    # ---- components ------------------------------------------------------
+    components = []
+    values: dict[str, dict[str, float]] = {}
+    for name, table in data["components"].items():
+        where = f"[components.{name}]"
+        if not isinstance(table, dict):
+            raise ModelFileError(path, where, "must be a table")
+        kind = table.get("type")
+        if kind not in COMPONENT_TYPES:
+            raise ModelFileError(path, where, f"type = {kind!r}{_suggest(str(kind), COMPONENT_TYPES)}"
+                                 f": allowed types are {sorted(COMPONENT_TYPES)}")
+        cls = COMPONENT_TYPES[kind]
+        port_keys = set(cls.port_names) | set(cls.mechanical_slots)
+        ports = {}
+        for port in cls.port_names:
+            if port not in table:
+                raise ModelFileError(path, where, f"missing port {port!r} ({kind} has ports "
+                                     f"{list(cls.port_names)})")
+            node = table[port]
+            if node not in valid_nodes:
+                raise ModelFileError(path, where, f"{port} = {node!r}: unknown node"
+                                     f"{_suggest(str(node), valid_nodes)}; nodes are {valid_nodes}")
+            ports[port] = node
+        for slot in cls.mechanical_slots:
+            allowed_slots = load.slots if load else []
+            if table.get(slot) not in allowed_slots:
+                raise ModelFileError(path, where, f"{slot} = {table.get(slot)!r}: must name a slot "
+                                     f"of [load]; slots are {allowed_slots}")
+            ports[slot] = table[slot]
+        options = {}
+        for opt, choices in cls.option_names.items():
+            if opt in table:
+                if table[opt] not in choices:
+                    raise ModelFileError(path, where, f"{opt} = {table[opt]!r}: allowed "
+                                         f"{list(choices)}")
+                options[opt] = table[opt]
+        comp = cls(name, ports, options)
+        rest = {k: v for k, v in table.items()
+                if k not in port_keys and k != "type" and k not in cls.option_names}
+        values[name] = _read_params(path, where, rest, comp.parameter_specs())
+        components.append(comp)
+    _check_components(path, components, values)
+
+    initial = data.get("initial", {})
+    init_p: dict[str, float] = {}
+    allowed_init = {"pressure_bar", "pressures_bar"}
+    for key in initial:
+        if key not in allowed_init:
+            raise ModelFileError(path, "[initial]", f"unknown key {key!r}"
+                                 f"{_suggest(key, allowed_init)}; allowed: {sorted(allowed_init)}")
+    p_default = float(initial.get("pressure_bar", 0.0)) * 1e5
+    for n in nodes:
+        init_p[n] = p_default
+    for n, v in initial.get("pressures_bar", {}).items():
+        if n not in nodes:
+            raise ModelFileError(path, "[initial.pressures_bar]", f"{n!r} is not a node"
+                                 f"{_suggest(n, nodes)}")
+        init_p[n] = float(v) * 1e5
+
+    circuit = Circuit(
+        name=model["name"], fluid=fluid, nodes=nodes, components=components, values=values,
+        load=load, load_values=load_values, initial_pressure=init_p,
+        metadata={"source": str(path), "circuit": model.get("circuit", ""),
+                  "load": load.kind if load is not None else "",
+                  "mechanics": load, "load_values": load_values,
+                  "components": {c.name: {"kind": c.kind, "ports": dict(c.ports)}
+                                 for c in components},
+                  "values": values},
+    )
+    try:
+        circuit.validate()
+    except NetlistError as exc:
+        raise ModelFileError(path, "netlist", str(exc)) from None
+    return ModelFile(path=path, data=data, circuit=circuit)
+
+
+def _check_load(path, load: MechanicalLoad, values: dict[str, float]) -> None:
+    check = getattr(load, "check_values", None)
+    if check is not None:
+        problem = check(values)
+        if problem:
+            raise ModelFileError(path, "[load]", problem)
+
+
+def _check_components(path, components, values) -> None:
+    """Cross-checks between parameters: geometry and setting order."""
+    by_kind: dict[str, list] = {}
+    for c in components:
+        by_kind.setdefault(c.kind, []).append(c)
+    for c in by_kind.get("cylinder", []):
+        v = values[c.name]
+        if v["rod"] >= v["bore"]:
+            raise ModelFileError(path, f"[components.{c.name}]",
+                                 f"rod_mm = {v['rod'] * 1e3:g} must be smaller than "
+                                 f"bore_mm = {v['bore'] * 1e3:g}")
+        if v["static_friction"] < v["coulomb_friction"]:
+            raise ModelFileError(path, f"[components.{c.name}]",
+                                 f"static_friction = {v['static_friction']:g} must be >= "
+                                 f"coulomb_friction = {v['coulomb_friction']:g}")
+    for kind in ("check_valve", "po_check_valve"):
+        for c in by_kind.get(kind, []):
+            v = values[c.name]
+            if v["crack"] >= v["dp_nom"]:
+                raise ModelFileError(path, f"[components.{c.name}]",
+                                     f"crack_bar = {v['crack'] / 1e5:g} must be below "
+                                     f"dp_nom_bar = {v['dp_nom'] / 1e5:g} (fully open point)")
+    # relief settings: a relief valve on a node fed by a boost pump (the charge
+    # line) must open below every other relief valve; an accumulator there must
+    # be precharged below that setting.
+    charge_nodes = {c.ports["b"] for c in by_kind.get("boost_pump", [])}
+    reliefs = by_kind.get("relief_valve", [])
+    low = [c for c in reliefs if c.ports["a"] in charge_nodes]
+    high = [c for c in reliefs if c.ports["a"] not in charge_nodes]
+    for lo in low:
+        for hi in high:
+            if values[lo.name]["crack"] >= values[hi.name]["crack"]:
+                raise ModelFileError(
+                    path, f"[components.{lo.name}]",
+                    f"crack_bar = {values[lo.name]['crack'] / 1e5:g}: the charge-line relief must "
+                    f"open below the main relief {hi.name} (crack_bar = "
+                    f"{values[hi.name]['crack'] / 1e5:g})")
+        for acc in by_kind.get("accumulator", []):
+            if acc.ports["a"] == lo.ports["a"] and \
+                    values[acc.name]["precharge"] >= values[lo.name]["crack"]:
+                raise ModelFileError(
+                    path, f"[components.{acc.name}]",
+                    f"precharge_bar = {values[acc.name]['precharge'] / 1e5:g} must be below the "
+                    f"charge relief setting {values[lo.name]['crack'] / 1e5:g} bar of {lo.name}")

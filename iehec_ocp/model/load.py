@@ -1,0 +1,115 @@
+"""Mechanical loads driven by the circuit's cylinders.
+
+A mechanical load owns the mechanical states.  It tells each cylinder (by
+its *slot* name) the stroke position ``x`` [m, 0 = fully retracted] and
+velocity ``v`` [m/s] as expressions of its states (:meth:`kinematics`), and
+takes the cylinder forces [N, positive pushes the rod out] to form its
+equations of motion (:meth:`dynamics`).  The mass-load variant of the thesis
+(section 7.1) is :class:`iehec_ocp.loads.mass.MassLoad`; the crane (chapter
+4) is :class:`iehec_ocp.loads.crane.load.CraneLoad`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from iehec_ocp.model.component import InputSpec, ParamSpec, StateSpec
+
+__all__ = ["MechanicalLoad", "MechanicsEquations", "GRAVITY"]
+
+#: Standard gravity [m/s^2].
+GRAVITY = 9.81
+
+
+@dataclass
+class MechanicsEquations:
+    """Equations of a mechanical load.
+
+    Attributes
+    ----------
+    derivatives : dict
+        State name -> time derivative.
+    outputs : dict
+        Local output name -> expression.
+    kinetic : expression
+        Kinetic energy [J].
+    potential : expression
+        Gravitational potential energy [J] (zero at the initial pose is not
+        required; only differences are used).
+    external_power : expression
+        Power delivered to the load by external inputs [W].
+    """
+
+    derivatives: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, Any] = field(default_factory=dict)
+    kinetic: Any = 0.0
+    potential: Any = 0.0
+    external_power: Any = 0.0
+
+
+class MechanicalLoad:
+    """Base class of mechanical loads.
+
+    Parameters
+    ----------
+    slots : list of str
+        Names of the cylinder slots the load offers (e.g. ``["lift", "tilt"]``).
+    options : dict, optional
+        Non-numeric options from the model file.
+
+    Notes
+    -----
+    Parameter keys are ``"<slot>.<key>"`` for :attr:`slot_params` and
+    ``"<key>"`` for :attr:`global_params`; the symbols a method sees in
+    ``p`` use the SI names (unit suffix removed).
+    """
+
+    kind: ClassVar[str] = ""
+    slot_params: ClassVar[tuple[ParamSpec, ...]] = ()
+    global_params: ClassVar[tuple[ParamSpec, ...]] = ()
+
+    def __init__(self, slots: list[str], options: dict | None = None):
+        self.slots = list(slots)
+        self.options = dict(options or {})
+
+    def parameter_specs(self) -> tuple[ParamSpec, ...]:
+        """All parameters with their full keys."""
+        specs = list(self.global_params)
+        for slot in self.slots:
+            for s in self.slot_params:
+                specs.append(ParamSpec(f"{slot}.{s.key}", s.description, s.check, s.si_unit,
+                                       s.optional, s.default))
+        return tuple(specs)
+
+    def states(self) -> tuple[StateSpec, ...]:
+        """Mechanical states."""
+        raise NotImplementedError
+
+    def inputs(self) -> tuple[InputSpec, ...]:
+        """External inputs (forces)."""
+        return ()
+
+    def kinematics(self, p: dict, x: dict) -> dict[str, tuple[Any, Any]]:
+        """Slot -> (stroke position [m], stroke velocity [m/s])."""
+        raise NotImplementedError
+
+    def dynamics(self, p: dict, x: dict, u: dict, forces: dict) -> MechanicsEquations:
+        """Equations of motion under the cylinder forces ``forces[slot]`` [N]."""
+        raise NotImplementedError
+
+    def initial_state(self, values: dict[str, float]) -> dict[str, float]:
+        """Initial state from the SI parameter values (keys as in ``p``)."""
+        raise NotImplementedError
+
+    def slot_states(self, slot: str) -> tuple[str, str]:
+        """Names of the (position-like, velocity-like) states that carry a slot's motion."""
+        raise NotImplementedError
+
+    def slot_state_values(self, values: dict[str, float], slot: str, position: float,
+                          velocity: float) -> dict[str, float]:
+        """State values that put a slot's stroke at ``position`` [m] moving at ``velocity`` [m/s].
+
+        Used to fix the mechanical states of an operating point (trim).
+        """
+        raise NotImplementedError

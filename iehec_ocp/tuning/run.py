@@ -1,0 +1,508 @@
+"""PI tuning of the IEHEC cylinder-velocity loop over an operating grid.
+
+A tuning run (spec file under ``design/``) trims the open-loop circuit at
+every grid point (cylinder, direction, stroke position, load), linearises it
+exactly from the shaft-speed reference to the active piston's velocity in
+the pumping sense (the loop the PI of thesis Fig. 5.4 closes), tunes one gain
+set (MIGO: the largest integral gain with ``Ms <= Ms_max`` at every point;
+the phase-margin method; SIMC), a gain schedule, and verifies the gains on
+the nonlinear model: velocity steps at every grid point next to the linear
+prediction, and the thesis cycle against the hand gains.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import control
+import numpy as np
+import tomli_w
+
+from iehec_ocp.analysis.frequency import loop_metrics
+from iehec_ocp.analysis.linearize import linearize
+from iehec_ocp.analysis.trim import OperatingPoint, trim
+from iehec_ocp.control.velocity_pi import PIGains, close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.io.files import read_toml, write_atomic
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.simulation.cycles import thesis_cycle
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
+from iehec_ocp.tuning.pi_design import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
+
+__all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
+           "verify_steps", "cycle_iae", "METHODS"]
+
+#: Tuning methods of a spec file.
+METHODS = ("migo", "phase_margin", "simc", "cycle_iae")
+
+
+class TuningSpecError(ValueError):
+    """A tuning spec file that cannot be used (names file, key, value)."""
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    """One operating point of the tuning grid.
+
+    ``direction`` +1 lifts the load (positive pumping), -1 lowers it;
+    ``position`` is a fraction of the stroke; ``mass`` the load [kg].
+    """
+
+    cylinder: str
+    direction: int
+    position: float
+    mass: float
+
+    @property
+    def label(self) -> str:
+        """Short label, e.g. ``lift+ x=0.5 m=500``."""
+        return f"{self.cylinder}{'+' if self.direction > 0 else '-'} x={self.position:g} m={self.mass:g}"
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    """A tuning run: model, grid, method and constraints (see ``design/*.toml``)."""
+
+    name: str
+    model: Path
+    method: str = "migo"
+    Ms_max: float = 1.4
+    phase_margin_deg: float = 60.0
+    speed: float = 0.05
+    cylinders: tuple[str, ...] = ("lift", "tilt")
+    directions: tuple[int, ...] = (1, -1)
+    positions: tuple[float, ...] = (0.1, 0.5, 0.9)
+    masses: tuple[float, ...] = (50.0, 500.0)
+    hand_gains: Path | None = None
+    output: Path | None = None
+    step: float = 0.02
+    step_duration: float = 0.6
+    cycle_duration: float = 20.0
+    max_evaluations: int = 60
+    source: Path | None = None
+
+    def grid(self) -> list[GridPoint]:
+        """Every combination of the grid axes."""
+        return [GridPoint(c, d, x, m) for c, d, x, m in
+                itertools.product(self.cylinders, self.directions, self.positions, self.masses)]
+
+
+_KEYS = {
+    "tuning": {"name", "model", "method", "Ms_max", "phase_margin_deg", "hand_gains", "output",
+               "max_evaluations"},
+    "grid": {"cylinders", "directions", "positions", "masses", "speed"},
+    "verify": {"step", "step_duration", "cycle_duration"},
+}
+
+
+def load_tuning_spec(path: str | Path) -> TuningSpec:
+    """Read and validate a tuning spec (TOML); relative paths are relative to the CWD.
+
+    Raises
+    ------
+    TuningSpecError
+        Naming the file, the key, the value and what is allowed.
+    """
+    path = Path(path)
+    data = read_toml(path, lambda msg: TuningSpecError(f"{path}: {msg}"))
+    for table, keys in data.items():
+        if table not in _KEYS:
+            raise TuningSpecError(f"{path}: unknown table [{table}]; allowed: {sorted(_KEYS)}")
+        for k in keys:
+            if k not in _KEYS[table]:
+                raise TuningSpecError(f"{path}: [{table}] unknown key {k!r}; allowed: {sorted(_KEYS[table])}")
+    t, g, v = data.get("tuning", {}), data.get("grid", {}), data.get("verify", {})
+    for key in ("name", "model"):
+        if key not in t:
+            raise TuningSpecError(f"{path}: [tuning] missing key {key!r}")
+    method = t.get("method", "migo")
+    if method not in METHODS:
+        raise TuningSpecError(f"{path}: [tuning] method = {method!r}: allowed {list(METHODS)}")
+    spec = TuningSpec(
+        name=str(t["name"]), model=Path(t["model"]), method=method,
+        Ms_max=float(t.get("Ms_max", 1.4)), phase_margin_deg=float(t.get("phase_margin_deg", 60.0)),
+        speed=float(g.get("speed", 0.05)),
+        cylinders=tuple(g.get("cylinders", ("lift", "tilt"))),
+        directions=tuple(int(d) for d in g.get("directions", (1, -1))),
+        positions=tuple(float(x) for x in g.get("positions", (0.1, 0.5, 0.9))),
+        masses=tuple(float(m) for m in g.get("masses", (50.0, 500.0))),
+        hand_gains=Path(t["hand_gains"]) if "hand_gains" in t else None,
+        output=Path(t["output"]) if "output" in t else None,
+        step=float(v.get("step", 0.02)), step_duration=float(v.get("step_duration", 0.6)),
+        cycle_duration=float(v.get("cycle_duration", 20.0)),
+        max_evaluations=int(t.get("max_evaluations", 60)), source=path)
+    checks = [
+        ("[tuning] Ms_max", spec.Ms_max, spec.Ms_max > 1.0, "> 1"),
+        ("[tuning] phase_margin_deg", spec.phase_margin_deg, 0 < spec.phase_margin_deg < 90, "in (0, 90)"),
+        ("[grid] speed", spec.speed, 0 < spec.speed <= 0.15, "in (0, 0.15] m/s"),
+        ("[grid] directions", spec.directions, set(spec.directions) <= {1, -1} and spec.directions, "+1 / -1"),
+        ("[grid] positions", spec.positions, all(0 <= x <= 1 for x in spec.positions) and spec.positions,
+         "fractions of the stroke in [0, 1]"),
+        ("[grid] masses", spec.masses, all(m > 0 for m in spec.masses) and spec.masses, "> 0 kg"),
+        ("[verify] step", spec.step, 0 < spec.step < 0.1, "in (0, 0.1) m/s"),
+    ]
+    for where, value, ok, allowed in checks:
+        if not ok:
+            raise TuningSpecError(f"{path}: {where} = {value!r}: allowed {allowed}")
+    return spec
+
+
+# ---------------------------------------------------------------------------
+def _removed_states(system: SystemModel, active: str) -> list[str]:
+    """States held at the operating point for the loop model.
+
+    Piston positions (they change the volumes only slowly), the inactive
+    cylinders' chambers and valves, and the relief line behind its check valves
+    (not excited while the reliefs are shut).
+    """
+    from iehec_ocp.analysis.trim import _cylinder_states
+
+    topo = iehec_topology(system)
+    motion = {c.name: _cylinder_states(system, c.name) for c in topo.cylinders}
+    out = [motion[c.name]["x"] for c in topo.cylinders]  # piston positions (crane: joint angles)
+    for c in topo.cylinders:
+        if c.name == active:
+            continue
+        m = motion[c.name]
+        out += [m["v"], m["pA"], m["pB"]]
+        out += [f"{v}.U" for v in c.valves]
+    out += [n for n in system.state_names if n.startswith("hp_relief")]
+    return [n for n in out if n in system.state_index]
+
+
+def _load_params(system: SystemModel, point: GridPoint) -> dict[str, float]:
+    """The grid's load mass as a parameter: the mass on the cylinder, or the crane's payload."""
+    for name in (f"load.{point.cylinder}.mass", "load.payload_mass"):
+        if name in system.param_index:
+            return {name: point.mass}
+    raise ValueError(f"{system.name}: no load-mass parameter for {point.cylinder!r} "
+                     f"(tried load.{point.cylinder}.mass and load.payload_mass)")
+
+
+def velocity_plant(system: SystemModel, point: GridPoint, speed: float) -> tuple[control.StateSpace, OperatingPoint]:
+    """Exact linear loop plant at one grid point: shaft-speed reference -> piston velocity.
+
+    The output is the velocity in the pumping sense (sign of the cylinder's
+    orientation on line 1), so that the plant's DC gain is positive and the
+    PI gains apply as in :func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`.
+    """
+    topo = iehec_topology(system)
+    role = topo.cylinder(point.cylinder)
+    params = _load_params(system, point)
+    op = trim(system, cylinder=point.cylinder, speed=point.direction * role.sign * speed,
+              position=point.position * role.stroke, params=params)
+    G = linearize(system, op, inputs=[f"{topo.pump}.omega_ref"], outputs=[f"{point.cylinder}.v"],
+                  remove_states=_removed_states(system, point.cylinder))
+    return role.sign * G, op
+
+
+@dataclass
+class TuningResult:
+    """Gains, their per-point loop metrics and the verification on the nonlinear model."""
+
+    spec: TuningSpec
+    design: PIDesign
+    points: list[GridPoint]
+    plants: list[control.StateSpace]
+    ops: list[OperatingPoint]
+    metrics: list
+    schedule: dict[GridPoint, PIDesign] = field(default_factory=dict)
+    steps: list[dict] = field(default_factory=list)
+    cycle: dict = field(default_factory=dict)
+
+    def gains(self, base: PIGains | None = None) -> PIGains:
+        """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`."""
+        base = base or PIGains(0.0, 0.0)
+        return PIGains(self.design.Kp, self.design.Ki, base.feedforward, base.tracking_time,
+                       source=f"tuned: {self.design.method}")
+
+    def rows(self) -> list[dict]:
+        """One row per grid point: margins, Ms, bandwidth, resonance, verification."""
+        rows = []
+        steps = {s["point"]: s for s in self.steps}
+        for pt, m, G in zip(self.points, self.metrics, self.plants, strict=True):
+            poles = np.linalg.eigvals(G.A) if G.nstates else np.array([])
+            osc = poles[np.abs(poles.imag) > 1e-6]
+            wn = float(np.abs(osc).min()) if osc.size else float("nan")
+            row = {"point": pt.label, "cylinder": pt.cylinder, "direction": pt.direction,
+                   "position": pt.position, "mass": pt.mass, "gain_margin_db": m.gain_margin_db,
+                   "phase_margin_deg": m.phase_margin_deg, "Ms": m.Ms, "bandwidth_rad_s": m.bandwidth,
+                   "stable": m.stable, "resonance_rad_s": wn}
+            if pt in self.schedule:
+                row["Kp_scheduled"] = self.schedule[pt].Kp
+                row["Ki_scheduled"] = self.schedule[pt].Ki
+            s = steps.get(pt.label)
+            if s:
+                row.update({k: s[k] for k in ("overshoot", "overshoot_linear", "settling_time",
+                                              "settling_time_linear", "iae", "iae_linear")})
+            rows.append(row)
+        return rows
+
+    def table(self) -> str:
+        """Human-readable summary."""
+        d = self.design
+        lines = [f"{self.spec.name}: method {d.method}, Kp = {d.Kp:.4g} (rad/s)/(m/s), Ki = {d.Ki:.4g} "
+                 f"(rad/s)/m, worst Ms = {max(m.Ms for m in self.metrics):.3f} (limit {self.spec.Ms_max})"]
+        lines.append(f"{'point':<26}{'GM [dB]':>9}{'PM [deg]':>10}{'Ms':>7}{'BW [rad/s]':>12}"
+                     f"{'OS [%]':>8}{'OS lin':>8}{'IAE':>10}{'IAE lin':>10}")
+        for r in self.rows():
+            lines.append(f"{r['point']:<26}{r['gain_margin_db']:>9.1f}{r['phase_margin_deg']:>10.1f}"
+                         f"{r['Ms']:>7.3f}{r['bandwidth_rad_s']:>12.1f}"
+                         f"{100 * r.get('overshoot', math.nan):>8.1f}{100 * r.get('overshoot_linear', math.nan):>8.1f}"
+                         f"{r.get('iae', math.nan):>10.2e}{r.get('iae_linear', math.nan):>10.2e}")
+        if self.cycle:
+            c = self.cycle
+            lines.append(f"thesis cycle: IAE tuned {c['iae_tuned']:.4g} m vs hand gains {c['iae_hand']:.4g} m; "
+                         f"late/early error ratio {c['growth_tuned']:.2f} (tuned), {c['growth_hand']:.2f} (hand)")
+        return "\n".join(lines)
+
+    def write(self, out_dir: str | Path) -> dict[str, Path]:
+        """Write the gains file (``[pi]`` table), the per-point CSV and the table."""
+        out_dir = Path(out_dir)
+        rows = self.rows()
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n", restval="")
+        w.writeheader()
+        w.writerows(rows)
+        files = {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
+                 "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n")}
+        base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
+        g = self.gains(base)
+        doc = {"pi": {"kp": g.kp, "ki": g.ki, "feedforward": g.feedforward, "tracking_time": g.tracking_time}}
+        header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` ({self.design.method}, "
+                  f"Ms_max = {self.spec.Ms_max}); worst Ms over the grid = "
+                  f"{max(m.Ms for m in self.metrics):.3f}\n")
+        target = self.spec.output or out_dir / f"{self.spec.name}_gains.toml"
+        files["gains"] = write_atomic(target, header + tomli_w.dumps(doc))
+        return files
+
+    def figures(self, out_dir: str | Path) -> dict[str, list[Path]]:
+        """Bode of the grid plants, Nyquist of the worst loop, step verification."""
+        from iehec_ocp.analysis.frequency import bode_figure, nyquist_figure
+        from iehec_ocp.apps.plotting import new_figure, save_figure
+
+        out_dir = Path(out_dir)
+        files = {}
+        fig = bode_figure({p.label: G for p, G in zip(self.points, self.plants, strict=True)},
+                          title="Loop plants: shaft-speed reference -> piston velocity (pumping sense)")
+        files["bode_plants"] = save_figure(fig, out_dir / f"{self.spec.name}_bode")
+        k = int(np.argmax([m.Ms for m in self.metrics]))
+        L = self.plants[k] * self.design.controller()
+        fig = nyquist_figure(L, Ms_circle=self.spec.Ms_max, label=f"L(jw), {self.points[k].label}",
+                             title=f"Nyquist of the worst loop (Ms = {self.metrics[k].Ms:.2f})",
+                             xlim=(-3, 2), ylim=(-3, 2))
+        files["nyquist_worst"] = save_figure(fig, out_dir / f"{self.spec.name}_nyquist")
+        if self.steps:
+            fig, ax = new_figure(height=3.2)
+            a = ax[0, 0]
+            for s in self.steps[: min(6, len(self.steps))]:
+                line, = a.plot(s["t"], s["v"], label=f"{s['point']} nonlinear")
+                a.plot(s["t"], s["v_linear"], "--", color=line.get_color(), lw=0.9, label="linear")
+            a.set(xlabel="time [s]", ylabel="velocity change [m/s]",
+                  title="Velocity steps: nonlinear model (solid) vs linear prediction (dashed)")
+            a.legend(fontsize=7, ncols=2)
+            files["steps"] = save_figure(fig, out_dir / f"{self.spec.name}_steps")
+        return files
+
+
+def _tune(spec: TuningSpec, plants: list[control.StateSpace], system: SystemModel,
+          progress: bool = False) -> PIDesign:
+    if spec.method == "migo":
+        return tune_migo(plants, Ms_max=spec.Ms_max)
+    if spec.method == "cycle_iae":
+        hand = load_gains(spec.hand_gains) if spec.hand_gains else None
+        return tune_cycle_iae(system, plants, Ms_max=spec.Ms_max, duration=min(spec.cycle_duration, 4.0),
+                              start=tune_migo(plants, Ms_max=spec.Ms_max), hand=hand,
+                              max_evaluations=spec.max_evaluations, progress=progress)
+    nominal = plants[len(plants) // 2]
+    if spec.method == "phase_margin":
+        return tune_phase_margin(nominal, phase_margin_deg=spec.phase_margin_deg)
+    fit = fit_foptd(nominal)
+    return tune_simc(fit.K, fit.T, fit.L, plant=plants)
+
+
+def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_max: float = 1.4,
+                   duration: float = 4.0, start: PIDesign | None = None, hand: PIGains | None = None,
+                   max_evaluations: int = 60, progress: bool = False) -> PIDesign:
+    """Gains that minimise the nonlinear thesis-cycle IAE subject to ``Ms <= Ms_max`` on the grid.
+
+    The objective is :func:`cycle_iae` of a ``duration``-second thesis cycle
+    simulated on the full nonlinear model (the PI integrates the valve/shaft
+    lag after every switch, which no linear criterion sees); the constraint is
+    the maximum sensitivity of every grid plant, evaluated on the exact
+    linearisations.  Nelder-Mead on (log Kp, log Ki) with an exact-penalty
+    for the Ms constraint, started from ``start`` (default: MIGO); the best
+    feasible point evaluated is returned.
+    """
+    from scipy.optimize import minimize
+
+    topo = iehec_topology(system)
+    cyc = thesis_cycle(topo, duration=duration)
+    start = start or tune_migo(plants, Ms_max=Ms_max)
+    base = hand or PIGains(0.0, 0.0)
+    best = {"J": math.inf, "z": None}
+    history = []
+
+    def worst_ms(kp, ki):
+        C = PIDesign(kp, ki).controller()
+        return max(loop_metrics(G, C).Ms for G in plants)
+
+    def objective(z):
+        kp, ki = float(np.exp(z[0])), float(np.exp(z[1]))
+        ms = worst_ms(kp, ki)
+        if ms > Ms_max:
+            return 1e3 * (1 + ms - Ms_max)
+        gains = PIGains(kp, ki, base.feedforward, base.tracking_time)
+        tol = recommended_tolerance(system)
+        try:
+            r = Simulator(close_velocity_loop(system, gains, topology=topo), rtol=tol, atol=tol).run(
+                cyc.schedule, cyc.duration)
+        except Exception:  # noqa: BLE001 - a failed simulation is an infeasible point
+            return 1e3
+        J = cycle_iae(r)[0]
+        history.append((kp, ki, ms, J))
+        if progress:
+            print(f"    cycle-IAE tuning: Kp = {kp:8.1f}, Ki = {ki:9.1f}, Ms = {ms:.3f}, IAE = {J:.5f} m",
+                  flush=True)
+        if J < best["J"]:
+            best.update(J=J, z=(kp, ki, ms))
+        return J
+
+    z0 = np.log([max(start.Kp, 1.0), max(start.Ki, 1.0)])
+    minimize(objective, z0, method="Nelder-Mead",
+             options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 1e-5, "initial_simplex":
+                      np.array([z0, z0 + [0.7, 0.0], z0 + [0.0, -0.7]])})
+    if best["z"] is None:
+        raise RuntimeError("cycle-IAE tuning found no gains with Ms <= Ms_max whose cycle simulates")
+    kp, ki, ms = best["z"]
+    return PIDesign(kp, ki, method="cycle_iae", metrics=tuple(loop_metrics(G, PIDesign(kp, ki).controller())
+                                                              for G in plants),
+                    info={"objective_iae_m": best["J"], "worst_Ms": ms, "evaluations": len(history),
+                          "cycle_duration_s": duration, "start": (start.Kp, start.Ki)})
+
+
+def _step_metrics(t, y, final) -> tuple[float, float, float]:
+    """Overshoot (fraction), 2 % settling time [s], IAE of ``final - y`` [m]."""
+    overshoot = max(0.0, (np.max(y) - final) / final)
+    outside = np.abs(y - final) > 0.02 * abs(final)
+    settle = float(t[np.nonzero(outside)[0][-1]]) if outside.any() else 0.0
+    return overshoot, settle, float(np.trapezoid(np.abs(final - y), t))
+
+
+def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesign, gains: PIGains,
+                 step: float, duration: float) -> list[dict]:
+    """Velocity-reference steps on the nonlinear closed loop at every grid point.
+
+    The closed loop starts at the trimmed operating point (integrator state
+    set so that the speed reference is continuous) with the active cylinder's
+    valves open; the reference steps by ``step`` in the pumping sense.  The
+    linear prediction is ``G (F + C) / (1 + G C)`` with the feed-forward gain
+    ``F`` of the loop.
+    """
+    topo = iehec_topology(system)
+    loop = close_velocity_loop(system, gains, topology=topo)
+    sim = Simulator(loop, rtol=1e-6, atol=1e-6)
+    out = []
+    C = design.controller()
+    for pt, G, op in zip(result_points, plants, ops, strict=True):
+        role = topo.cylinder(pt.cylinder)
+        ff = gains.feedforward * role.area_line1 / (topo.radian_volume * topo.eta_vol)
+        v0 = system.evaluate_outputs(op.x, op.u, op.p)[f"{pt.cylinder}.v"] \
+            if f"{pt.cylinder}.v" not in system.state_index else op.state(f"{pt.cylinder}.v")
+        omega0 = op.input(f"{topo.pump}.omega_ref")
+        x0 = np.concatenate([op.x, np.zeros(loop.nx - system.nx)])
+        # integral so that omega_ref = ff v0 sigma + Ki xi equals the trimmed reference
+        x0[loop.state(f"pi.{pt.cylinder}.integral")] = (omega0 - ff * role.sign * v0) / gains.ki
+        inputs = {f"{v}.U_in": topo.u_max for v in role.valves}
+        inputs.update({f"{c.name}.v_ref": 0.0 for c in topo.cylinders})
+        inputs[f"{pt.cylinder}.v_ref"] = v0 + role.sign * step
+        r = sim.run(Schedule.constant(inputs), duration, x0=x0, params=_load_params(system, pt))
+        dv = role.sign * (r[f"{pt.cylinder}.v"] - v0)
+        T = control.feedback(G * C, 1) + control.feedback(G, C) * ff
+        _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, step))
+        os_, st, iae = _step_metrics(r.t, dv, step)
+        os_l, st_l, iae_l = _step_metrics(r.t, np.asarray(y_lin).ravel(), step)
+        out.append({"point": pt.label, "t": r.t, "v": dv, "v_linear": np.asarray(y_lin).ravel(),
+                    "overshoot": os_, "settling_time": st, "iae": iae, "overshoot_linear": os_l,
+                    "settling_time_linear": st_l, "iae_linear": iae_l})
+    return out
+
+
+def cycle_iae(result: SimulationResult, period: float = 10.0) -> tuple[float, float]:
+    """Tracking of a thesis-cycle run, independent of the controller's internals.
+
+    Returns the IAE [m] of the connected cylinder's velocity against its
+    reference ``v_ref`` (each cylinder weighted by its valve commands), and
+    the ratio of the largest such error in the second period of the (periodic)
+    cycle to that in the first: a growing oscillation shows as a ratio well
+    above 1.
+    """
+    s = result.system
+    topo = iehec_topology(s)
+    err = np.zeros_like(result.t)
+    for c in topo.cylinders:
+        w = sum(result.input(f"{v}.U_in") for v in c.valves) / (len(c.valves) * topo.u_max)
+        err += w * np.abs(result.input(f"{c.name}.v_ref") - result[f"{c.name}.v"])
+    # the same phase of two periods, away from the start and from the reversals
+    first = (result.t > 0.2 * period) & (result.t < 0.5 * period)
+    second = (result.t > 1.2 * period) & (result.t < 1.5 * period)
+    growth = float(err[second].max() / max(err[first].max(), 1e-12)) if second.any() else float("nan")
+    return float(np.trapezoid(err, result.t)), growth
+
+
+def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) -> TuningResult:
+    """Trim, linearise, tune and verify (see module docstring).
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        The tuning run.
+    verify : bool
+        Run the nonlinear verification (steps at each point, thesis cycle).
+    progress : bool
+        Print one line per grid point.
+    """
+    system = load_model(spec.model).system
+    points = spec.grid()
+    plants, ops = [], []
+    for k, pt in enumerate(points, start=1):
+        G, op = velocity_plant(system, pt, spec.speed)
+        plants.append(G)
+        ops.append(op)
+        if progress:
+            print(f"  [{k}/{len(points)}] trimmed and linearised {pt.label}: {G.nstates} states, "
+                  f"omega_ref = {op.input('iehec.omega_ref'):.1f} rad/s", flush=True)
+    if progress:
+        print(f"  tuning ({spec.method})", flush=True)
+    design = _tune(spec, plants, system, progress)
+    metrics = [loop_metrics(G, design.controller()) for G in plants]
+    schedule = {}
+    if spec.method in ("migo", "cycle_iae"):
+        sched = tune_migo_schedule({pt: G for pt, G in zip(points, plants, strict=True)}, Ms_max=spec.Ms_max)
+        schedule = dict(sched)
+    result = TuningResult(spec, design, points, plants, ops, metrics, schedule)
+    if verify:
+        hand = load_gains(spec.hand_gains) if spec.hand_gains else PIGains(1000.0, 10000.0)
+        gains = result.gains(hand)
+        if progress:
+            print("  verifying velocity steps on the nonlinear model", flush=True)
+        result.steps = verify_steps(system, points, plants, ops, design, gains, spec.step, spec.step_duration)
+        topo = iehec_topology(system)
+        cyc = thesis_cycle(topo, duration=spec.cycle_duration)
+        runs = {}
+        for label, g in (("tuned", gains), ("hand", hand)):
+            if progress:
+                print(f"  thesis cycle with the {label} gains", flush=True)
+            tol = recommended_tolerance(system)
+            r = Simulator(close_velocity_loop(system, g, topology=topo), rtol=tol, atol=tol).run(
+                cyc.schedule, cyc.duration)
+            runs[label] = cycle_iae(r)
+        result.cycle = {"iae_tuned": runs["tuned"][0], "iae_hand": runs["hand"][0],
+                        "growth_tuned": runs["tuned"][1], "growth_hand": runs["hand"][1]}
+    return result
