@@ -28,8 +28,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import iehec_topology
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.problem import Target, load_problem
 from iehec_ocp.ocp.solve import OcpError, _warm_start, solve_problem, thesis_baseline
 from iehec_ocp.ocp.transcription import Collocation, build_modes, optimiser_model

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from iehec_ocp.apps.crane_figures import crane_figures
+from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.joystick import (
     cartesian_control,
     crane_values,
@@ -47,8 +48,9 @@ from iehec_ocp.control.joystick import (
     path_tracking_error,
     travel_cycle,
 )
-from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import Simulator

@@ -6,8 +6,10 @@ from pathlib import Path
 
 from iehec_ocp.apps.plotting import thesis_figures
 from iehec_ocp.apps.report import Artifact
-from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.control.gains import load_gains
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import Simulator

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from iehec_ocp.apps.crane_figures import crane_figures
+from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.joystick import (
     SINGULAR_BAND,
     TIP_INPUTS,
@@ -30,7 +31,7 @@ from iehec_ocp.control.joystick import (
     path_tracking_error,
     travel_cycle,
 )
-from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.loads.crane import (
     SingularConfigurationError,
@@ -42,6 +43,7 @@ from iehec_ocp.loads.crane import (
     tip_position,
 )
 from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import Simulator

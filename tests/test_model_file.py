@@ -139,7 +139,9 @@ def _apply(data, vals):
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(vals=valid_sets())
 def test_random_valid_parameters_run_and_stay_bounded(tmp_path_factory, vals):
-    from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+    from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.control.velocity_pi import close_velocity_loop
+    from iehec_ocp.model.topology import iehec_topology
     from iehec_ocp.simulation.cycles import thesis_cycle
 
     tmp = tmp_path_factory.mktemp("h")

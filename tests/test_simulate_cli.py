@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from iehec_ocp.control.velocity_pi import alternating_modes, mode_schedule
+from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.io.schedule import Schedule, ScheduleError
 from iehec_ocp.simulation.cycles import direction_signal, thesis_cycle
 from iehec_ocp.simulation.simulator import Simulator

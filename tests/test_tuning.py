@@ -7,8 +7,9 @@ import warnings
 import numpy as np
 import pytest
 
-from iehec_ocp.control.velocity_pi import load_gains
-from iehec_ocp.tuning.run import TuningSpecError, load_tuning_spec, run_tuning
+from iehec_ocp.control.gains import load_gains
+from iehec_ocp.tuning.run import run_tuning
+from iehec_ocp.tuning.spec import TuningSpecError, load_tuning_spec
 
 from .conftest import ROOT
 
@@ -132,7 +133,8 @@ def test_trim_and_loop_plant_on_the_crane():
 
     from iehec_ocp.analysis.linearize import trim
     from iehec_ocp.io.model_file import load_model
-    from iehec_ocp.tuning.run import GridPoint, velocity_plant
+    from iehec_ocp.tuning.run import velocity_plant
+    from iehec_ocp.tuning.spec import GridPoint
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     crane = load_model(ROOT / "models" / "iehec_crane.toml").system

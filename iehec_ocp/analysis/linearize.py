@@ -36,8 +36,8 @@ import numpy as np
 import scipy.linalg as sla
 
 from iehec_ocp.analysis.trim import OperatingPoint, TrimError, _cylinder_states, holding_point, trim
-from iehec_ocp.control.velocity_pi import iehec_topology
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
 
 __all__ = [
     "TrimError",

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import IehecTopology, iehec_topology
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import IehecTopology, iehec_topology
 
 __all__ = ["TrimError", "OperatingPoint", "trim", "holding_point", "TRIM_TOL"]
 

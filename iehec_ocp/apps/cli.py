@@ -18,10 +18,12 @@ DEFAULT_GAINS = "design/thesis_pi.toml"
 
 def _build_run(args):
     """Model, system to integrate, schedule, duration and cycle name of ``simulate``."""
+    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop, valve_topology
-    from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+    from iehec_ocp.control.velocity_pi import close_velocity_loop
     from iehec_ocp.io.model_file import load_model
     from iehec_ocp.io.schedule import Schedule
+    from iehec_ocp.model.topology import iehec_topology
     from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, thesis_cycle
 
     model = load_model(args.model)
@@ -134,7 +136,7 @@ def _cmd_linearize(args) -> int:
     from iehec_ocp.analysis.frequency import bode_figure, loop_metrics, nyquist_figure
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
     from iehec_ocp.apps.plotting import save_figure
-    from iehec_ocp.control.velocity_pi import load_gains
+    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
     from iehec_ocp.tuning.pi_design import PIDesign
     from iehec_ocp.tuning.run import _removed_states
@@ -167,7 +169,7 @@ def _cmd_linearize(args) -> int:
                                 out / "bode")
     if siso and inputs == ["iehec.omega_ref"]:
         g = load_gains(args.gains)
-        from iehec_ocp.control.velocity_pi import iehec_topology
+        from iehec_ocp.model.topology import iehec_topology
 
         sign = iehec_topology(system).cylinder(args.cylinder).sign
         L = sign * G * PIDesign(g.kp, g.ki).controller()

@@ -21,10 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from iehec_ocp.apps.plotting import new_figure, position_figure, power_figure, save_figure, velocity_figure
+from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop, valve_topology
-from iehec_ocp.control.velocity_pi import close_velocity_loop, iehec_topology, load_gains
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.files import write_atomic
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, comparison_targets
 from iehec_ocp.simulation.energy import EnergyAccount, energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator

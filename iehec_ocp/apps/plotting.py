@@ -137,7 +137,7 @@ def thesis_figures(result: SimulationResult, out_dir: str | os.PathLike,
     fig, ax = new_figure(height=2.8)
     a = ax[0, 0]
     m = t <= 2.0
-    from iehec_ocp.control.velocity_pi import iehec_topology
+    from iehec_ocp.model.topology import iehec_topology
 
     for role, style in zip(iehec_topology(s).cylinders, ("-", "--"), strict=False):
         v = role.valves[0]

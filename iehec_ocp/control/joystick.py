@@ -76,14 +76,9 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import (
-    IehecTopology,
-    PIGains,
-    alternating_modes,
-    close_velocity_loop,
-    iehec_topology,
-    mode_schedule,
-)
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.control.modes import alternating_modes, mode_schedule
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.loads.crane.geometry import CylinderMount, joint_angle_from_stroke, lever_arm, stroke_position
 from iehec_ocp.loads.crane.kinematics import (
@@ -96,6 +91,7 @@ from iehec_ocp.loads.crane.kinematics import (
 )
 from iehec_ocp.loads.crane.load import default_values, links_from_params, mounts_from_params
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import IehecTopology, iehec_topology
 from iehec_ocp.simulation.cycles import Cycle
 from iehec_ocp.simulation.simulator import SimulationResult
 

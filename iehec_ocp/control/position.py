@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import casadi as ca
 
 from iehec_ocp.components.actuators import cylinder_areas
-from iehec_ocp.control.velocity_pi import iehec_topology
 from iehec_ocp.model.smooth import smooth_saturate
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
 
 __all__ = ["ValveRole", "valve_topology", "close_iehec_position_loop", "close_valve_position_loop"]
 

@@ -25,17 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from iehec_ocp.control.gains import load_gains
+from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.position import close_valve_position_loop, valve_topology
-from iehec_ocp.control.velocity_pi import (
-    alternating_modes,
-    close_velocity_loop,
-    iehec_topology,
-    load_gains,
-    mode_schedule,
-)
+from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.transcription import relief_setting
 from iehec_ocp.ocp.verification import Verification, assess_result

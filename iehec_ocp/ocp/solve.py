@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import iehec_topology
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.baselines import (
     DEFAULT_GAINS,
     ConventionalRun,

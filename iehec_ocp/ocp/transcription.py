@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import IehecTopology, iehec_topology
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import IehecTopology, iehec_topology
 from iehec_ocp.ocp.problem import OcpProblem, ProblemError
 
 __all__ = ["Mode", "build_modes", "quasi_static_valves", "optimiser_model", "Collocation", "NlpResult",

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import iehec_topology
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.transcription import Mode
 from iehec_ocp.simulation.energy import energy_account

@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from iehec_ocp.control.velocity_pi import IehecTopology, alternating_modes, mode_schedule
+from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.topology import IehecTopology
 
 __all__ = ["Cycle", "thesis_cycle", "direction_signal", "comparison_cycle_iehec",
            "comparison_cycle_conventional", "comparison_targets", "CYCLES"]

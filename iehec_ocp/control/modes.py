@@ -1,0 +1,64 @@
+"""Valve modes of the time-shared IEHEC: the valve commands of a mode sequence and the
+thesis's 100 ms alternation (section 7.1)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.topology import IehecTopology
+
+__all__ = ["mode_schedule", "alternating_modes"]
+
+
+def mode_schedule(topology: IehecTopology, times, modes, *, u_on: float | None = None,
+                  valves_per_port: int | None = None) -> Schedule:
+    """Valve commands for a sequence of modes.
+
+    Parameters
+    ----------
+    topology : IehecTopology
+        Circuit roles (which valves belong to which cylinder).
+    times : array_like
+        Start time of each mode [s].
+    modes : array_like of int
+        0 = all valves closed, k = cylinder k (1-based, netlist order) open.
+    u_on : float, optional
+        Command of an open valve [V] (default: the valves' ``u_max``).
+    valves_per_port : int, optional
+        Open only the first ``n`` valves of each port (default: all).
+
+    Returns
+    -------
+    Schedule
+        Commands for every on/off valve input.
+    """
+    u_on = topology.u_max if u_on is None else u_on
+    modes = np.asarray(modes, dtype=int)
+    n_cyl = len(topology.cylinders)
+    if modes.size and (modes.min() < 0 or modes.max() > n_cyl):
+        raise ValueError(f"modes must be in 0..{n_cyl}, got {sorted(set(modes.tolist()))}")
+    values = {}
+    for k, c in enumerate(topology.cylinders, start=1):
+        for j, v in enumerate(c.valves):
+            on = u_on
+            if valves_per_port is not None and (j % max(len(c.valves) // 2, 1)) >= valves_per_port:
+                on = 0.0
+            values[f"{v}.U_in"] = np.where(modes == k, on, 0.0)
+    return Schedule(np.asarray(times, float), values)
+
+
+def alternating_modes(duration: float, period: float = 0.1, n_cylinders: int = 2,
+                      t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The thesis's valve alternation: cylinder 1, 2, 1, ... each ``period`` s.
+
+    Returns
+    -------
+    times, modes : ndarray
+        Start times [s] and modes (1-based cylinder index).
+    """
+    n = int(math.ceil(duration / period - 1e-9))
+    times = t0 + period * np.arange(n)
+    return times, 1 + (np.arange(n) % n_cylinders)
