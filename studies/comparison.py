@@ -6,6 +6,8 @@ from pathlib import Path
 
 from iehec_ocp.apps.comparison import run_comparison
 from iehec_ocp.apps.report import Artifact
+from iehec_ocp.control.gains import load_gains
+from iehec_ocp.io.model_file import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "IEHEC versus the conventional valve-controlled circuit (thesis 7.3, 7.4)"
@@ -26,7 +28,8 @@ CAPTIONS = {
 
 def run(out: Path, quick: bool) -> list[Artifact]:
     """Run both circuits and write the energy table, bars and Fig. 7.7-7.12 analogues."""
-    res = run_comparison(MODELS[0], MODELS[1], ROOT / "design" / "thesis_pi.toml")
+    res = run_comparison(load_model(MODELS[0]).system, load_model(MODELS[1]).system,
+                         load_gains(ROOT / "design" / "thesis_pi.toml"))
     table = res.to_csv(out / "comparison_energy.csv")
     (out / "comparison.txt").write_text(res.table() + "\n")
     figs = res.figures(out)

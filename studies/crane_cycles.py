@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     plant = load_model(args.model).system
     topo = iehec_topology(plant)
     gains = {"file": load_gains(args.gains), "crane": CRANE_GAINS}
-    loops = {k: close_velocity_loop(plant, g, topology=topo) for k, g in gains.items()}
+    loops = {k: close_velocity_loop(plant, g) for k, g in gains.items()}
     crane = crane_values(plant)
     sims = {k: Simulator(lp, rtol=args.rtol, atol=args.rtol) for k, lp in loops.items()}
     rows = []

@@ -16,8 +16,8 @@ RPM = 2 * math.pi / 60
 
 
 def _areas(plant, cyl):
-    v = plant.metadata["values"][cyl]
-    return cylinder_areas(v["bore"], v["rod"])
+    v = dict(zip(plant.param_names, plant.p0, strict=True))
+    return cylinder_areas(v[f"{cyl}.bore"], v[f"{cyl}.rod"])
 
 
 def _valves(topology, cyl, on):

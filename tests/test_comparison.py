@@ -4,14 +4,17 @@ import numpy as np
 import pytest
 
 from iehec_ocp.apps.comparison import PHASES, run_comparison
+from iehec_ocp.control.gains import load_gains
+from iehec_ocp.io.model_file import load_model
 
 from .conftest import ROOT
 
 
 @pytest.fixture(scope="module")
 def comparison():
-    return run_comparison(ROOT / "models" / "iehec_mass.toml", ROOT / "models" / "conventional_mass.toml",
-                          ROOT / "design" / "thesis_pi.toml")
+    return run_comparison(load_model(ROOT / "models" / "iehec_mass.toml").system,
+                          load_model(ROOT / "models" / "conventional_mass.toml").system,
+                          load_gains(ROOT / "design" / "thesis_pi.toml"))
 
 
 def test_both_circuits_reach_every_target(comparison):

@@ -75,7 +75,7 @@ def crane_topology(crane_plant):
 
 @pytest.fixture(scope="module")
 def crane_loop(crane_plant, crane_topology):
-    return close_velocity_loop(crane_plant, load_gains(DEFAULT_GAINS), topology=crane_topology)
+    return close_velocity_loop(crane_plant, load_gains(DEFAULT_GAINS))
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +110,9 @@ def test_crane_model_file_is_the_mass_circuit_with_the_crane_load(crane_plant):
     assert crane["load"] == frag["load"]
     assert crane["components"]["lift"]["body"] == "lift" and crane["components"]["tilt"]["body"] == "tilt"
     s = crane_plant
-    assert s.metadata["slots"] == ["lift", "tilt"]
+    assert s.topology.slots == ("lift", "tilt")
+    assert [(c.name, c.position_state) for c in s.topology.iehec.cylinders] == [("lift", "crane.theta1"),
+                                                                               ("tilt", "crane.theta2")]
     for n in ("crane.theta1", "crane.theta2", "crane.omega1", "crane.omega2"):
         assert n in s.state_index
     xdot = np.asarray(s.f(s.x0, s.u0, s.p0)).ravel()

@@ -35,7 +35,7 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
-from iehec_ocp.analysis.trim import OperatingPoint, TrimError, _cylinder_states, holding_point, trim
+from iehec_ocp.analysis.trim import OperatingPoint, TrimError, holding_point, trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 
@@ -419,16 +419,23 @@ def hydraulic_natural_frequency(system: SystemModel, op: OperatingPoint,
     """
     from iehec_ocp.analysis.frequency import dominant_resonance
 
-    topo = iehec_topology(system)
-    cs = _cylinder_states(system, cylinder)
+    topo = iehec_topology(system, op.p)
+    role = topo.cylinder(cylinder)
+    load = system.topology.load
+    payload = load.slot(role.slot).payload if load is not None else None
+    force_input = f"{role.slot}.F_ext"
+    if load is None or load.kind != "mass" or payload is None or force_input not in system.input_index:
+        raise ValueError(f"{system.name}: the analytic hydraulic frequency needs a point-mass load on "
+                         f"{cylinder!r} with a force input {force_input!r} (a mass load, thesis section 7.1)")
     x, u = op.x.copy(), op.u.copy()
     for v in topo.valve_inputs:
         u[system.input(v)] = 0.0
         x[system.state(v[:-len("_in")])] = 0.0
-    x[system.state(cs["v"])] = 0.0
+    x[system.state(role.velocity_state)] = 0.0
     op_closed = OperatingPoint(x=x, u=u, p=op.p, names=op.names)
-    G = linearize(system, op_closed, [f"{cs['body']}.F_ext"], [cs["v"]])
-    keep = [G.state_labels.index(signal_label(cs[k])) for k in ("pA", "pB", "x", "v")]
+    G = linearize(system, op_closed, [force_input], [role.velocity_state])
+    keep = [G.state_labels.index(signal_label(n)) for n in
+            (f"{role.chamber_A}.p", f"{role.chamber_B}.p", role.position_state, role.velocity_state)]
     sub = control.StateSpace(G.A[np.ix_(keep, keep)], G.B[keep], G.C[:, keep], G.D)
     poles = np.asarray(control.poles(sub), dtype=complex)
     try:
@@ -446,14 +453,13 @@ def hydraulic_natural_frequency(system: SystemModel, op: OperatingPoint,
         wn = math.sqrt(abs((nz[0] * nz[1]).real))
         zeta = float(-(nz[0] + nz[1]).real / (2 * wn))
     pv = dict(zip(system.param_names, op.p, strict=True))
-    a_a = math.pi / 4 * pv[f"{cylinder}.bore"] ** 2
-    a_b = a_a - math.pi / 4 * pv[f"{cylinder}.rod"] ** 2
-    xpos = x[system.state(cs["x"])]
-    v_a = pv[f"{cs['nodeA']}.volume"] + a_a * xpos
-    v_b = pv[f"{cs['nodeB']}.volume"] + a_b * (pv[f"{cylinder}.stroke"] - xpos)
+    a_a, a_b = role.area_piston, role.area_rod
+    xpos = x[system.state(role.position_state)]
+    v_a = pv[f"{role.chamber_A}.volume"] + a_a * xpos  # Eq. 3.7 with the hose volume
+    v_b = pv[f"{role.chamber_B}.volume"] + a_b * (role.stroke - xpos)
     beta = pv["fluid.beta_e"]
-    mass = pv[f"load.{cs['body']}.mass"]
-    wa = math.sqrt(beta * (a_a**2 / v_a + a_b**2 / v_b) / mass)
+    mass = pv[payload]
+    wa = math.sqrt(beta * (a_a**2 / v_a + a_b**2 / v_b) / mass)  # Merritt, hydraulic spring and mass
     return HydraulicFrequency(float(wn), float(zeta), float(wa), float(beta), float(v_a), float(v_b),
                               float(mass), poles)
 

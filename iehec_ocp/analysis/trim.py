@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from iehec_ocp.model.system import SystemModel
-from iehec_ocp.model.topology import IehecTopology, iehec_topology
+from iehec_ocp.model.topology import CylinderRole, IehecTopology, iehec_topology
 
 __all__ = ["TrimError", "OperatingPoint", "trim", "holding_point", "TRIM_TOL"]
 
@@ -90,66 +90,95 @@ class OperatingPoint:
         return "\n".join(lines)
 
 
-def _cylinder_states(system: SystemModel, name: str) -> dict[str, str]:
-    comps = system.metadata.get("components", {})
-    if name not in comps or comps[name]["kind"] != "cylinder":
-        cyl = [n for n, c in comps.items() if c["kind"] == "cylinder"]
-        raise ValueError(f"{system.name}: no cylinder {name!r}; cylinders are {cyl}")
-    ports = comps[name]["ports"]
-    body = ports.get("body", name)
-    mech = system.metadata.get("mechanics")
-    # the states that carry the slot's motion: the piston x, v of a mass load, the
-    # joint angle and rate of the crane
-    sx, sv = mech.slot_states(body) if mech is not None else (f"{body}.x", f"{body}.v")
-    out = {"x": sx, "v": sv, "pA": f"{ports['A']}.p", "pB": f"{ports['B']}.p",
-           "nodeA": ports["A"], "nodeB": ports["B"], "body": body}
-    for key in ("x", "v", "pA", "pB"):
-        system.state(out[key])  # KeyError with suggestions when the layout differs
-    return out
-
-
 def _valve_inputs(topo: IehecTopology, active: str | None, u_on: float) -> dict[str, float]:
     return {f"{v}.U_in": (u_on if c.name == active else 0.0)
             for c in topo.cylinders for v in c.valves}
 
 
-def _initial_guess(system, topo, p, x, cylinder, speed, cyl_states, role, flip=False) -> None:
-    """Fill pressures and the shaft speed of ``x`` (in place) from the load."""
-    pi = system.param_index
-    p_charge = p[pi["relief20.crack"]] if "relief20.crack" in pi else 20e5
+def _param_vector(system: SystemModel, params: Mapping[str, float] | np.ndarray | None) -> np.ndarray:
+    return (system.params_with(params) if params is None or isinstance(params, Mapping)
+            else np.asarray(params, float).copy())
+
+
+def _slot_values(system: SystemModel, p: np.ndarray, role: CylinderRole, position: float,
+                 velocity: float) -> dict[str, float]:
+    """Mechanical state values putting ``role``'s stroke at ``position`` moving at ``velocity``."""
+    load = system.topology.load
+    if load is None:
+        return {role.position_state: position, role.velocity_state: velocity}
+    return load.slot_state_values(system.param_names, p, role.slot, position, velocity)
+
+
+def _gravity_force(system: SystemModel, p: np.ndarray, x: np.ndarray, u: np.ndarray, role: CylinderRole) -> float:
+    """Gravity force of the load on ``role``'s rod at the state ``x`` [N] (+ pushes it out)."""
+    load = system.topology.load
+    name = load.slot(role.slot).gravity_force if load is not None else None
+    if name is None or name not in system.output_index:
+        return 0.0
+    return float(system.evaluate_outputs(x, u, p)[name])
+
+
+def _initial_guess(system: SystemModel, topo: IehecTopology, p: np.ndarray, x: np.ndarray, u: np.ndarray,
+                   role: CylinderRole, position: float, speed: float, flip: bool = False) -> None:
+    """Fill pressures and the shaft speed of ``x`` (in place) from the load.
+
+    The low-pressure chamber sits near the charge pressure and the other holds
+    the load (Eq. 2.16 at rest plus friction); ``flip`` takes the other quadrant
+    of Fig. 3.2 (a lowering load that the charge pressure over the area
+    difference holds, so the rod chamber drives it down).  The pump speed
+    delivers the flow of the chamber not balanced through the charge line
+    (Eq. 3.2).
+    """
+    hyd = system.topology.at(p).hydraulics
+    p_charge = float(hyd.charge_pressure)
+    if not math.isfinite(p_charge):  # no charge relief: the lines' initial pressure
+        p_charge = float(system.x0[system.state(f"{topo.line2}.p")])
     a_a, a_b = role.area_piston, role.area_rod
-    body = cyl_states["body"]
-    m = p[pi[f"load.{body}.mass"]] if f"load.{body}.mass" in pi else 0.0
-    sign = p[pi[f"load.{body}.gravity_sign"]] if f"load.{body}.gravity_sign" in pi else 0.0
-    f_load = -sign * m * 9.81  # force the hydraulics must supply (+ pushes out)
-    damp = sum(p[pi[f"{cylinder}.{k}"]] for k in ("damping", "viscous_friction")
-               if f"{cylinder}.{k}" in pi)
-    f_need = f_load + damp * speed + (210.0 if speed > 0 else -210.0 if speed < 0 else 0.0)
-    # the low-pressure chamber sits near the charge pressure, the other holds the load
-    # flip: the other quadrant (e.g. a lowering load that the charge pressure over the
-    # area difference holds, so the rod chamber drives it down)
+    x_op = x.copy()
+    for name, value in _slot_values(system, p, role, position, speed).items():
+        x_op[system.state(name)] = value
+    f_load = -_gravity_force(system, p, x_op, u, role)  # force the hydraulics must supply (+ pushes out)
+    pv = dict(zip(system.param_names, p, strict=True))
+    damp = sum(pv.get(f"{role.name}.{k}", 0.0) for k in ("damping", "viscous_friction"))
+    coulomb = pv.get(f"{role.name}.coulomb_friction", 0.0)
+    f_need = f_load + damp * speed + math.copysign(coulomb, speed) * (speed != 0)  # Eq. 2.16, steady
     if (f_need >= 0) != flip:
         pB = p_charge
         pA = (f_need + pB * a_b) / a_a
     else:
         pA = p_charge
         pB = (pA * a_a - f_need) / a_b
-    x[system.state(cyl_states["pA"])] = pA
-    x[system.state(cyl_states["pB"])] = pB
-    line_a = topo.line1 if role.sign > 0 else topo.line2
-    line_b = topo.line2 if role.sign > 0 else topo.line1
+    x[system.state(f"{role.chamber_A}.p")] = pA
+    x[system.state(f"{role.chamber_B}.p")] = pB
+    line_a, line_b = (topo.line1, topo.line2) if role.sign > 0 else (topo.line2, topo.line1)
     x[system.state(f"{line_a}.p")] = pA
     x[system.state(f"{line_b}.p")] = pB
-    for node in ("charge",):
+    for node in hyd.charge_nodes:
         if f"{node}.p" in system.state_index:
             x[system.state(f"{node}.p")] = p_charge
-    if "hp_relief.p" in system.state_index:
-        x[system.state("hp_relief.p")] = max(pA, pB)
-    a_line1 = a_a if role.sign > 0 else a_b
-    a_line2 = a_b if role.sign > 0 else a_a
-    # the pump flow matches the chamber that is not balanced through the charge line
-    q_pump = role.sign * (a_line2 if flip else a_line1) * speed
-    x[system.state(f"{topo.pump}.omega")] = q_pump / (topo.radian_volume * topo.eta_vol)
+    for node in hyd.relief_lines:
+        x[system.state(f"{node}.p")] = max(pA, pB)
+    q_pump = role.sign * (role.area_line2 if flip else role.area_line1) * speed
+    x[system.state(f"{topo.pump}.omega")] = q_pump / topo.flow_per_radian
+
+
+def _start_state(system: SystemModel, x_guess) -> tuple[np.ndarray, set[str]]:
+    """Start vector and the names of the states the caller gave."""
+    if x_guess is None:
+        return system.x0.copy(), set()
+    if isinstance(x_guess, Mapping):
+        return system.state_with(x_guess), set(x_guess)
+    return np.asarray(x_guess, float).copy(), set(system.state_names)
+
+
+def _check_reachable(topo: IehecTopology, cylinder: str, speed: float, omega_need: float) -> None:
+    """The pump speed the flow needs must be within n_max (else no steady state exists)."""
+    if abs(omega_need) >= topo.n_max:
+        res = (math.copysign(topo.n_max, omega_need) - omega_need) / topo.tau
+        raise TrimError(
+            f"no steady state of {cylinder!r} at {speed} m/s: residual of {topo.pump}.omega "
+            f"(d omega/dt) = {res:.4g} rad/s^2 does not vanish: the flow needs "
+            f"omega = {omega_need:.4g} rad/s > n_max = {topo.n_max:.4g} rad/s")
 
 
 def trim(
@@ -214,9 +243,9 @@ def trim(
     ValueError
         On an unknown cylinder or invalid arguments.
     """
-    topo = iehec_topology(system)
-    cs = _cylinder_states(system, cylinder)
-    role = topo.cylinder(cylinder)
+    p = _param_vector(system, params)
+    topo = iehec_topology(system, p)
+    role = _role(system, topo, cylinder)
     if not (math.isfinite(speed) and math.isfinite(position)):
         raise ValueError(f"speed and position must be finite, got {speed}, {position}")
     if direction is not None:
@@ -225,36 +254,16 @@ def trim(
         speed = direction * abs(speed)
     if not 0.0 <= position <= role.stroke:
         raise ValueError(f"position {position} m is outside the stroke [0, {role.stroke}] of {cylinder!r}")
-    p = (system.params_with(params) if params is None or isinstance(params, Mapping)
-         else np.asarray(params, float).copy())
     u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, cylinder, topo.u_max)})
     i_ref = system.input(f"{topo.pump}.omega_ref")
     i_omega = system.state(f"{topo.pump}.omega")
-    given: set[str] = set()
-    if x_guess is None:
-        x = system.x0.copy()
-    elif isinstance(x_guess, Mapping):
-        x = system.state_with(x_guess)
-        given = set(x_guess)
-    else:
-        x = np.asarray(x_guess, float).copy()
-        given = set(system.state_names)
+    x, given = _start_state(system, x_guess)
     x_fill = x.copy()
-    _initial_guess(system, topo, p, x_fill, cylinder, speed, cs, role)
+    _initial_guess(system, topo, p, x_fill, u, role, position, speed)
     for i, n in enumerate(system.state_names):
         if n not in given:
             x[i] = x_fill[i]
-    # physical pre-check: the pump speed the flow needs must be reachable
-    omega_need = x_fill[i_omega]
-    n_max = p[system.param(f"{topo.pump}.n_max")] if f"{topo.pump}.n_max" in system.param_index \
-        else topo.n_max
-    if abs(omega_need) >= n_max:
-        tau = p[system.param(f"{topo.pump}.tau")] if f"{topo.pump}.tau" in system.param_index else 1.0
-        res = (math.copysign(n_max, omega_need) - omega_need) / tau
-        raise TrimError(
-            f"no steady state of {cylinder!r} at {speed} m/s: residual of {topo.pump}.omega "
-            f"(d omega/dt) = {res:.4g} rad/s^2 does not vanish: the flow needs "
-            f"omega = {omega_need:.4g} rad/s > n_max = {n_max:.4g} rad/s")
+    _check_reachable(topo, cylinder, speed, x_fill[i_omega])
 
     label = f"{cylinder!r} at {speed} m/s, x = {position} m"
     x_start = x.copy()
@@ -267,26 +276,21 @@ def trim(
             raise
     # second start in the other quadrant of Fig. 3.2
     x = x_start
-    _initial_guess(system, topo, p, x, cylinder, speed, cs, role, flip=True)
+    _initial_guess(system, topo, p, x, u, role, position, speed, flip=True)
     fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
     u[i_ref] = x[i_omega]
     return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
 
 
-def _slot_values(system: SystemModel, p: np.ndarray | None, slot: str, position: float,
-                 velocity: float) -> dict[str, float]:
-    """Mechanical state values putting ``slot`` at ``position`` moving at ``velocity``."""
-    mech = system.metadata.get("mechanics")
-    if mech is None:
-        return {f"{slot}.x": position, f"{slot}.v": velocity}
-    p = system.p0 if p is None else p
-    values = {n[len("load."):]: float(p[i]) for i, n in enumerate(system.param_names) if n.startswith("load.")}
-    return mech.slot_state_values(values, slot, position, velocity)
+def _role(system: SystemModel, topo: IehecTopology, cylinder: str) -> CylinderRole:
+    try:
+        return topo.cylinder(cylinder)
+    except KeyError:
+        raise ValueError(f"{system.name}: no cylinder {cylinder!r}; cylinders are {list(topo.names)}") from None
 
 
 def _steady_layout(system: SystemModel, topo: IehecTopology, x: np.ndarray, u: np.ndarray,
-                   moving: Mapping[str, tuple[float, float]],
-                   p: np.ndarray | None = None) -> tuple[dict[int, float], set[int]]:
+                   moving: Mapping[str, tuple[float, float]], p: np.ndarray) -> tuple[dict[int, float], set[int]]:
     """Fixed states and identically satisfied equations of a steady state.
 
     Cylinders in ``moving`` get ``(position, speed)``; the others are at rest at
@@ -298,55 +302,32 @@ def _steady_layout(system: SystemModel, topo: IehecTopology, x: np.ndarray, u: n
     fixed: dict[int, float] = {}
     dropped: set[int] = set()
     for c in topo.cylinders:
-        s = _cylinder_states(system, c.name)
-        ix, iv = system.state(s["x"]), system.state(s["v"])
+        ix, iv = system.state(c.position_state), system.state(c.velocity_state)
         dropped.add(ix)
         if c.name in moving:
-            vals = _slot_values(system, p, s["body"], *moving[c.name])
-            fixed[ix], fixed[iv] = vals[s["x"]], vals[s["v"]]
+            vals = _slot_values(system, p, c, *moving[c.name])
+            fixed[ix], fixed[iv] = vals[c.position_state], vals[c.velocity_state]
         else:
             fixed[ix], fixed[iv] = x[ix], 0.0
-            ib = system.state(s["pB"])
+            ib = system.state(f"{c.chamber_B}.p")
             fixed[ib] = x[ib]
-            dropped.update({system.state(s["pA"]), ib})
+            dropped.update({system.state(f"{c.chamber_A}.p"), ib})
         for v in c.valves:
             iu = system.state(f"{v}.U")
             fixed[iu] = u[system.input(f"{v}.U_in")]
             dropped.add(iu)
-    for node, crack in _check_fed_relief_nodes(system):
+    hyd = system.topology.at(p).hydraulics
+    for node in hyd.relief_lines:
         # a relief line behind check valves holds whatever pressure it was charged to while
         # its relief is closed: the steady state is not unique.  Hold it 3 bar below the
         # relief setting, where both the relief and the check valves are shut (their smooth
         # openings are below exp(-15)), so no flow is lost into it.
         i = system.state(f"{node}.p")
-        fixed[i] = crack - 3e5
+        fixed[i] = float(hyd.relief_line_setting[node]) - 3e5
         dropped.add(i)
     for i, val in fixed.items():
         x[i] = val
     return fixed, dropped
-
-
-def _check_fed_relief_nodes(system: SystemModel) -> list[tuple[str, float]]:
-    """Nodes fed only through check valves and drained only by relief valves, with the
-    lowest cracking pressure of those reliefs."""
-    comps = system.metadata.get("components", {})
-    touching: dict[str, list[tuple[str, str]]] = {}
-    for c in comps.values():
-        for port, node in c["ports"].items():
-            touching.setdefault(node, []).append((c["kind"], port))
-    comps = dict(comps)
-    out = []
-    for node, uses in touching.items():
-        if f"{node}.p" not in system.state_index:
-            continue
-        kinds = {k for k, _ in uses}
-        if "relief_valve" in kinds and kinds <= {"check_valve", "relief_valve"} and all(
-                (k == "check_valve" and port == "b") or (k == "relief_valve" and port == "a")
-                for k, port in uses):
-            cracks = [system.p0[system.param(f"{n}.crack")] for n, c in comps.items()
-                      if c["kind"] == "relief_valve" and c["ports"]["a"] == node]
-            out.append((node, min(cracks)))
-    return out
 
 
 def _solve_steady(system: SystemModel, x: np.ndarray, u: np.ndarray, p: np.ndarray,
@@ -457,15 +438,14 @@ def holding_point(system: SystemModel, *, cylinder: str, position: float,
     TrimError
         If the residual does not vanish.
     """
-    topo = iehec_topology(system)
-    cs = _cylinder_states(system, cylinder)
-    p = (system.params_with(params) if params is None or isinstance(params, Mapping)
-         else np.asarray(params, float).copy())
+    p = _param_vector(system, params)
+    topo = iehec_topology(system, p)
+    role = _role(system, topo, cylinder)
     u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, None, topo.u_max),
                             f"{topo.pump}.omega_ref": 0.0})
     x = system.state_with(x_guess) if isinstance(x_guess, Mapping) or x_guess is None \
         else np.asarray(x_guess, float).copy()
-    for name, value in _slot_values(system, p, cs["body"], position, 0.0).items():
+    for name, value in _slot_values(system, p, role, position, 0.0).items():
         x[system.state(name)] = value
     x[system.state(f"{topo.pump}.omega")] = 0.0
     fixed, dropped = _steady_layout(system, topo, x, u, {}, p)

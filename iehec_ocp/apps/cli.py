@@ -19,7 +19,7 @@ DEFAULT_GAINS = "design/thesis_pi.toml"
 def _build_run(args):
     """Model, system to integrate, schedule, duration and cycle name of ``simulate``."""
     from iehec_ocp.control.gains import load_gains
-    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop, valve_topology
+    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
     from iehec_ocp.control.velocity_pi import close_velocity_loop
     from iehec_ocp.io.model_file import load_model
     from iehec_ocp.io.schedule import Schedule
@@ -28,7 +28,7 @@ def _build_run(args):
 
     model = load_model(args.model)
     plant = model.system
-    kinds = {c["kind"] for c in plant.metadata["components"].values()}
+    topology = plant.topology
     if args.schedule:
         schedule = Schedule.from_csv(args.schedule)
         duration = args.duration or float(schedule.times[-1] - schedule.times[0]) or 1.0
@@ -36,11 +36,11 @@ def _build_run(args):
         if any(n.endswith(".v_ref") for n in schedule.values):
             system = close_velocity_loop(plant, load_gains(args.gains))
         return model, system, schedule, duration, None
-    if "iehec" in kinds:
+    if topology.iehec is not None:
         loop = close_velocity_loop(plant, load_gains(args.gains))
         topo = iehec_topology(plant)
         if args.cycle == "joystick":
-            if plant.metadata.get("load") != "crane":
+            if topology.load is None or topology.load.kind != "crane":
                 raise ValueError(f"{args.model}: the joystick cycle needs a crane load ([load] type = 'crane')")
             from iehec_ocp.control.joystick import joystick_simulation
 
@@ -50,11 +50,11 @@ def _build_run(args):
             cycle, system = comparison_cycle_iehec(topo), close_iehec_position_loop(loop)
         else:
             cycle, system = thesis_cycle(topo), loop
-    elif "prop_valve_4_3" in kinds:
+    elif topology.proportional:
         if args.cycle != "comparison":
             raise ValueError(f"{args.model}: the {args.cycle} cycle needs an IEHEC circuit; use "
                              "--cycle comparison or --schedule FILE for a valve-controlled circuit")
-        roles = valve_topology(plant)
+        roles = topology.proportional
         system = close_valve_position_loop(plant)
         signs = {r.cylinder: (1 if plant.initial_value(f"{r.cylinder}.x") < 1e-9 else -1) for r in roles}
         cycle = comparison_cycle_conventional(signs)
@@ -71,7 +71,8 @@ def _cmd_simulate(args) -> int:
     model, system, schedule, duration, cycle = _build_run(args)
     cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
     closed = system is not model.system
-    crane = model.system.metadata.get("load") == "crane"
+    load = model.system.topology.load
+    crane = load is not None and load.kind == "crane"
     from iehec_ocp.simulation.simulator import recommended_tolerance
 
     rtol = args.rtol or recommended_tolerance(model.system)
@@ -113,7 +114,11 @@ def _cmd_compare(args) -> int:
     from iehec_ocp.apps.comparison import run_comparison
 
     out = Path(args.out)
-    res = run_comparison(args.iehec_model, args.conventional_model, args.gains, progress=not args.quiet)
+    from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.io.model_file import load_model
+
+    res = run_comparison(load_model(args.iehec_model).system, load_model(args.conventional_model).system,
+                         load_gains(args.gains), progress=not args.quiet)
     res.to_csv(out / "comparison_energy.csv")
     table = res.table()
     from iehec_ocp.io.files import write_atomic
@@ -135,11 +140,11 @@ def _cmd_linearize(args) -> int:
 
     from iehec_ocp.analysis.frequency import bode_figure, loop_metrics, nyquist_figure
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
+    from iehec_ocp.analysis.loop_states import held_states
     from iehec_ocp.apps.plotting import save_figure
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
     from iehec_ocp.tuning.pi_design import PIDesign
-    from iehec_ocp.tuning.run import _removed_states
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     system = load_model(args.model).system
@@ -148,7 +153,7 @@ def _cmd_linearize(args) -> int:
     inputs = args.input or ["iehec.omega_ref"]
     outputs = args.output or [f"{args.cylinder}.v"]
     G = linearize(system, op, inputs=inputs, outputs=outputs,
-                  remove_states=[] if args.full else _removed_states(system, args.cylinder))
+                  remove_states=[] if args.full else held_states(system, args.cylinder))
     print(f"\nlinear model {inputs} -> {outputs}: {G.nstates} states")
     print(G)
     poles = np.linalg.eigvals(G.A)

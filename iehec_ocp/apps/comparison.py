@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from iehec_ocp.apps.plotting import new_figure, position_figure, power_figure, save_figure, velocity_figure
-from iehec_ocp.control.gains import load_gains
-from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop, valve_topology
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.files import write_atomic
-from iehec_ocp.io.model_file import load_model
-from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology, proportional_roles
 from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, comparison_targets
-from iehec_ocp.simulation.energy import EnergyAccount, energy_account
+from iehec_ocp.simulation.energy import EnergyAccount, drive_efficiencies, energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
 __all__ = ["ComparisonResult", "run_comparison", "PHASES"]
@@ -103,14 +103,13 @@ class ComparisonResult:
             k = PHASES.index(phase)
             r = r.window(k * self.phase, (k + 1) * self.phase)
         out = {}
-        comps = r.system.metadata.get("components", {})
-        for name, c in comps.items():
-            if c["kind"] == "prop_valve_4_3":
+        for c in r.system.topology.components:
+            if c.kind == "prop_valve_4_3":
                 for edge in ("PA", "BT", "PB", "AT"):
-                    out[f"metering_{name}_{edge}"] = float(np.trapezoid(r.output(f"{name}.loss_{edge}"), r.t))
-            elif c["kind"] == "onoff_valve":
-                q, dp = r.output(f"{name}.Q"), r.output(f"{name}.dp")
-                out[f"metering_{name}"] = float(np.trapezoid(q * dp, r.t))
+                    out[f"metering_{c.name}_{edge}"] = float(np.trapezoid(r.output(f"{c.name}.loss_{edge}"), r.t))
+            elif c.kind == "onoff_valve":
+                q, dp = r.output(f"{c.name}.Q"), r.output(f"{c.name}.dp")
+                out[f"metering_{c.name}"] = float(np.trapezoid(q * dp, r.t))  # Eq. 2.14
         return out
 
     def table(self) -> str:
@@ -188,9 +187,7 @@ def _motion_figures(r: SimulationResult, label: str, numbers, out_dir: Path) -> 
     }
 
 
-def run_comparison(iehec_model: str | Path = "models/iehec_mass.toml",
-                   conventional_model: str | Path = "models/conventional_mass.toml",
-                   gains: str | Path = "design/thesis_pi.toml", *, travel: float = 0.2,
+def run_comparison(iehec: SystemModel, conventional: SystemModel, gains: PIGains, *, travel: float = 0.2,
                    phase: float = 5.0, margin: float = 0.01, valve_period: float = 0.1,
                    params_iehec: dict | None = None, params_conventional: dict | None = None,
                    progress: bool = False) -> ComparisonResult:
@@ -198,9 +195,10 @@ def run_comparison(iehec_model: str | Path = "models/iehec_mass.toml",
 
     Parameters
     ----------
-    iehec_model, conventional_model : path
-        Model files of the two circuits (same cylinders and loads).
-    gains : path
+    iehec, conventional : SystemModel
+        The two open-loop circuits (same cylinders and loads), e.g.
+        ``load_model("models/iehec_mass.toml").system``.
+    gains : PIGains
         Velocity-PI gains of the IEHEC drive.
     travel, phase : float
         Travel of each cylinder [m] and length of each phase [s].
@@ -214,40 +212,48 @@ def run_comparison(iehec_model: str | Path = "models/iehec_mass.toml",
         Parameter overrides (SI, by parameter name, e.g. ``{"load.lift.mass": 300.0}``).
     progress : bool
         Show progress bars.
+
+    Returns
+    -------
+    ComparisonResult
+        Both circuits' accounts; the physical bound of both uses the IEHEC's
+        efficiencies (the bound of the cycle, whatever circuit runs it).
     """
-    plant = load_model(iehec_model).system
-    topo = iehec_topology(plant)
-    loop = close_iehec_position_loop(close_velocity_loop(plant, load_gains(gains)))
-    conv_plant = load_model(conventional_model).system
-    conv = close_valve_position_loop(conv_plant)
-    roles = {r.cylinder: r for r in valve_topology(conv_plant)}
+    p_iehec = iehec.params_with(params_iehec)
+    topo = iehec_topology(iehec, p_iehec)
+    loop = close_iehec_position_loop(close_velocity_loop(iehec, gains))
+    conv = close_valve_position_loop(conventional)
+    roles = {r.cylinder: r for r in proportional_roles(conventional)}
     signs = {c.name: c.sign for c in topo.cylinders}
     if set(signs) != set(roles):
         raise ValueError(f"the circuits drive different cylinders: {sorted(signs)} vs {sorted(roles)}")
     x0 = {}
     for c in topo.cylinders:
-        x_init = plant.initial_value(f"{c.name}.x")
+        x_init = iehec.initial_value(c.position)
         x0[c.name] = x_init + margin if c.sign > 0 else x_init - margin
     targets = comparison_targets(signs, x0, travel, phase)
 
-    def start(system):
-        return system.state_with({**{f"{c}.x": x for c, x in x0.items()},
-                                  **{f"ref.{c}.x": x for c, x in x0.items()}})
+    def start(system, params):
+        placed = system.state_with_positions(x0, params)
+        return system.state_with({f"ref.{c}.x": pos for c, pos in x0.items()}, placed)
 
     cyc = comparison_cycle_iehec(topo, travel=travel, phase=phase, valve_period=valve_period)
-    r_i = Simulator(loop).run(cyc.schedule, cyc.duration, x0=start(loop), params=dict(params_iehec or {}),
+    r_i = Simulator(loop).run(cyc.schedule, cyc.duration, x0=start(loop, p_iehec), params=p_iehec,
                               progress=progress)
+    p_conv = conventional.params_with(params_conventional)
     cyc_c = comparison_cycle_conventional(signs, travel=travel, phase=phase)
-    r_c = Simulator(conv).run(cyc_c.schedule, cyc_c.duration, x0=start(conv),
-                              params=dict(params_conventional or {}), progress=progress)
+    r_c = Simulator(conv).run(cyc_c.schedule, cyc_c.duration, x0=start(conv, p_conv), params=p_conv,
+                              progress=progress)
 
+    eta_pump, eta_regen = drive_efficiencies(r_i)
     accounts, reached = {}, {}
     for label, r in (("iehec", r_i), ("conventional", r_c)):
-        accounts[label, "cycle"] = energy_account(r)
-        accounts[label, "lifting"] = energy_account(r.window(0.0, phase))
-        accounts[label, "lowering"] = energy_account(r.window(phase, 2 * phase))
+        accounts[label, "cycle"] = energy_account(r, eta_pump=eta_pump, eta_regen=eta_regen)
+        accounts[label, "lifting"] = energy_account(r.window(0.0, phase), eta_pump=eta_pump, eta_regen=eta_regen)
+        accounts[label, "lowering"] = energy_account(r.window(phase, 2 * phase), eta_pump=eta_pump,
+                                                     eta_regen=eta_regen)
         for t, tgt in targets:
             k = int(np.argmin(np.abs(r.t - t)))
             for c in tgt:
-                reached[label, t, c] = float(r[f"{c}.x"][k])
+                reached[label, t, c] = float(r[r.system.topology.cylinder(c).position][k])
     return ComparisonResult(r_i, r_c, accounts, targets, reached, phase)

@@ -59,7 +59,8 @@ def save_figure(fig: Figure, path_stem: str | os.PathLike) -> list[Path]:
 
 
 def _cylinders(result: SimulationResult) -> list[str]:
-    return list(result.system.metadata.get("slots", []))
+    topo = result.system.topology
+    return [c.name for c in topo.cylinders] if topo is not None else []
 
 
 def _window(result: SimulationResult, t_max: float | None) -> np.ndarray:

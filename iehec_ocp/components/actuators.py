@@ -76,6 +76,11 @@ class Cylinder(Component):
                   optional=True, default=1e-4),
     )
 
+    def quantities(self, p):
+        """Piston and annulus areas (Eq. 2.15) and the stroke."""
+        a_a, a_b = cylinder_areas(p["bore"], p["rod"])
+        return {"area_A": a_a, "area_B": a_b, "stroke": p["stroke"]}
+
     def equations(self, ctx: Context) -> Equations:
         p = ctx.p
         x, v = ctx.position["body"], ctx.velocity["body"]

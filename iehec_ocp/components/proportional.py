@@ -99,6 +99,10 @@ class ProportionalValve43(Component):
     def states(self):
         return (StateSpec("U", "V", 10.0, "spool signal after the first-order lag, Eq. 3.3 / 6.1"),)
 
+    def quantities(self, p):
+        """Full-opening signal and the nominal flow across the whole valve (Eq. 2.13)."""
+        return {"u_max": p["u_max"], "q_nom": p["q_nom"]}
+
     def inputs(self):
         return (InputSpec("U_in", "V", "valve command (+ opens P-A and B-T, - opens P-B and A-T)",
                           -10.0, 10.0),)
@@ -168,6 +172,10 @@ class ConstantPressurePump(Component):
         ParamSpec("eta", "pump efficiency, hydraulic / shaft power", "fraction", "-"),
         ParamSpec("eta_drive", "electric drive efficiency, shaft / electric power", "fraction", "-"),
     )
+
+    def quantities(self, p):
+        """Electric -> hydraulic efficiency ``eta eta_drive``; no regeneration (spec section 2)."""
+        return {"eta_pump": p["eta"] * p["eta_drive"], "eta_regen": 0.0 * p["eta"], "p_set": p["p_set"]}
 
     def equations(self, ctx: Context) -> Equations:
         p = ctx.p

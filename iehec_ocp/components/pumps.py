@@ -57,6 +57,11 @@ class IEHEC(Component):
     def states(self):
         return (StateSpec("omega", "rad/s", 300.0, "shaft angular speed"),)
 
+    def quantities(self, p):
+        """Radian volume ``V_p = D / 2 pi`` (Eq. 3.2), efficiencies, speed limit and time constant."""
+        return {"radian_volume": p["displacement"] / (2 * math.pi), "eta_vol": p["eta_vol"],
+                "eta_pump": p["eta_pump"], "eta_regen": p["eta_regen"], "n_max": p["n_max"], "tau": p["tau"]}
+
     def inputs(self):
         return (InputSpec("omega_ref", "rad/s", "shaft speed reference (saturated at n_max)"),)
 
@@ -96,6 +101,10 @@ class BoostPump(Component):
         ParamSpec("q_lpm", "delivered flow", "positive", "m^3/s"),
         ParamSpec("eta", "electric -> hydraulic efficiency", "fraction", "-"),
     )
+
+    def quantities(self, p):
+        """Delivered flow and efficiency."""
+        return {"q": p["q"], "eta": p["eta"]}
 
     def equations(self, ctx: Context) -> Equations:
         q = ctx.p["q"]

@@ -57,6 +57,11 @@ class OnOffValve(Component):
     def states(self):
         return (StateSpec("U", "V", 10.0, "valve signal after first-order lag, Eq. 3.3"),)
 
+    def quantities(self, p):
+        """Full-opening signal, nominal flow of one poppet and ``C_v`` (Eq. 2.13)."""
+        return {"u_max": p["u_max"], "q_nom": p["q_nom"],
+                "flow_coefficient": p["q_nom"] / (p["u_max"] * ca.sqrt(p["dp_nom"]))}
+
     def inputs(self):
         return (InputSpec("U_in", "V", "valve command signal (0 = closed, u_max = open)",
                           0.0, 10.0),)
@@ -177,6 +182,10 @@ class ReliefValve(Component):
         ParamSpec("discharge_coefficient", "C_d [-], Eq. 3.10", "positive", "-"),
         ParamSpec("stroke_mm", "maximum poppet lift", "positive", "m"),
     )
+
+    def quantities(self, p):
+        """Cracking pressure."""
+        return {"crack": p["crack"]}
 
     @property
     def dynamic(self) -> bool:

@@ -695,7 +695,7 @@ def joystick_simulation(plant: SystemModel, gains: PIGains, *, position_gain: fl
         from the model's initial state.
     """
     topo = iehec_topology(plant)
-    system = cartesian_control(close_velocity_loop(plant, gains, topology=topo), topology=topo,
+    system = cartesian_control(close_velocity_loop(plant, gains), topology=topo,
                                position_gain=position_gain)
     cycle_options.setdefault("crane", crane_values(plant))
     return system, joystick_line_cycle(topo, **cycle_options)

@@ -36,17 +36,19 @@ def mode_schedule(topology: IehecTopology, times, modes, *, u_on: float | None =
         Commands for every on/off valve input.
     """
     u_on = topology.u_max if u_on is None else u_on
+    if not isinstance(u_on, float | int | np.floating):
+        raise TypeError("mode_schedule needs valve commands in volts: pass the topology at a parameter "
+                        "vector (iehec_topology(system, params)), not the symbolic one")
     modes = np.asarray(modes, dtype=int)
     n_cyl = len(topology.cylinders)
     if modes.size and (modes.min() < 0 or modes.max() > n_cyl):
         raise ValueError(f"modes must be in 0..{n_cyl}, got {sorted(set(modes.tolist()))}")
     values = {}
     for k, c in enumerate(topology.cylinders, start=1):
-        for j, v in enumerate(c.valves):
-            on = u_on
-            if valves_per_port is not None and (j % max(len(c.valves) // 2, 1)) >= valves_per_port:
-                on = 0.0
-            values[f"{v}.U_in"] = np.where(modes == k, on, 0.0)
+        used = set(c.valves) if valves_per_port is None else \
+            set(c.valves_A[:valves_per_port]) | set(c.valves_B[:valves_per_port])
+        for v in c.valves:
+            values[f"{v}.U_in"] = np.where(modes == k, u_on if v in used else 0.0, 0.0)
     return Schedule(np.asarray(times, float), values)
 
 

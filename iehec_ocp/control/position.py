@@ -19,16 +19,13 @@ are ``<cyl>.v_avg`` [m/s], the states ``ref.<cyl>.x`` [m].
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 
-from iehec_ocp.components.actuators import cylinder_areas
 from iehec_ocp.model.smooth import smooth_saturate
 from iehec_ocp.model.system import SystemModel
-from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.model.topology import iehec_topology, proportional_roles
 
-__all__ = ["ValveRole", "valve_topology", "close_iehec_position_loop", "close_valve_position_loop"]
+__all__ = ["close_iehec_position_loop", "close_valve_position_loop"]
 
 
 def _reference_states(system: SystemModel, cylinders):
@@ -36,7 +33,7 @@ def _reference_states(system: SystemModel, cylinders):
     for name in cylinders:
         r = ca.SX.sym(f"ref.{name}.x")
         v_avg = ca.SX.sym(f"{name}.v_avg")
-        x0 = system.initial_value(f"{name}.x")
+        x0 = system.initial_value(system.topology.cylinder(name).position)
         states.append((f"ref.{name}.x", r, v_avg, x0, 0.1, "m"))
         inputs.append((f"{name}.v_avg", v_avg, 0.0, "m/s"))
         refs[name] = (r, v_avg)
@@ -59,14 +56,14 @@ def close_iehec_position_loop(closed_velocity_loop: SystemModel, *, gain: float 
     v_max : float
         Saturation of the velocity reference [m/s] (thesis limit 0.15 m/s).
     """
-    topo = iehec_topology(closed_velocity_loop)
+    topo = iehec_topology(closed_velocity_loop, symbolic=True)
     duty = 1.0 / len(topo.cylinders) if duty is None else duty
     if not 0 < duty <= 1:
         raise ValueError(f"duty = {duty}: must be in (0, 1]")
     states, inputs, refs = _reference_states(closed_velocity_loop, topo.names)
     subs, outputs = {}, {}
     for name, (r, v_avg) in refs.items():
-        x = closed_velocity_loop.signal(f"{name}.x")
+        x = closed_velocity_loop.signal(topo.cylinder(name).position)
         v_ref = smooth_saturate(v_avg / duty + gain * (r - x), v_max, 0.01 * v_max)
         subs[f"{name}.v_ref"] = v_ref
         outputs[f"ref.{name}.error"] = (r - x, "m")
@@ -74,39 +71,6 @@ def close_iehec_position_loop(closed_velocity_loop: SystemModel, *, gain: float 
     return closed_velocity_loop.extend(
         f"{closed_velocity_loop.name}+position", new_states=states, new_inputs=inputs,
         substitute_inputs=subs, new_outputs=outputs)
-
-
-@dataclass(frozen=True)
-class ValveRole:
-    """A 4/3 valve and the cylinder it drives (positive signal extends it)."""
-
-    valve: str
-    cylinder: str
-    u_max: float
-    velocity_gain: float  # [V / (m/s)] from the nominal flow
-
-
-def valve_topology(system: SystemModel) -> tuple[ValveRole, ...]:
-    """Find the 4/3 proportional valves and their cylinders in a netlist.
-
-    The velocity gain is the signal per piston speed at the nominal flow:
-    ``k_v = u_max A_A / Q_N`` (Eq. 2.13 at the nominal drop).
-    """
-    comps = system.metadata.get("components", {})
-    values = system.metadata.get("values", {})
-    roles = []
-    for vname, c in comps.items():
-        if c["kind"] != "prop_valve_4_3":
-            continue
-        for cname, cyl in comps.items():
-            if cyl["kind"] == "cylinder" and cyl["ports"]["A"] == c["ports"]["A"] \
-                    and cyl["ports"]["B"] == c["ports"]["B"]:
-                a_a, _ = cylinder_areas(values[cname]["bore"], values[cname]["rod"])
-                vv = values[vname]
-                roles.append(ValveRole(vname, cname, vv["u_max"], vv["u_max"] * a_a / vv["q_nom"]))
-    if not roles:
-        raise ValueError(f"{system.name}: no 4/3 proportional valve drives a cylinder")
-    return tuple(roles)
 
 
 def close_valve_position_loop(system: SystemModel, *, gain: float = 1000.0,
@@ -122,12 +86,12 @@ def close_valve_position_loop(system: SystemModel, *, gain: float = 1000.0,
     feedforward : float
         Weight of the velocity feed-forward ``k_v v_avg`` [-].
     """
-    roles = valve_topology(system)
+    roles = proportional_roles(system, symbolic=True)
     states, inputs, refs = _reference_states(system, [r.cylinder for r in roles])
     subs, outputs = {}, {}
     for role in roles:
         r, v_avg = refs[role.cylinder]
-        x = system.signal(f"{role.cylinder}.x")
+        x = system.signal(system.topology.cylinder(role.cylinder).position)
         u = smooth_saturate(feedforward * role.velocity_gain * v_avg + gain * (r - x), role.u_max,
                             0.01 * role.u_max)
         subs[f"{role.valve}.U_in"] = u

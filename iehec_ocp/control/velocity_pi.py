@@ -11,13 +11,12 @@ import casadi as ca
 from iehec_ocp.control.gains import PIGains
 from iehec_ocp.model.smooth import smooth_saturate
 from iehec_ocp.model.system import SystemModel
-from iehec_ocp.model.topology import IehecTopology, iehec_topology
+from iehec_ocp.model.topology import iehec_topology
 
 __all__ = ["close_velocity_loop"]
 
 
-def close_velocity_loop(system: SystemModel, gains: PIGains, *,
-                        topology: IehecTopology | None = None) -> SystemModel:
+def close_velocity_loop(system: SystemModel, gains: PIGains) -> SystemModel:
     """Close the thesis's cylinder-velocity PI loop (section 5.4, Fig. 5.4).
 
     The active cylinder is the one whose on/off valves are commanded open:
@@ -34,14 +33,16 @@ def close_velocity_loop(system: SystemModel, gains: PIGains, *,
     * speed reference ``omega_ref = sat(omega_ff + sum_i s_i (K_p e_i +
       K_i xi_i))`` at ``+-n_max`` (smooth), with back-calculation anti-windup.
 
+    Every circuit number in these laws (``a_i``, ``V_p``, ``eta_vol``,
+    ``n_max``, ``u_max``) is the model's expression of its parameter vector,
+    so a parameter override reaches the feed-forward and the saturation too.
+
     Parameters
     ----------
     system : SystemModel
         IEHEC circuit with the input ``<pump>.omega_ref``.
     gains : PIGains
         Controller gains.
-    topology : IehecTopology, optional
-        Found from ``system`` when omitted.
 
     Returns
     -------
@@ -50,9 +51,9 @@ def close_velocity_loop(system: SystemModel, gains: PIGains, *,
         [m/s] added, states ``pi.<cyl>.integral`` [m] added, outputs
         ``pi.omega_ref``, ``pi.omega_ff``, ``pi.<cyl>.error``.
     """
-    topo = topology or iehec_topology(system)
+    topo = iehec_topology(system, symbolic=True)
     kp, ki = gains.kp, gains.ki
-    den = topo.radian_volume * topo.eta_vol
+    den = topo.flow_per_radian  # V_p eta_vol, Eq. 3.2
     omega_ff = ca.SX(0)
     feedback = ca.SX(0)
     new_inputs, outputs, loops = [], {}, []
@@ -61,7 +62,7 @@ def close_velocity_loop(system: SystemModel, gains: PIGains, *,
         s_i = sum(system.input_expr(f"{v}.U_in") for v in c.valves) / (len(c.valves) * topo.u_max)
         v_ref = ca.SX.sym(f"{c.name}.v_ref")
         xi = ca.SX.sym(f"pi.{c.name}.integral")
-        e = c.sign * (v_ref - system.signal(f"{c.name}.v"))
+        e = c.sign * (v_ref - system.signal(c.velocity))
         omega_ff = omega_ff + gains.feedforward * s_i * c.sign * c.area_line1 * v_ref / den  # Eq. 3.2
         feedback = feedback + s_i * (kp * e + ki * xi)
         new_inputs.append((f"{c.name}.v_ref", v_ref, 0.0, "m/s"))

@@ -274,12 +274,7 @@ def _parse(path: Path, data: dict) -> ModelFile:
     circuit = Circuit(
         name=model["name"], fluid=fluid, nodes=nodes, components=components, values=values,
         load=load, load_values=load_values, initial_pressure=init_p,
-        metadata={"source": str(path), "circuit": model.get("circuit", ""),
-                  "load": load.kind if load is not None else "",
-                  "mechanics": load, "load_values": load_values,
-                  "components": {c.name: {"kind": c.kind, "ports": dict(c.ports)}
-                                 for c in components},
-                  "values": values},
+        metadata={"source": str(path), "circuit": model.get("circuit", "")},
     )
     try:
         circuit.validate()

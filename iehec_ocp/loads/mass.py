@@ -56,6 +56,14 @@ class MassLoad(MechanicalLoad):
         eq.kinetic, eq.potential, eq.external_power = kinetic, potential, ext
         return eq
 
+    def payload_parameter(self, slot):
+        """The slot's moving mass ``<slot>.mass``."""
+        return f"{slot}.mass"
+
+    def gravity_output(self, slot):
+        """``<slot>.F_gravity`` = ``gravity_sign m g``."""
+        return f"{slot}.F_gravity"
+
     def slot_states(self, slot):
         return f"{slot}.x", f"{slot}.v"
 

@@ -201,6 +201,22 @@ class Component:
         """Return the component's equations; see :class:`Equations`."""
         raise NotImplementedError
 
+    def quantities(self, p: dict[str, Any]) -> dict[str, Any]:
+        """Numbers consumers need, as expressions of the parameters ``p`` (areas, ratings...).
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key (as in :class:`Context`).
+
+        Returns
+        -------
+        dict
+            Local name -> CasADi expression of ``p`` (prefixed with the
+            component name on assembly, ``SystemModel.quantities``).
+        """
+        return {}
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.ports})"
 

@@ -68,6 +68,8 @@ class MechanicalLoad:
     kind: ClassVar[str] = ""
     slot_params: ClassVar[tuple[ParamSpec, ...]] = ()
     global_params: ClassVar[tuple[ParamSpec, ...]] = ()
+    #: Integrator tolerance measured to be reliable for this load (README, benchmarks).
+    recommended_rtol: ClassVar[float] = 1e-4
 
     def __init__(self, slots: list[str], options: dict | None = None):
         self.slots = list(slots)
@@ -101,6 +103,14 @@ class MechanicalLoad:
     def initial_state(self, values: dict[str, float]) -> dict[str, float]:
         """Initial state from the SI parameter values (keys as in ``p``)."""
         raise NotImplementedError
+
+    def payload_parameter(self, slot: str) -> str | None:
+        """SI key (without the ``load.`` prefix) of the load mass acting on a slot, if any."""
+        return None
+
+    def gravity_output(self, slot: str) -> str | None:
+        """Local output name (without ``load.``) of the gravity force on a slot's rod [N], if any."""
+        return None
 
     def slot_states(self, slot: str) -> tuple[str, str]:
         """Names of the (position-like, velocity-like) states that carry a slot's motion."""

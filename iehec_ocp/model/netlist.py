@@ -18,7 +18,10 @@ import numpy as np
 from iehec_ocp.model.component import LOSS_CLASSES, Component, Context, Equations
 from iehec_ocp.model.fluid import bulk_modulus_with_cavitation, pressure_rate
 from iehec_ocp.model.load import MechanicalLoad
+from iehec_ocp.model.netlist_info import ComponentInfo, LoadInfo, SlotInfo
+from iehec_ocp.model.roles import describe_circuit
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import Topology
 from iehec_ocp.model.units import split_key
 
 __all__ = ["Circuit", "NetlistError", "TANK", "FLUID_KEYS"]
@@ -106,213 +109,245 @@ class Circuit:
 
     # ------------------------------------------------------------------
     def build(self) -> SystemModel:
-        """Assemble the state equations and outputs into a :class:`SystemModel`."""
+        """Assemble the state equations, outputs and topology into a :class:`SystemModel`."""
         self.validate()
-        units: dict[str, str] = {}
-        # ---- parameters --------------------------------------------------
-        pnames: list[str] = []
-        pvals: list[float] = []
-        psyms: dict[str, ca.SX] = {}
+        return _Assembly(self).system()
 
-        def param(full: str, value: float, unit: str = "") -> ca.SX:
-            s = ca.SX.sym(full)
-            psyms[full] = s
-            pnames.append(full)
-            pvals.append(float(value))
-            units[full] = unit
-            return s
 
-        fluid = {k: param(f"fluid.{k}", self.fluid[k]) for k in FLUID_KEYS}
-        node_vol = {n: param(f"{n}.volume", v, "m^3") for n, v in self.nodes.items()}
-        comp_p: dict[str, dict[str, ca.SX]] = {}
-        for c in self.components:
-            comp_p[c.name] = {}
-            for spec in c.parameter_specs():
+class _Assembly:
+    """One build of a :class:`Circuit`: symbols, component equations, node equations, accounts."""
+
+    def __init__(self, circuit: Circuit):
+        self.c = circuit
+        self.units: dict[str, str] = {}
+        self.pnames: list[str] = []
+        self.pvals: list[float] = []
+        self.psyms: dict[str, ca.SX] = {}
+        self.snames: list[str] = []
+        self.ssyms: list[ca.SX] = []
+        self.x0: list[float] = []
+        self.nominal: list[float] = []
+        self.unames: list[str] = []
+        self.usyms: list[ca.SX] = []
+        self.xdot: dict[str, ca.SX] = {}
+        self.outputs: dict[str, ca.SX] = {}
+        self.quantities: dict[str, ca.SX] = {}
+
+    # -- symbols -----------------------------------------------------------------
+    def param(self, full: str, value: float, unit: str = "") -> ca.SX:
+        s = ca.SX.sym(full)
+        self.psyms[full] = s
+        self.pnames.append(full)
+        self.pvals.append(float(value))
+        self.units[full] = unit
+        return s
+
+    def state(self, full: str, init: float, nom: float, unit: str) -> ca.SX:
+        s = ca.SX.sym(full)
+        self.snames.append(full)
+        self.ssyms.append(s)
+        self.x0.append(float(init))
+        self.nominal.append(float(nom))
+        self.units[full] = unit
+        return s
+
+    def input(self, full: str, unit: str) -> ca.SX:
+        s = ca.SX.sym(full)
+        self.unames.append(full)
+        self.usyms.append(s)
+        self.units[full] = unit
+        return s
+
+    def declare(self) -> None:
+        """Parameters, states and inputs of the fluid, nodes, components and load (in this order)."""
+        c = self.c
+        self.fluid = {k: self.param(f"fluid.{k}", c.fluid[k]) for k in FLUID_KEYS}
+        self.node_vol = {n: self.param(f"{n}.volume", v, "m^3") for n, v in c.nodes.items()}
+        self.comp_p = {}
+        for comp in c.components:
+            self.comp_p[comp.name] = {
+                split_key(spec.key)[0]: self.param(f"{comp.name}.{split_key(spec.key)[0]}",
+                                                   c.values[comp.name][split_key(spec.key)[0]], spec.si_unit)
+                for spec in comp.parameter_specs()}
+        self.load_p = {}
+        if c.load is not None:
+            for spec in c.load.parameter_specs():
                 key = split_key(spec.key)[0]
-                comp_p[c.name][key] = param(f"{c.name}.{key}", self.values[c.name][key],
-                                            spec.si_unit)
-        load_p: dict[str, ca.SX] = {}
-        if self.load is not None:
-            for spec in self.load.parameter_specs():
-                key = split_key(spec.key)[0]
-                load_p[key] = param(f"load.{key}", self.load_values[key], spec.si_unit)
+                self.load_p[key] = self.param(f"load.{key}", c.load_values[key], spec.si_unit)
+        self.pressure = {TANK: ca.SX(0)}
+        for n in c.nodes:
+            self.pressure[n] = self.state(f"{n}.p", c.initial_pressure.get(n, 0.0), 1e7, "Pa")
+        self.comp_x = {}
+        for comp in c.components:
+            init = comp.initial_state(c.values[comp.name])
+            self.comp_x[comp.name] = {s.name: self.state(f"{comp.name}.{s.name}", init.get(s.name, 0.0), s.nominal,
+                                                         s.unit) for s in comp.states()}
+        self.load_x = {}
+        if c.load is not None:
+            init = c.load.initial_state(c.load_values)
+            for s in c.load.states():
+                self.load_x[s.name] = self.state(s.name, init[s.name], s.nominal, s.unit)
+        self.comp_u = {comp.name: {i.name: self.input(f"{comp.name}.{i.name}", i.unit) for i in comp.inputs()}
+                       for comp in c.components}
+        self.load_u = {i.name: self.input(i.name, i.unit) for i in (c.load.inputs() if c.load else ())}
 
-        # ---- states --------------------------------------------------------
-        snames: list[str] = []
-        ssyms: list[ca.SX] = []
-        x0: list[float] = []
-        nominal: list[float] = []
+    # -- components --------------------------------------------------------------
+    def components(self) -> None:
+        """Every component's equations, gathered per node and per account."""
+        c = self.c
+        kin = c.load.kinematics(self.load_p, self.load_x) if c.load is not None else {}
+        self.inflow = {n: ca.SX(0) for n in c.nodes}  # net flow into each node
+        self.volume = dict(self.node_vol)
+        self.vrate = {n: ca.SX(0) for n in c.nodes}
+        self.cap_extra = {n: ca.SX(0) for n in c.nodes}
+        self.tank_out = ca.SX(0)
+        self.losses = {k: ca.SX(0) for k in LOSS_CLASSES}
+        self.electric: dict[str, ca.SX] = {}
+        self.sources: dict[str, ca.SX] = {}
+        self.forces = {s: ca.SX(0) for s in (c.load.slots if c.load else [])}
+        self.p_mech_in = ca.SX(0)
+        for comp in c.components:
+            ports = {port: self.pressure[node] for port, node in comp.ports.items() if port in comp.port_names}
+            ctx = Context(p=self.comp_p[comp.name], x=self.comp_x[comp.name], u=self.comp_u[comp.name],
+                          pressure=ports, fluid=self.fluid,
+                          position={slot: kin[comp.ports[slot]][0] for slot in comp.mechanical_slots},
+                          velocity={slot: kin[comp.ports[slot]][1] for slot in comp.mechanical_slots})
+            self.add(comp, comp.equations(ctx))
+            for k, v in comp.quantities(self.comp_p[comp.name]).items():
+                self.quantities[f"{comp.name}.{k}"] = ca.SX(v)
 
-        def state(full: str, init: float, nom: float, unit: str) -> ca.SX:
-            s = ca.SX.sym(full)
-            snames.append(full)
-            ssyms.append(s)
-            x0.append(float(init))
-            nominal.append(float(nom))
-            units[full] = unit
-            return s
+    def add(self, comp: Component, eq: Equations) -> None:
+        """Add one component's contributions (flows leave the node at each port, Eq. 2.9)."""
+        for port, q in eq.flows.items():
+            node = comp.ports[port]
+            if node == TANK:
+                self.tank_out = self.tank_out + q
+            else:
+                self.inflow[node] = self.inflow[node] - q
+        for port, vol in eq.volumes.items():
+            self.volume[comp.ports[port]] = self.volume[comp.ports[port]] + vol
+        for port, r in eq.volume_rates.items():
+            self.vrate[comp.ports[port]] = self.vrate[comp.ports[port]] + r
+            self.p_mech_in = self.p_mech_in + self.pressure[comp.ports[port]] * r
+        for port, cap in eq.capacitances.items():
+            self.cap_extra[comp.ports[port]] = self.cap_extra[comp.ports[port]] + cap
+        for s, rhs in eq.derivatives.items():
+            self.xdot[f"{comp.name}.{s}"] = rhs
+        for k, v in eq.outputs.items():
+            self.outputs[f"{comp.name}.{k}"] = v
+            self.units[f"{comp.name}.{k}"] = _OUTPUT_UNITS.get(k, "W" if k.startswith("P") else "")
+        for k, v in eq.losses.items():
+            self.losses[k] = self.losses[k] + v
+        for k, v in eq.electric.items():
+            self.electric[k] = self.electric.get(k, 0) + v
+        for k, v in eq.hydraulic_sources.items():
+            self.sources[k] = self.sources.get(k, 0) + v
+        for slot, f in eq.forces.items():
+            self.forces[comp.ports[slot]] = self.forces[comp.ports[slot]] + f
 
-        pressure = {TANK: ca.SX(0)}
-        for n in self.nodes:
-            pressure[n] = state(f"{n}.p", self.initial_pressure.get(n, 0.0), 1e7, "Pa")
-        comp_x: dict[str, dict[str, ca.SX]] = {}
-        for c in self.components:
-            init = c.initial_state(self.values[c.name])
-            comp_x[c.name] = {s.name: state(f"{c.name}.{s.name}", init.get(s.name, 0.0),
-                                            s.nominal, s.unit) for s in c.states()}
-        load_x: dict[str, ca.SX] = {}
-        if self.load is not None:
-            init = self.load.initial_state(self.load_values)
-            for s in self.load.states():
-                load_x[s.name] = state(s.name, init[s.name], s.nominal, s.unit)
+    # -- nodes and mechanics -------------------------------------------------------
+    def nodes(self) -> None:
+        """Continuity of every node, Eq. 2.9 / 3.5-3.9, and the compression / accumulator accounts."""
+        self.p_comp = self.p_acc = self.q_comp = self.q_acc = self.vrate_total = ca.SX(0)
+        for n in self.c.nodes:
+            p = self.pressure[n]
+            beta = bulk_modulus_with_cavitation(p, self.fluid["beta_e"], self.fluid["p_atm"], self.fluid["p_cav"])
+            c_oil = self.volume[n] / beta
+            dpdt = pressure_rate(self.inflow[n], self.vrate[n], c_oil + self.cap_extra[n])
+            self.xdot[f"{n}.p"] = dpdt
+            self.outputs[f"{n}.p"] = p
+            self.outputs[f"{n}.dpdt"] = dpdt
+            self.units[f"{n}.p"], self.units[f"{n}.dpdt"] = "Pa", "Pa/s"
+            q_comp, q_acc = c_oil * dpdt, self.cap_extra[n] * dpdt
+            self.p_comp = self.p_comp + p * q_comp
+            self.p_acc = self.p_acc + p * q_acc
+            self.q_comp = self.q_comp + q_comp
+            self.q_acc = self.q_acc + q_acc
+            self.vrate_total = self.vrate_total + self.vrate[n]
 
-        # ---- inputs --------------------------------------------------------
-        unames: list[str] = []
-        usyms: list[ca.SX] = []
-
-        def inp(full: str, unit: str) -> ca.SX:
-            s = ca.SX.sym(full)
-            unames.append(full)
-            usyms.append(s)
-            units[full] = unit
-            return s
-
-        comp_u = {c.name: {i.name: inp(f"{c.name}.{i.name}", i.unit) for i in c.inputs()}
-                  for c in self.components}
-        load_u = {i.name: inp(i.name, i.unit) for i in (self.load.inputs() if self.load else ())}
-
-        # ---- components ---------------------------------------------------
-        kin = self.load.kinematics(load_p, load_x) if self.load is not None else {}
-        inflow = {n: ca.SX(0) for n in self.nodes}  # net flow into each node
-        volume = {n: node_vol[n] for n in self.nodes}
-        vrate = {n: ca.SX(0) for n in self.nodes}
-        cap_extra = {n: ca.SX(0) for n in self.nodes}
-        stored_vol = {n: ca.SX(0) for n in self.nodes}
-        tank_out = ca.SX(0)
-        outputs: dict[str, ca.SX] = {}
-        xdot: dict[str, ca.SX] = {}
-        losses = {k: ca.SX(0) for k in LOSS_CLASSES}
-        electric: dict[str, ca.SX] = {}
-        sources: dict[str, ca.SX] = {}
-        forces: dict[str, ca.SX] = {s: ca.SX(0) for s in (self.load.slots if self.load else [])}
-        p_mech_in = ca.SX(0)
-        for c in self.components:
-            ports = {port: pressure[node] for port, node in c.ports.items()
-                     if port in c.port_names}
-            pos = {slot: kin[c.ports[slot]][0] for slot in c.mechanical_slots}
-            vel = {slot: kin[c.ports[slot]][1] for slot in c.mechanical_slots}
-            ctx = Context(p=comp_p[c.name], x=comp_x[c.name], u=comp_u[c.name],
-                          pressure=ports, fluid=fluid, position=pos, velocity=vel)
-            eq: Equations = c.equations(ctx)
-            for port, q in eq.flows.items():
-                node = c.ports[port]
-                if node == TANK:
-                    tank_out = tank_out + q
-                else:
-                    inflow[node] = inflow[node] - q
-            for port, vol in eq.volumes.items():
-                volume[c.ports[port]] = volume[c.ports[port]] + vol
-            for port, r in eq.volume_rates.items():
-                vrate[c.ports[port]] = vrate[c.ports[port]] + r
-                p_mech_in = p_mech_in + pressure[c.ports[port]] * r
-            for port, cap in eq.capacitances.items():
-                cap_extra[c.ports[port]] = cap_extra[c.ports[port]] + cap
-            for port, sv in eq.stored_volumes.items():
-                stored_vol[c.ports[port]] = stored_vol[c.ports[port]] + sv
-            for s, rhs in eq.derivatives.items():
-                xdot[f"{c.name}.{s}"] = rhs
-            for k, v in eq.outputs.items():
-                outputs[f"{c.name}.{k}"] = v
-                units[f"{c.name}.{k}"] = _OUTPUT_UNITS.get(k, "W" if k.startswith("P") else "")
-            for k, v in eq.losses.items():
-                losses[k] = losses[k] + v
-            for k, v in eq.electric.items():
-                electric[k] = electric.get(k, 0) + v
-            for k, v in eq.hydraulic_sources.items():
-                sources[k] = sources.get(k, 0) + v
-            for slot, f in eq.forces.items():
-                forces[c.ports[slot]] = forces[c.ports[slot]] + f
-
-        # ---- nodes (Eq. 2.9, 3.5-3.9) -------------------------------------
-        p_comp = ca.SX(0)
-        p_acc = ca.SX(0)
-        q_comp_total = ca.SX(0)
-        q_acc_total = ca.SX(0)
-        vrate_total = ca.SX(0)
-        for n in self.nodes:
-            p = pressure[n]
-            beta = bulk_modulus_with_cavitation(p, fluid["beta_e"], fluid["p_atm"], fluid["p_cav"])
-            c_oil = volume[n] / beta
-            dpdt = pressure_rate(inflow[n], vrate[n], c_oil + cap_extra[n])
-            xdot[f"{n}.p"] = dpdt
-            outputs[f"{n}.p"] = p
-            outputs[f"{n}.dpdt"] = dpdt
-            units[f"{n}.p"], units[f"{n}.dpdt"] = "Pa", "Pa/s"
-            q_comp, q_acc = c_oil * dpdt, cap_extra[n] * dpdt
-            p_comp = p_comp + p * q_comp
-            p_acc = p_acc + p * q_acc
-            q_comp_total = q_comp_total + q_comp
-            q_acc_total = q_acc_total + q_acc
-            vrate_total = vrate_total + vrate[n]
-
-        # ---- mechanics ------------------------------------------------------
-        kinetic = potential = ca.SX(0)
-        p_ext = ca.SX(0)
-        if self.load is not None:
-            meq = self.load.dynamics(load_p, load_x, load_u, forces)
-            xdot.update(meq.derivatives)
+    def mechanics(self) -> None:
+        """The load's equations of motion under the cylinder forces."""
+        self.kinetic = self.potential = self.p_ext = ca.SX(0)
+        if self.c.load is not None:
+            meq = self.c.load.dynamics(self.load_p, self.load_x, self.load_u, self.forces)
+            self.xdot.update(meq.derivatives)
             for k, v in meq.outputs.items():
-                outputs[f"load.{k}"] = v
-            kinetic, potential, p_ext = meq.kinetic, meq.potential, meq.external_power
+                self.outputs[f"load.{k}"] = v
+            self.kinetic, self.potential, self.p_ext = meq.kinetic, meq.potential, meq.external_power
 
-        # ---- energy and volume accounts -------------------------------------
-        for k, v in electric.items():
-            outputs[f"electric.{k}"] = v
-        outputs["electric.total"] = sum(electric.values(), ca.SX(0))
-        for k, v in sources.items():
-            outputs[f"hydraulic.{k}"] = v
+    def accounts(self) -> None:
+        """Energy and volume rates (integrated by the simulator as quadratures)."""
+        out = self.outputs
+        for k, v in self.electric.items():
+            out[f"electric.{k}"] = v
+        out["electric.total"] = sum(self.electric.values(), ca.SX(0))
+        for k, v in self.sources.items():
+            out[f"hydraulic.{k}"] = v
         for k in LOSS_CLASSES:
-            outputs[f"loss.{k}"] = losses[k]
-        outputs["stored.compression"] = p_comp
-        outputs["stored.accumulator"] = p_acc
-        outputs["mech.power.hydraulic"] = p_mech_in  # sum p dV/dt: to the pistons
-        outputs["mech.power.external"] = p_ext
-        outputs["mech.kinetic"] = kinetic
-        outputs["mech.potential"] = potential
-        outputs["volume.tank_out"] = tank_out
-        outputs["volume.compression"] = q_comp_total
-        outputs["volume.accumulator"] = q_acc_total
-        outputs["volume.displacement"] = vrate_total
-        for k in outputs:
+            out[f"loss.{k}"] = self.losses[k]
+        out["stored.compression"] = self.p_comp
+        out["stored.accumulator"] = self.p_acc
+        out["mech.power.hydraulic"] = self.p_mech_in  # sum p dV/dt: to the pistons
+        out["mech.power.external"] = self.p_ext
+        out["mech.kinetic"] = self.kinetic
+        out["mech.potential"] = self.potential
+        out["volume.tank_out"] = self.tank_out
+        out["volume.compression"] = self.q_comp
+        out["volume.accumulator"] = self.q_acc
+        out["volume.displacement"] = self.vrate_total
+        for k in out:
             if k.startswith(("electric.", "loss.", "hydraulic.", "stored.", "mech.power.")):
-                units[k] = "W"
+                self.units[k] = "W"
             elif k.startswith("volume."):
-                units[k] = "m^3/s"
-        units["mech.kinetic"] = units["mech.potential"] = "J"
+                self.units[k] = "m^3/s"
+        self.units["mech.kinetic"] = self.units["mech.potential"] = "J"
 
-        missing = [n for n in snames if n not in xdot]
+    # -- the result ------------------------------------------------------------------
+    def topology(self, p: ca.SX) -> Topology:
+        """The typed netlist and roles (:func:`~iehec_ocp.model.topology.describe_circuit`)."""
+        c = self.c
+        infos = [ComponentInfo(comp.name, comp.kind, {k: v for k, v in comp.ports.items() if k in comp.port_names},
+                               {k: comp.ports[k] for k in comp.mechanical_slots}, dict(comp.options))
+                 for comp in c.components]
+        load = None
+        if c.load is not None:
+            slots = []
+            for s in c.load.slots:
+                sx, sv = c.load.slot_states(s)
+                payload, gravity = c.load.payload_parameter(s), c.load.gravity_output(s)
+                slots.append(SlotInfo(s, sx, sv, f"load.{payload}" if payload else None,
+                                      f"load.{gravity}" if gravity else None))
+            load = LoadInfo(c.load.kind, tuple(slots), float(c.load.recommended_rtol), c.load)
+        return describe_circuit(infos, list(c.nodes), self.quantities, load, p)
+
+    def system(self) -> SystemModel:
+        self.declare()
+        self.components()
+        self.nodes()
+        self.mechanics()
+        self.accounts()
+        missing = [n for n in self.snames if n not in self.xdot]
         if missing:
             raise NetlistError(f"states without an equation: {missing}")
-        x = ca.vertcat(*ssyms)
-        u = ca.vertcat(*usyms) if usyms else ca.SX(0, 1)
-        onames = tuple(outputs)
-        meta = dict(self.metadata)
-        meta.setdefault("slots", list(self.load.slots) if self.load else [])
+        p = ca.vertcat(*[self.psyms[n] for n in self.pnames])
+        onames = tuple(self.outputs)
         return SystemModel(
-            name=self.name,
-            x=x,
-            u=u,
-            p=ca.vertcat(*[psyms[n] for n in pnames]),
-            xdot=ca.vertcat(*[xdot[n] for n in snames]),
-            y=ca.vertcat(*[outputs[n] for n in onames]),
-            state_names=tuple(snames),
-            input_names=tuple(unames),
-            param_names=tuple(pnames),
+            name=self.c.name,
+            x=ca.vertcat(*self.ssyms),
+            u=ca.vertcat(*self.usyms) if self.usyms else ca.SX(0, 1),
+            p=p,
+            xdot=ca.vertcat(*[self.xdot[n] for n in self.snames]),
+            y=ca.vertcat(*[self.outputs[n] for n in onames]),
+            state_names=tuple(self.snames),
+            input_names=tuple(self.unames),
+            param_names=tuple(self.pnames),
             output_names=onames,
-            x0=np.array(x0),
-            u0=np.zeros(len(unames)),
-            p0=np.array(pvals),
-            state_nominal=np.array(nominal),
-            units=units,
-            metadata=meta,
+            x0=np.array(self.x0),
+            u0=np.zeros(len(self.unames)),
+            p0=np.array(self.pvals),
+            state_nominal=np.array(self.nominal),
+            units=self.units,
+            metadata=dict(self.c.metadata),
+            topology=self.topology(p),
+            quantities=dict(self.quantities),
         )

@@ -12,9 +12,13 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from iehec_ocp.model.topology import Topology
 
 __all__ = ["SystemModel", "QUADRATURE_PREFIXES"]
 
@@ -48,7 +52,14 @@ class SystemModel:
     units : dict
         Unit of every state, input, parameter and output name (SI).
     metadata : dict
-        Free-form facts consumers may read (cylinder areas, source file...).
+        Free-form provenance (source file, circuit description, closed-loop
+        gains); no consumer reads the circuit's numbers from it.
+    topology : Topology or None
+        The typed netlist and the roles of its parts, every number an
+        expression of ``p`` (:mod:`iehec_ocp.model.topology`).
+    quantities : dict
+        ``"<component>.<quantity>"`` -> expression of ``p`` that components
+        declare for consumers (areas, radian volume, ratings).
     """
 
     name: str
@@ -67,6 +78,8 @@ class SystemModel:
     state_nominal: np.ndarray
     units: dict[str, str] = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
+    topology: Topology | None = field(default=None, repr=False)
+    quantities: Mapping[str, ca.SX] = field(default_factory=dict, repr=False)
 
     # -- CasADi functions (built once, cached) ------------------------------
     @cached_property
@@ -189,6 +202,23 @@ class SystemModel:
             return float(self.x0[self.state_index[name]])
         return float(self.evaluate_outputs(self.x0, self.u0)[name])
 
+    def quantity(self, name: str) -> ca.SX:
+        """A component quantity (``"lift.area_A"``, ``"iehec.radian_volume"``) as an expression of ``p``."""
+        try:
+            return self.quantities[name]
+        except KeyError:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(self.quantities), n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise KeyError(f"{self.name}: no quantity named {name!r}{hint}") from None
+
+    def quantity_value(self, name: str, p: np.ndarray | Mapping[str, float] | None = None) -> float:
+        """Value of :meth:`quantity` at a parameter vector (or overrides of ``p0``)."""
+        pv = self.params_with(p) if p is None or isinstance(p, Mapping) else np.asarray(p, float)
+        f = ca.Function("quantity", [self.p], [self.quantity(name)])
+        return float(f(pv))
+
     def input_expr(self, name: str) -> ca.SX:
         """Symbol of one input."""
         return self.u[self.input(name)]
@@ -218,6 +248,32 @@ class SystemModel:
         x = (self.x0 if base is None else np.asarray(base, float)).copy()
         for k, v in (values or {}).items():
             x[self.state(k)] = v
+        return x
+
+    def state_with_positions(self, positions: Mapping[str, float], p: np.ndarray | Mapping[str, float] | None = None,
+                             base: np.ndarray | None = None) -> np.ndarray:
+        """Initial (or ``base``) state with cylinders placed at stroke positions [m], at rest.
+
+        Parameters
+        ----------
+        positions : mapping
+            Cylinder name -> stroke position [m] (0 = retracted); the load's
+            states that carry each cylinder's motion are set (a mass load's
+            piston position, the crane's joint angle).
+        p : array_like or mapping, optional
+            Parameter vector or overrides (the crane's geometry maps strokes to angles).
+        base : array_like, optional
+            State to start from (default :attr:`x0`).
+        """
+        x = self.state_with(None, base)
+        pv = self.params_with(p) if p is None or isinstance(p, Mapping) else np.asarray(p, float)
+        topo = self.topology
+        for name, pos in positions.items():
+            cyl = topo.cylinder(name)
+            if topo.load is None:
+                raise ValueError(f"{self.name}: no mechanical load to place {name!r}")
+            for s, v in topo.load.slot_state_values(self.param_names, pv, cyl.slot, float(pos), 0.0).items():
+                x[self.state(s)] = v
         return x
 
     def evaluate_outputs(self, x, u, p=None) -> dict[str, float]:
@@ -302,4 +358,6 @@ class SystemModel:
             state_nominal=np.concatenate([self.state_nominal, [s[4] for s in new_states]]),
             units=units,
             metadata=meta,
+            topology=self.topology,
+            quantities=self.quantities,
         )

@@ -27,12 +27,11 @@ import numpy as np
 
 from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.modes import alternating_modes, mode_schedule
-from iehec_ocp.control.position import close_valve_position_loop, valve_topology
+from iehec_ocp.control.position import close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
-from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
-from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.model.topology import iehec_topology, proportional_roles
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.transcription import relief_setting
 from iehec_ocp.ocp.verification import Verification, assess_result
@@ -54,7 +53,7 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     time, times the number of cylinders (it is connected that fraction of
     the time); the thesis's velocity PI with feed-forward sets the speed.
     """
-    topo = iehec_topology(plant)
+    topo = iehec_topology(plant, params)
     n_cyl = len(topo.cylinders)
     times, modes = alternating_modes(problem.horizon, period, n_cyl)
     valves = mode_schedule(topo, times, modes)
@@ -66,16 +65,17 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
 def _run_with_pi(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray, sched: Schedule,
                  gains_path: str | Path) -> tuple[Verification, Schedule]:
     """Simulate valve commands and velocity references with the thesis's velocity PI, on the full model."""
-    loop = close_velocity_loop(plant, load_gains(gains_path), topology=iehec_topology(plant))
+    loop = close_velocity_loop(plant, load_gains(gains_path))
     x0_loop = np.concatenate([x0, np.zeros(loop.nx - plant.nx)])
     sim = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3)
     res = sim.run(sched, problem.horizon, x0=x0_loop, params=params)
-    relief = relief_setting(plant) - problem.relief_margin
+    relief = relief_setting(plant, params) - problem.relief_margin
     return assess_result(res, loop, problem, relief), sched
 
 
 
-def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
+                     params: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """The few-switch schedule: mode start times, modes (1-based cylinder, 0 = none) and velocity references.
 
     Between consecutive target times every cylinder's path is the straight
@@ -93,7 +93,7 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray) ->
     refs : dict
         ``"<cyl>.v_ref"`` -> velocity reference per block [m/s].
     """
-    topo = iehec_topology(plant)
+    topo = iehec_topology(plant, params)
     cyls = topo.cylinders
     slot = problem.slot
     dwell = max(int(np.ceil((problem.min_dwell or 0.0) / slot - 1e-9)), 1)
@@ -132,8 +132,8 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray) ->
 def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
                         *, gains_path: str | Path = DEFAULT_GAINS) -> tuple[Verification, Schedule]:
     """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model."""
-    times, modes, refs = sequential_modes(plant, problem, x0)
-    valves = mode_schedule(iehec_topology(plant), times, modes)
+    times, modes, refs = sequential_modes(plant, problem, x0, params)
+    valves = mode_schedule(iehec_topology(plant, params), times, modes)
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains_path)
 
 
@@ -180,8 +180,7 @@ class ConventionalRun:
     target_errors: dict
 
 
-def conventional_baseline(problem: OcpProblem, x_start: dict[str, float], *,
-                          model: str | Path | None = None) -> ConventionalRun:
+def conventional_baseline(problem: OcpProblem, plant: SystemModel, x_start: dict[str, float]) -> ConventionalRun:
     """The conventional valve-controlled circuit with its position loop on the problem's cycle.
 
     Parameters
@@ -189,25 +188,23 @@ def conventional_baseline(problem: OcpProblem, x_start: dict[str, float], *,
     problem : OcpProblem
         The cycle (targets); its ``[params]`` overrides that exist in the
         conventional model (the loads) are applied to it too.
+    plant : SystemModel
+        The conventional circuit (open loop), e.g. ``models/conventional_mass.toml``.
     x_start : dict
         Cylinder -> start position [m] (the OCP's initial state).
-    model : path, optional
-        Conventional model file (default ``problem.conventional_model``).
     """
-    path = model or problem.conventional_model
-    if path is None:
-        raise ValueError(f"{problem.source}: no [problem] conventional_model")
-    plant = load_model(path).system
     loop = close_valve_position_loop(plant)
-    names = [r.cylinder for r in valve_topology(plant)]
+    names = [r.cylinder for r in proportional_roles(plant)]
     missing = sorted({t.cylinder for t in problem.targets} - set(names))
     if missing:
-        raise ValueError(f"{path}: the conventional circuit has no cylinder {missing}; it drives {names}")
+        raise ValueError(f"{plant.name}: the conventional circuit has no cylinder {missing}; it drives {names}")
     times, vel = straight_paths(problem, {c: x_start[c] for c in names})
     sched = Schedule(times, {f"{c}.v_avg": vel[c] for c in names})
-    x0 = loop.state_with({**{f"{c}.x": x_start[c] for c in names}, **{f"ref.{c}.x": x_start[c] for c in names}})
-    params = {k: v for k, v in problem.params.items() if k in loop.param_index}
+    params = loop.params_with({k: v for k, v in problem.params.items() if k in loop.param_index})
+    x0 = loop.state_with({f"ref.{c}.x": x_start[c] for c in names},
+                         loop.state_with_positions({c: x_start[c] for c in names}, params))
     res = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3).run(sched, problem.horizon, x0=x0, params=params)
-    errs = {f"{t.cylinder}@{t.time:g}s": float(np.interp(t.time, res.t, res[f"{t.cylinder}.x"])) - t.position
-            for t in problem.targets}
+    topo = loop.topology
+    errs = {f"{t.cylinder}@{t.time:g}s": float(np.interp(t.time, res.t, res[topo.cylinder(t.cylinder).position]))
+            - t.position for t in problem.targets}
     return ConventionalRun(res, energy_account(res).electric.get("total", 0.0), errs)

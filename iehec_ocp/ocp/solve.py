@@ -339,13 +339,13 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
     timings = {}
     t0 = time.perf_counter()
     plant = load_model(problem.model).system
-    topo = iehec_topology(plant)
     try:
         params = plant.params_with(problem.params)
         x0 = plant.state_with(problem.initial)
     except KeyError as exc:
         raise ProblemError(f"{problem.source}: {exc.args[0]}") from None
-    check_problem_feasibility(problem, plant, x0)
+    topo = iehec_topology(plant, params)
+    check_problem_feasibility(problem, plant, x0, params)
     modes = build_modes(topo, problem.valves)
     red = optimiser_model(plant, topo)  # quasi-static valves: relaxation, rounding, first re-solves
     x0r = x0[red.metadata["kept_states"]]
@@ -358,8 +358,9 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
         sequential, _ = sequential_baseline(plant, problem, x0, params)
         conventional = None
         if problem.conventional_model is not None:
-            conventional = conventional_baseline(problem, {c.name: float(x0[plant.state(f"{c.name}.x")])
-                                                           for c in topo.cylinders})
+            conv_plant = load_model(problem.conventional_model).system
+            conventional = conventional_baseline(problem, conv_plant, {c.name: float(x0[plant.state(f"{c.name}.x")])
+                                                                       for c in topo.cylinders})
     except SimulationError as exc:
         raise OcpError(f"a reference schedule simulation failed: {exc}") from None
     timings["thesis_sim"] = time.perf_counter() - t1

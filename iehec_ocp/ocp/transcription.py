@@ -35,7 +35,7 @@ stage).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -71,11 +71,11 @@ def build_modes(topology: IehecTopology, valves: str = "two") -> tuple[Mode, ...
     modes = [Mode("none", None, dict(all_off))]
     variants = {"two": (2,), "one": (1,), "choice": (2, 1)}[valves]
     for c in topology.cylinders:
-        half = max(len(c.valves) // 2, 1)
         for nv in variants:
             cmd = dict(all_off)
-            for j, v in enumerate(c.valves):
-                cmd[f"{v}.U_in"] = topology.u_max if (j % half) < nv else 0.0
+            used = set(c.valves_A[:nv]) | set(c.valves_B[:nv])
+            for v in c.valves:
+                cmd[f"{v}.U_in"] = topology.u_max if v in used else 0.0
             modes.append(Mode(c.name if nv == 2 and valves != "one" else f"{c.name}/{nv}", c.name, cmd))
     return tuple(modes)
 
@@ -86,20 +86,18 @@ def quasi_static_valves(plant: SystemModel, topology: IehecTopology | None = Non
     Uses ``casadi.substitute`` on the plant's expressions; the valve states
     are removed, their outputs then equal the commands.
     """
-    topo = topology or iehec_topology(plant)
+    topo = topology or iehec_topology(plant, symbolic=True)
     valves = [v for c in topo.cylinders for v in c.valves]
     drop = {plant.state(f"{v}.U") for v in valves}
     keep = [i for i in range(plant.nx) if i not in drop]
     syms = [plant.x[plant.state(f"{v}.U")] for v in valves]
     cmds = [plant.u[plant.input(f"{v}.U_in")] for v in valves]
     xdot, y = ca.substitute([plant.xdot, plant.y], syms, cmds)
-    return SystemModel(
-        name=f"{plant.name}+quasi_static_valves", x=ca.vertcat(*[plant.x[i] for i in keep]), u=plant.u, p=plant.p,
-        xdot=ca.vertcat(*[xdot[i] for i in keep]), y=y,
-        state_names=tuple(plant.state_names[i] for i in keep), input_names=plant.input_names,
-        param_names=plant.param_names, output_names=plant.output_names, x0=plant.x0[keep], u0=plant.u0.copy(),
-        p0=plant.p0.copy(), state_nominal=plant.state_nominal[keep], units=dict(plant.units),
-        metadata={**plant.metadata, "reduced_from": plant.name, "kept_states": keep},
+    return replace(
+        plant, name=f"{plant.name}+quasi_static_valves", x=ca.vertcat(*[plant.x[i] for i in keep]),
+        xdot=ca.vertcat(*[xdot[i] for i in keep]), y=y, state_names=tuple(plant.state_names[i] for i in keep),
+        x0=plant.x0[keep], u0=plant.u0.copy(), p0=plant.p0.copy(), state_nominal=plant.state_nominal[keep],
+        units=dict(plant.units), metadata={**plant.metadata, "reduced_from": plant.name, "kept_states": keep},
     )
 
 
@@ -111,8 +109,6 @@ def optimiser_model(plant: SystemModel, topology: IehecTopology | None = None, *
     """
     if not valve_dynamics:
         return quasi_static_valves(plant, topology)
-    from dataclasses import replace
-
     return replace(plant, metadata={**plant.metadata, "reduced_from": plant.name,
                                     "kept_states": list(range(plant.nx))})
 
@@ -223,7 +219,7 @@ class Collocation:
         self.model, self.problem, self.modes = model, problem, modes
         self.params = np.asarray(params, float)
         self.x0 = np.asarray(x0, float)
-        topo = iehec_topology(model)
+        topo = iehec_topology(model, self.params)
         self.topology = topo
         N, E, d, M = problem.n_slots, problem.elements_per_slot, problem.degree, len(modes)
         self.N, self.E, self.d, self.M = N, E, d, M
@@ -233,8 +229,7 @@ class Collocation:
         self.nom = nom
         n_max = topo.n_max
         self.n_max = n_max
-        vals = model.metadata.get("values", {}).get(topo.pump, {})
-        eta_p, eta_r = vals.get("eta_pump", 0.9), vals.get("eta_regen", 0.86)
+        eta_p, eta_r = topo.eta_pump, topo.eta_regen  # the 0.90 / 0.86 rule at the problem's parameters
         self.eta = (eta_p, eta_r)
 
         # ---- mode-convexified dynamics, scaled ------------------------------
@@ -407,10 +402,8 @@ class Collocation:
         relief = self._relief_setting()
         p_max = relief - prob.relief_margin
         self.p_max = p_max
-        pnodes = [topo.line1, topo.line2] + [n for n, c in model.metadata["components"].items()
-                                             if c["kind"] == "cylinder" for n in c["ports"].values()
-                                             if f"{n}.p" in model.state_index]
-        pnodes = list(dict.fromkeys(pnodes))
+        pnodes = [topo.line1, topo.line2] + [n for c in topo.cylinders for n in (c.chamber_A, c.chamber_B)]
+        pnodes = [n for n in dict.fromkeys(pnodes) if f"{n}.p" in model.state_index]
         self.pressure_nodes = tuple(pnodes)
         for n in pnodes:
             k = model.state(f"{n}.p")
@@ -456,7 +449,7 @@ class Collocation:
         self.ubx = np.concatenate(ub)
 
     def _relief_setting(self) -> float:
-        return relief_setting(self.model)
+        return relief_setting(self.model, self.params)
 
     # -- initial guess ----------------------------------------------------------
     def collocation_times(self, slot_lengths: np.ndarray | None = None) -> np.ndarray:
@@ -636,18 +629,14 @@ class Collocation:
         return "; ".join(m[1] for m in msgs[:3])
 
 
-def relief_setting(model: SystemModel) -> float:
-    """Cracking pressure of the main relief valve(s) [Pa] (the charge-circuit relief excluded)."""
-    comps = model.metadata["components"]
-    vals = model.metadata["values"]
-    charge_nodes = {n for c in comps.values() if c["kind"] in ("boost_pump", "accumulator")
-                    for n in c["ports"].values()}
-    cracks = [vals[n]["crack"] for n, c in comps.items() if c["kind"] == "relief_valve"
-              and c["ports"]["a"] not in charge_nodes]
-    return float(min(cracks)) if cracks else np.inf
+def relief_setting(model: SystemModel, params: np.ndarray | None = None) -> float:
+    """Cracking pressure of the main relief valve(s) [Pa] (the charge-circuit relief excluded), at ``params``."""
+    p = model.p0 if params is None else np.asarray(params, float)
+    return float(model.topology.at(p).hydraulics.relief_setting)
 
 
-def check_problem_feasibility(problem: OcpProblem, plant: SystemModel, x0: np.ndarray) -> None:
+def check_problem_feasibility(problem: OcpProblem, plant: SystemModel, x0: np.ndarray,
+                              params: np.ndarray | None = None) -> None:
     """Necessary conditions checked before solving (clear errors instead of IPOPT failures).
 
     Raises
@@ -657,7 +646,7 @@ def check_problem_feasibility(problem: OcpProblem, plant: SystemModel, x0: np.nd
         time to a target is too short even at ``min(n_max flow, v_max)`` with the
         pump serving one cylinder at a time.
     """
-    topo = iehec_topology(plant)
+    topo = iehec_topology(plant, params)
     names = topo.names
     need_total = 0.0
     last = {c: (0.0, x0[plant.state(f"{c}.x")]) for c in names}
@@ -669,7 +658,7 @@ def check_problem_feasibility(problem: OcpProblem, plant: SystemModel, x0: np.nd
         if not (0.0 <= t.position <= role.stroke):
             raise ProblemError(f"{problem.source}: infeasible: target {t.cylinder} = {t.position * 1e3:g} mm at "
                                f"{t.time:g} s is beyond the stroke [0, {role.stroke * 1e3:g}] mm")
-        v_pump = topo.n_max * topo.radian_volume * topo.eta_vol / role.area_line1
+        v_pump = topo.n_max * topo.flow_per_radian / role.area_line1  # Eq. 3.2 at n_max
         v_lim = min(v_pump, problem.v_max)
         t_prev, x_prev = last[t.cylinder]
         dist = max(abs(t.position - x_prev) - t.tolerance, 0.0)

@@ -100,7 +100,7 @@ def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule,
 
 
 def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem, p_max: float) -> Verification:
-    topo = iehec_topology(plant)
+    topo = iehec_topology(plant, res.params)
     errs = {}
     met = True
     for t in problem.targets:
@@ -108,8 +108,7 @@ def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem
         e = x - t.position
         errs[f"{t.cylinder}@{t.time:g}s"] = e
         met &= abs(e) <= t.tolerance
-    nodes = [topo.line1, topo.line2] + [n for c in plant.metadata["components"].values()
-                                         if c["kind"] == "cylinder" for n in (c["ports"]["A"], c["ports"]["B"])]
+    nodes = [topo.line1, topo.line2] + [n for c in topo.cylinders for n in (c.chamber_A, c.chamber_B)]
     pmax = max(float(np.max(res[f"{n}.p"])) for n in nodes)
     pmin = min(float(np.min(res[f"{n}.p"])) for n in nodes)
     vmax = max(float(np.max(np.abs(res[f"{c.name}.v"]))) for c in topo.cylinders)
@@ -125,8 +124,5 @@ def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem
 
 def main_relief_valves(plant: SystemModel) -> list[str]:
     """Names of the relief valves outside the charge circuit."""
-    comps = plant.metadata["components"]
-    charge_nodes = {n for c in comps.values() if c["kind"] in ("boost_pump", "accumulator")
-                    for n in c["ports"].values()}
-    return [n for n, c in comps.items() if c["kind"] == "relief_valve" and c["ports"]["a"] not in charge_nodes]
+    return list(plant.topology.hydraulics.main_reliefs)
 

@@ -9,7 +9,9 @@ function evaluated at the ends, so the balance
 
 closes to the integration tolerance.  The physical bound of a cycle is the
 potential-energy change of the loads, divided by ``eta_pump`` while they are
-lifted and multiplied by ``eta_regen`` while they are lowered.
+lifted and multiplied by ``eta_regen`` while they are lowered (spec section
+3), with the efficiencies of the model's electric drive at the run's
+parameter vector (:class:`~iehec_ocp.model.topology.Drive`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from iehec_ocp.io.files import write_atomic
 from iehec_ocp.model.component import LOSS_CLASSES
 from iehec_ocp.simulation.simulator import SimulationResult
 
-__all__ = ["EnergyAccount", "energy_account", "physical_bound"]
+__all__ = ["EnergyAccount", "energy_account", "physical_bound", "drive_efficiencies"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +121,22 @@ def physical_bound(result: SimulationResult, eta_pump: float, eta_regen: float) 
     return float(np.sum(np.clip(d, 0, None)) / eta_pump + np.sum(np.clip(d, None, 0)) * eta_regen)
 
 
+def drive_efficiencies(result: SimulationResult) -> tuple[float, float]:
+    """``(eta_pump, eta_regen)`` of the model's electric drive at the run's parameters.
+
+    Raises
+    ------
+    ValueError
+        If the model has no electric drive (IEHEC or supply pump).
+    """
+    topo = result.system.topology
+    if topo is None or topo.drive is None:
+        raise ValueError(f"{result.system.name}: no electric drive (IEHEC or supply pump) whose efficiencies "
+                         "give the physical bound; pass eta_pump and eta_regen")
+    drive = topo.at(result.params).drive
+    return float(drive.eta_pump), float(drive.eta_regen)
+
+
 def energy_account(result: SimulationResult, *, eta_pump: float | None = None,
                    eta_regen: float | None = None) -> EnergyAccount:
     """Energy account of a simulation result (see module docstring).
@@ -129,7 +147,7 @@ def energy_account(result: SimulationResult, *, eta_pump: float | None = None,
         A simulation of an assembled circuit.
     eta_pump, eta_regen : float, optional
         Efficiencies for the physical bound; by default those of the model's
-        ``iehec`` component (or 0.9 / 0.86).
+        electric drive at ``result.params`` (:func:`drive_efficiencies`).
     """
     s = result.system
     names = s.quadrature_names
@@ -146,19 +164,18 @@ def energy_account(result: SimulationResult, *, eta_pump: float | None = None,
               "kinetic": float(ke[-1] - ke[0]), "potential": float(pe[-1] - pe[0])}
     external = integ("mech.power.external")
     drawn = regen = 0.0
-    pumps = [n for n, c in s.metadata.get("components", {}).items() if c["kind"] == "iehec"]
-    if pumps and f"{pumps[0]}.P_el" in s.output_index:
-        p_el = result.output(f"{pumps[0]}.P_el")
+    pump = s.topology.iehec.pump if s.topology is not None and s.topology.iehec is not None else None
+    if pump is not None and f"{pump}.P_el" in s.output_index:
+        p_el = result.output(f"{pump}.P_el")
         # split by the sign of the instantaneous power (trapezoid per sample)
         dt = np.diff(result.t)
         mid = 0.5 * (p_el[1:] + p_el[:-1])
         drawn = float(np.sum(np.clip(mid, 0, None) * dt))
         regen = float(-np.sum(np.clip(mid, None, 0) * dt))
-        vals = s.metadata.get("values", {}).get(pumps[0], {})
-        eta_pump = vals.get("eta_pump", 0.9) if eta_pump is None else eta_pump
-        eta_regen = vals.get("eta_regen", 0.86) if eta_regen is None else eta_regen
-    eta_pump = 0.9 if eta_pump is None else eta_pump
-    eta_regen = 0.86 if eta_regen is None else eta_regen
+    if eta_pump is None or eta_regen is None:
+        own_pump, own_regen = drive_efficiencies(result)
+        eta_pump = own_pump if eta_pump is None else eta_pump
+        eta_regen = own_regen if eta_regen is None else eta_regen
     total = electric.get("total", 0.0)
     residual = total - (sum(losses.values()) + sum(stored.values()) - external)
     return EnergyAccount(

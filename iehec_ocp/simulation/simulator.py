@@ -34,7 +34,8 @@ def recommended_tolerance(system: SystemModel) -> float:
     cycle; 1e-3 is not reliable); 1e-6 for the crane, whose heavy, lightly
     damped boom modes make looser runs stick or run away.
     """
-    return 1e-6 if system.metadata.get("load") == "crane" else 1e-4
+    load = system.topology.load if system.topology is not None else None
+    return load.recommended_rtol if load is not None else 1e-4
 
 
 class SimulationError(RuntimeError):

@@ -24,6 +24,7 @@ import tomli_w
 
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.analysis.linearize import linearize
+from iehec_ocp.analysis.loop_states import held_states
 from iehec_ocp.analysis.trim import OperatingPoint, trim
 from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.velocity_pi import close_velocity_loop
@@ -40,35 +41,14 @@ from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_sp
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
            "verify_steps", "cycle_iae", "METHODS"]
 
-def _removed_states(system: SystemModel, active: str) -> list[str]:
-    """States held at the operating point for the loop model.
-
-    Piston positions (they change the volumes only slowly), the inactive
-    cylinders' chambers and valves, and the relief line behind its check valves
-    (not excited while the reliefs are shut).
-    """
-    from iehec_ocp.analysis.trim import _cylinder_states
-
-    topo = iehec_topology(system)
-    motion = {c.name: _cylinder_states(system, c.name) for c in topo.cylinders}
-    out = [motion[c.name]["x"] for c in topo.cylinders]  # piston positions (crane: joint angles)
-    for c in topo.cylinders:
-        if c.name == active:
-            continue
-        m = motion[c.name]
-        out += [m["v"], m["pA"], m["pB"]]
-        out += [f"{v}.U" for v in c.valves]
-    out += [n for n in system.state_names if n.startswith("hp_relief")]
-    return [n for n in out if n in system.state_index]
-
-
 def _load_params(system: SystemModel, point: GridPoint) -> dict[str, float]:
-    """The grid's load mass as a parameter: the mass on the cylinder, or the crane's payload."""
-    for name in (f"load.{point.cylinder}.mass", "load.payload_mass"):
-        if name in system.param_index:
-            return {name: point.mass}
-    raise ValueError(f"{system.name}: no load-mass parameter for {point.cylinder!r} "
-                     f"(tried load.{point.cylinder}.mass and load.payload_mass)")
+    """The grid's load mass as a parameter: the slot's payload (mass on the cylinder, the crane's payload)."""
+    role = iehec_topology(system, symbolic=True).cylinder(point.cylinder)
+    load = system.topology.load
+    name = load.slot(role.slot).payload if load is not None else None
+    if name is None:
+        raise ValueError(f"{system.name}: the load of {point.cylinder!r} declares no payload parameter")
+    return {name: point.mass}
 
 
 def velocity_plant(system: SystemModel, point: GridPoint, speed: float) -> tuple[control.StateSpace, OperatingPoint]:
@@ -78,13 +58,13 @@ def velocity_plant(system: SystemModel, point: GridPoint, speed: float) -> tuple
     orientation on line 1), so that the plant's DC gain is positive and the
     PI gains apply as in :func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`.
     """
-    topo = iehec_topology(system)
-    role = topo.cylinder(point.cylinder)
     params = _load_params(system, point)
+    topo = iehec_topology(system, params)
+    role = topo.cylinder(point.cylinder)
     op = trim(system, cylinder=point.cylinder, speed=point.direction * role.sign * speed,
               position=point.position * role.stroke, params=params)
-    G = linearize(system, op, inputs=[f"{topo.pump}.omega_ref"], outputs=[f"{point.cylinder}.v"],
-                  remove_states=_removed_states(system, point.cylinder))
+    G = linearize(system, op, inputs=[f"{topo.pump}.omega_ref"], outputs=[role.velocity],
+                  remove_states=held_states(system, point.cylinder))
     return role.sign * G, op
 
 
@@ -247,7 +227,7 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
         gains = PIGains(kp, ki, base.feedforward, base.tracking_time)
         tol = recommended_tolerance(system)
         try:
-            r = Simulator(close_velocity_loop(system, gains, topology=topo), rtol=tol, atol=tol).run(
+            r = Simulator(close_velocity_loop(system, gains), rtol=tol, atol=tol).run(
                 cyc.schedule, cyc.duration)
         except Exception:  # noqa: BLE001 - a failed simulation is an infeasible point
             return 1e3
@@ -291,16 +271,16 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
     linear prediction is ``G (F + C) / (1 + G C)`` with the feed-forward gain
     ``F`` of the loop.
     """
-    topo = iehec_topology(system)
-    loop = close_velocity_loop(system, gains, topology=topo)
+    loop = close_velocity_loop(system, gains)
     sim = Simulator(loop, rtol=1e-6, atol=1e-6)
     out = []
     C = design.controller()
     for pt, G, op in zip(result_points, plants, ops, strict=True):
+        topo = iehec_topology(system, op.p)
         role = topo.cylinder(pt.cylinder)
-        ff = gains.feedforward * role.area_line1 / (topo.radian_volume * topo.eta_vol)
-        v0 = system.evaluate_outputs(op.x, op.u, op.p)[f"{pt.cylinder}.v"] \
-            if f"{pt.cylinder}.v" not in system.state_index else op.state(f"{pt.cylinder}.v")
+        ff = gains.feedforward * role.area_line1 / topo.flow_per_radian  # Eq. 3.2 inverted
+        v0 = system.evaluate_outputs(op.x, op.u, op.p)[role.velocity] \
+            if role.velocity not in system.state_index else op.state(role.velocity)
         omega0 = op.input(f"{topo.pump}.omega_ref")
         x0 = np.concatenate([op.x, np.zeros(loop.nx - system.nx)])
         # integral so that omega_ref = ff v0 sigma + Ki xi equals the trimmed reference
@@ -309,7 +289,7 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
         inputs.update({f"{c.name}.v_ref": 0.0 for c in topo.cylinders})
         inputs[f"{pt.cylinder}.v_ref"] = v0 + role.sign * step
         r = sim.run(Schedule.constant(inputs), duration, x0=x0, params=_load_params(system, pt))
-        dv = role.sign * (r[f"{pt.cylinder}.v"] - v0)
+        dv = role.sign * (r[role.velocity] - v0)
         T = control.feedback(G * C, 1) + control.feedback(G, C) * ff
         _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, step))
         os_, st, iae = _step_metrics(r.t, dv, step)
@@ -386,7 +366,7 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
             if progress:
                 print(f"  thesis cycle with the {label} gains", flush=True)
             tol = recommended_tolerance(system)
-            r = Simulator(close_velocity_loop(system, g, topology=topo), rtol=tol, atol=tol).run(
+            r = Simulator(close_velocity_loop(system, g), rtol=tol, atol=tol).run(
                 cyc.schedule, cyc.duration)
             runs[label] = cycle_iae(r)
         result.cycle = {"iae_tuned": runs["tuned"][0], "iae_hand": runs["hand"][0],

@@ -42,6 +42,7 @@ def comparison_energy(mass: float = 500.0, onoff_q_nom_lpm: float = 30.0, valve_
         ``throttling_iehec_kJ``, ``bound_kJ`` and the worst target error [mm].
     """
     from iehec_ocp.apps.comparison import run_comparison
+    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
 
     for name, value in (("mass", mass), ("onoff_q_nom_lpm", onoff_q_nom_lpm), ("valve_period", valve_period)):
@@ -51,7 +52,7 @@ def comparison_energy(mass: float = 500.0, onoff_q_nom_lpm: float = 30.0, valve_
     p_i = {f"load.{c}.mass": mass for c in ("lift", "tilt")}
     p_i.update({n: onoff_q_nom_lpm * 1e-3 / 60 for n in plant.param_names
                 if n.startswith("sv_") and n.endswith(".q_nom")})
-    res = run_comparison(_resolve(iehec_model), _resolve(conventional_model), _resolve(gains),
+    res = run_comparison(plant, load_model(_resolve(conventional_model)).system, load_gains(_resolve(gains)),
                          valve_period=valve_period, params_iehec=p_i,
                          params_conventional={f"load.{c}.mass": mass for c in ("lift", "tilt")})
     e_i = res.accounts["iehec", "cycle"].electric["total"]

@@ -267,6 +267,8 @@ class CraneLoad(MechanicalLoad):
     """
 
     kind = "crane"
+    #: The heavy, lightly damped boom modes need 1e-6 (looser runs stick or run away; README).
+    recommended_rtol = 1e-6
     slot_params = ()
     global_params = _GLOBAL_PARAMS
     SLOTS = ("lift", "tilt")
@@ -357,6 +359,16 @@ class CraneLoad(MechanicalLoad):
         eq.potential = eom.V
         eq.external_power = ca.dot(f_tip, ca.mtimes(J_tip, qd))
         return eq
+
+    def payload_parameter(self, slot: str) -> str | None:
+        """The payload at the tip, ``payload_mass`` (the booms' masses are fixed parameters)."""
+        self._joint(slot)
+        return "payload_mass"
+
+    def gravity_output(self, slot: str) -> str | None:
+        """``<slot>.F_gravity``: the gravity torque of the joint over the lever arm."""
+        self._joint(slot)
+        return f"{slot}.F_gravity"
 
     def slot_states(self, slot: str) -> tuple[str, str]:
         """Joint angle and rate of the joint a cylinder drives (lift: joint 1, tilt: joint 2)."""
