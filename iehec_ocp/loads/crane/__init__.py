@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-_SUBMODULES = ("kinematics", "geometry", "dynamics", "load")
+_SUBMODULES = ("symbolic", "kinematics", "geometry", "dynamics", "load")
 
 
 def _owner(name: str) -> str | None:

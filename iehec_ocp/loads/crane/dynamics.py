@@ -47,7 +47,8 @@ from typing import Any, NamedTuple
 import casadi as ca
 
 from iehec_ocp.loads.crane.geometry import LIFT_MOUNT, TILT_MOUNT, CylinderMount, lever_arm
-from iehec_ocp.loads.crane.kinematics import DEFAULT_LINKS, CraneLinks, _components, _finish, _is_symbolic
+from iehec_ocp.loads.crane.kinematics import DEFAULT_LINKS, CraneLinks
+from iehec_ocp.loads.crane.symbolic import components, finish, is_symbolic
 from iehec_ocp.model.load import GRAVITY
 
 __all__ = [
@@ -105,14 +106,14 @@ class CraneBodies:
     def __post_init__(self):
         for key in ("m1", "m2", "m3", "J1", "J2", "J3", "gravity"):
             v = getattr(self, key)
-            if not _is_symbolic(v) and not float(v) > 0.0:
+            if not is_symbolic(v) and not float(v) > 0.0:
                 raise ValueError(f"CraneBodies.{key} = {v!r}: must be > 0")
         for key in ("payload",):
             v = getattr(self, key)
-            if not _is_symbolic(v) and float(v) < 0.0:
+            if not is_symbolic(v) and float(v) < 0.0:
                 raise ValueError(f"CraneBodies.{key} = {v!r}: must be >= 0 kg")
         for d in self.damping:
-            if not _is_symbolic(d) and float(d) < 0.0:
+            if not is_symbolic(d) and float(d) < 0.0:
                 raise ValueError(f"CraneBodies.damping = {self.damping!r}: must be >= 0")
 
 
@@ -219,11 +220,11 @@ def equations_of_motion(q, qd, links: CraneLinks = DEFAULT_LINKS,
     EquationsOfMotion
         NumPy arrays for numeric input, CasADi expressions otherwise.
     """
-    qv = ca.vertcat(*_components(q, (2,), "q"))
-    qdv = ca.vertcat(*_components(qd, (2,), "qd"))
+    qv = ca.vertcat(*components(q, (2,), "q"))
+    qdv = ca.vertcat(*components(qd, (2,), "qd"))
     out = _eom_function()(qv, qdv, _pack(links, bodies))
-    sym = _is_symbolic(q, qd, links) or _is_symbolic(*_pack_list(bodies))
-    return EquationsOfMotion(*[_finish(o, sym) for o in out])
+    sym = is_symbolic(q, qd, links) or is_symbolic(*_pack_list(bodies))
+    return EquationsOfMotion(*[finish(o, sym) for o in out])
 
 
 def _pack_list(bodies: CraneBodies) -> list:
@@ -272,15 +273,15 @@ def body_positions(q, links: CraneLinks = DEFAULT_LINKS) -> dict[str, Any]:
     dict
         ``joint1``, ``joint2``, ``joint3`` (extension), ``tip``: (x, y) [m].
     """
-    t1, t2 = _components(q, (2,), "q")
+    t1, t2 = components(q, (2,), "q")
     a2 = t1 + t2
     a3 = a2 + links.theta3
     j1 = ca.vertcat(0 * t1, 0 * t1)
     j2 = links.l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
     j3 = j2 + links.l2 * ca.vertcat(ca.cos(a2), ca.sin(a2))
     tip = j3 + links.l3 * ca.vertcat(ca.cos(a3), ca.sin(a3))
-    sym = _is_symbolic(q, links)
-    return {k: _finish(v, sym) for k, v in
+    sym = is_symbolic(q, links)
+    return {k: finish(v, sym) for k, v in
             (("joint1", j1), ("joint2", j2), ("joint3", j3), ("tip", tip))}
 
 
@@ -302,10 +303,10 @@ def cylinder_torques(q, forces, lift: CylinderMount = LIFT_MOUNT,
     -------
     (tau1, tau2) [N m]
     """
-    t1, t2 = _components(q, (2,), "q")
-    f1, f2 = _components(forces, (2,), "forces")
+    t1, t2 = components(q, (2,), "q")
+    f1, f2 = components(forces, (2,), "forces")
     tau = ca.vertcat(lever_arm(t1, lift) * f1, lever_arm(t2, tilt) * f2)  # tau = J_L^T F
-    return _finish(tau, _is_symbolic(q, forces) or lift.symbolic or tilt.symbolic)
+    return finish(tau, is_symbolic(q, forces) or lift.symbolic or tilt.symbolic)
 
 
 def forward_dynamics(q, qd, tau, links: CraneLinks = DEFAULT_LINKS,
@@ -323,14 +324,14 @@ def forward_dynamics(q, qd, tau, links: CraneLinks = DEFAULT_LINKS,
         ``bodies.damping`` adds ``-d_i omega_i``.
     """
     eom = equations_of_motion(q, qd, links, bodies)
-    tv = ca.vertcat(*_components(tau, (2,), "tau"))
-    w = _components(qd, (2,), "qd")
+    tv = ca.vertcat(*components(tau, (2,), "tau"))
+    w = components(qd, (2,), "qd")
     damp = ca.vertcat(bodies.damping[0] * w[0], bodies.damping[1] * w[1])
     M = eom.M if isinstance(eom.M, ca.SX | ca.MX) else ca.DM(eom.M)
     rhs = tv - eom.Cqd - eom.G - damp
     qdd = ca.solve(M, rhs)  # Lagrange's equations solved for qdd
-    sym = _is_symbolic(q, qd, tau, links) or _is_symbolic(*_pack_list(bodies))
-    return _finish(qdd, sym)
+    sym = is_symbolic(q, qd, tau, links) or is_symbolic(*_pack_list(bodies))
+    return finish(qdd, sym)
 
 
 def static_cylinder_forces(q, links: CraneLinks = DEFAULT_LINKS,
@@ -343,11 +344,11 @@ def static_cylinder_forces(q, links: CraneLinks = DEFAULT_LINKS,
     push (gravity pushes it in) where ``F_lift > 0``, the tilt cylinder must
     pull (gravity pulls it out) where ``F_tilt < 0``.
     """
-    t1, t2 = _components(q, (2,), "q")
+    t1, t2 = components(q, (2,), "q")
     G = gravity_vector(q, links, bodies)
     if not isinstance(G, ca.SX | ca.MX):
         G = ca.DM(G)
     F = ca.vertcat(G[0] / lever_arm(t1, lift), G[1] / lever_arm(t2, tilt))
-    sym = (_is_symbolic(q, links) or _is_symbolic(*_pack_list(bodies))
+    sym = (is_symbolic(q, links) or is_symbolic(*_pack_list(bodies))
            or lift.symbolic or tilt.symbolic)
-    return _finish(F, sym)
+    return finish(F, sym)

@@ -62,7 +62,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.loads.crane.kinematics import _finish, _is_symbolic
+from iehec_ocp.loads.crane.symbolic import finish, is_symbolic
 
 __all__ = [
     "CylinderMount",
@@ -137,11 +137,11 @@ class CylinderMount:
                              f"base = {self.base!r}, rod = {self.rod!r}")
         for key in ("L_min", "stroke"):
             v = getattr(self, key)
-            if not _is_symbolic(v) and not float(v) > 0.0:
+            if not is_symbolic(v) and not float(v) > 0.0:
                 raise ValueError(f"{self.name}: {key} = {v!r}: must be > 0 m")
-        if not _is_symbolic(self.lever_sign) and float(self.lever_sign) not in (-1.0, 1.0):
+        if not is_symbolic(self.lever_sign) and float(self.lever_sign) not in (-1.0, 1.0):
             raise ValueError(f"{self.name}: lever_sign = {self.lever_sign!r}: must be +1 or -1")
-        if not _is_symbolic(*self.base, *self.rod):
+        if not is_symbolic(*self.base, *self.rod):
             if math.hypot(*map(float, self.base)) == 0.0 or math.hypot(*map(float, self.rod)) == 0:
                 raise ValueError(f"{self.name}: a pin on the joint axis has no lever "
                                  f"(base = {self.base!r}, rod = {self.rod!r})")
@@ -149,7 +149,7 @@ class CylinderMount:
     @property
     def symbolic(self) -> bool:
         """Whether any field is a CasADi symbol."""
-        return _is_symbolic(*self.base, *self.rod, self.L_min, self.stroke, self.lever_sign)
+        return is_symbolic(*self.base, *self.rod, self.L_min, self.stroke, self.lever_sign)
 
 
 def mount_from_pins(base_pin, joint, rod_pin, L_min, stroke, lever_sign=1,
@@ -189,7 +189,7 @@ def pin_geometry(mount: CylinderMount):
     rr = ca.sqrt(rx**2 + ry**2)
     phi = ca.atan2(ry, rx) - ca.atan2(by, bx)
     sym = mount.symbolic
-    return _finish(rb, sym), _finish(rr, sym), _finish(phi, sym)
+    return finish(rb, sym), finish(rr, sym), finish(phi, sym)
 
 
 def _rod_pin(theta, mount: CylinderMount):
@@ -210,7 +210,7 @@ def cylinder_length(theta, mount: CylinderMount):
     px, py = _rod_pin(theta, mount)
     dx, dy = px - mount.base[0], py - mount.base[1]
     L = ca.sqrt(dx**2 + dy**2)  # pin-to-pin distance
-    return _finish(L, _is_symbolic(theta) or mount.symbolic)
+    return finish(L, is_symbolic(theta) or mount.symbolic)
 
 
 def lever_arm(theta, mount: CylinderMount):
@@ -224,7 +224,7 @@ def lever_arm(theta, mount: CylinderMount):
     bx, by = mount.base
     L = ca.sqrt((px - bx) ** 2 + (py - by) ** 2)
     lev = (bx * py - by * px) / L  # d|R r - b|/dtheta
-    return _finish(lev, _is_symbolic(theta) or mount.symbolic)
+    return finish(lev, is_symbolic(theta) or mount.symbolic)
 
 
 def stroke_position(theta, mount: CylinderMount):
@@ -270,7 +270,7 @@ def joint_angle_from_length(L, mount: CylinderMount):
         If a numeric ``L`` is outside ``[|r_b - r_r|, r_b + r_r]``.
     """
     rb, rr, _ = pin_geometry(mount)
-    sym = _is_symbolic(L) or mount.symbolic
+    sym = is_symbolic(L) or mount.symbolic
     c = (rb**2 + rr**2 - L**2) / (2 * rb * rr)
     if not sym:
         lo, hi = abs(rb - rr), rb + rr
@@ -281,7 +281,7 @@ def joint_angle_from_length(L, mount: CylinderMount):
     gamma = mount.lever_sign * ca.acos(c)
     centre = _branch_centre(mount)
     theta = centre + (gamma - mount.lever_sign * math.pi / 2)  # = gamma - phi, on the branch
-    return _finish(theta, sym)
+    return finish(theta, sym)
 
 
 def joint_angle_from_stroke(x, mount: CylinderMount):
@@ -300,8 +300,8 @@ def dead_centres(mount: CylinderMount):
     """
     centre = _branch_centre(mount)
     sym = mount.symbolic
-    return (_finish(centre - mount.lever_sign * math.pi / 2, sym),
-            _finish(centre + mount.lever_sign * math.pi / 2, sym))
+    return (finish(centre - mount.lever_sign * math.pi / 2, sym),
+            finish(centre + mount.lever_sign * math.pi / 2, sym))
 
 
 def _numeric(mount: CylinderMount, what: str):

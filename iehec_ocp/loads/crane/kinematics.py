@@ -51,6 +51,8 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.loads.crane.symbolic import components, finish, is_symbolic
+
 __all__ = [
     "CraneLinks",
     "DEFAULT_LINKS",
@@ -76,50 +78,9 @@ __all__ = [
 
 
 # ---------------------------------------------------------------- helpers --
-def _is_symbolic(*args) -> bool:
-    for a in args:
-        if isinstance(a, ca.SX | ca.MX):
-            return True
-        if isinstance(a, list | tuple) and _is_symbolic(*a):
-            return True
-        if isinstance(a, CraneLinks) and _is_symbolic(a.l1, a.l2, a.l3, a.theta3):
-            return True
-    return False
-
-
-def _components(v, sizes: tuple[int, ...], name: str) -> list:
-    """Split a vector argument into its entries; its length must be in ``sizes``."""
-    if isinstance(v, ca.SX | ca.MX | ca.DM):
-        n = v.numel()
-        items = [v[i] for i in range(n)]
-    elif isinstance(v, list | tuple):
-        items = list(v)
-        n = len(items)
-    else:
-        arr = np.asarray(v, dtype=float).ravel()
-        items = [float(a) for a in arr]
-        n = len(items)
-    if n not in sizes:
-        allowed = " or ".join(str(s) for s in sizes)
-        raise ValueError(f"{name} has {n} entries; {allowed} are allowed")
-    return items
-
-
-def _finish(expr, symbolic: bool):
-    """Return expressions as they are, numbers as float / NumPy arrays."""
-    if symbolic:
-        return expr
-    arr = np.array(ca.DM(expr))
-    if arr.size == 1:
-        return float(arr.ravel()[0])
-    if arr.ndim == 2 and arr.shape[1] == 1:
-        return arr[:, 0]
-    return arr
-
-
 def _angles(theta, links: CraneLinks) -> tuple[Any, Any, Any, int]:
     """``(theta1, theta2, theta3, n)``: theta3 from ``theta`` when it has 3 entries."""
-    t = _components(theta, (2, 3), "theta")
+    t = components(theta, (2, 3), "theta")
     if len(t) == 3:
         return t[0], t[1], t[2], 3
     return t[0], t[1], links.theta3, 2
@@ -156,9 +117,9 @@ class CraneLinks:
     def __post_init__(self):
         for name in ("l1", "l2", "l3"):
             v = getattr(self, name)
-            if not _is_symbolic(v) and not float(v) > 0.0:
+            if not is_symbolic(v) and not float(v) > 0.0:
                 raise ValueError(f"CraneLinks.{name} = {v!r}: link lengths must be > 0 m")
-        if not _is_symbolic(self.theta3) and not math.isfinite(float(self.theta3)):
+        if not is_symbolic(self.theta3) and not math.isfinite(float(self.theta3)):
             raise ValueError(f"CraneLinks.theta3 = {self.theta3!r}: must be a finite angle [rad]")
 
 
@@ -235,7 +196,7 @@ def dh_transform(theta, a):
         ca.horzcat(z, z, 1 + z, z),
         ca.horzcat(z, z, z, 1 + z),
     )  # Eq. 4.8-4.11
-    return _finish(T, _is_symbolic(theta, a))
+    return finish(T, is_symbolic(theta, a))
 
 
 def link_transforms(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
@@ -273,7 +234,7 @@ def forward_kinematics(theta, links: CraneLinks = DEFAULT_LINKS):
     T = Ts[0]
     for Ti in Ts[1:]:
         T = ca.mtimes(T, Ti)  # Eq. 4.12
-    return _finish(T, _is_symbolic(theta, links))
+    return finish(T, is_symbolic(theta, links))
 
 
 def frame_origins(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
@@ -288,8 +249,8 @@ def frame_origins(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
     p2 = p1 + links.l1 * ca.vertcat(ca.cos(t1), ca.sin(t1))
     p3 = p2 + links.l2 * ca.vertcat(ca.cos(t1 + t2), ca.sin(t1 + t2))
     p4 = p3 + links.l3 * ca.vertcat(ca.cos(t1 + t2 + t3), ca.sin(t1 + t2 + t3))  # Eq. 4.13
-    sym = _is_symbolic(theta, links)
-    return [_finish(p, sym) for p in (p1, p2, p3, p4)]
+    sym = is_symbolic(theta, links)
+    return [finish(p, sym) for p in (p1, p2, p3, p4)]
 
 
 def tip_position(theta, links: CraneLinks = DEFAULT_LINKS):
@@ -303,7 +264,7 @@ def tip_pose(theta, links: CraneLinks = DEFAULT_LINKS):
     p = frame_origins(theta, links)[3]
     if not isinstance(p, ca.SX | ca.MX):
         p = ca.DM(p)
-    return _finish(ca.vertcat(p, t1 + t2 + t3), _is_symbolic(theta, links))
+    return finish(ca.vertcat(p, t1 + t2 + t3), is_symbolic(theta, links))
 
 
 # --------------------------------------------------------------- velocity --
@@ -329,7 +290,7 @@ def propagate_velocities(theta, theta_dot, links: CraneLinks = DEFAULT_LINKS) ->
         velocity ``(vx, vy)`` of the frame origin [m/s], in frame ``i``.
     """
     t1, t2, t3, _ = _angles(theta, links)
-    w = _components(theta_dot, (2, 3), "theta_dot")
+    w = components(theta_dot, (2, 3), "theta_dot")
     w3 = w[2] if len(w) == 3 else 0.0 * w[0]
 
     def cross(omega, px):  # omega z x (px, 0)
@@ -343,8 +304,8 @@ def propagate_velocities(theta, theta_dot, links: CraneLinks = DEFAULT_LINKS) ->
     v3 = ca.mtimes(_rot(t3).T, v2 + cross(om2, links.l2))  # Eq. 4.24
     om4 = om3  # Eq. 4.25
     v4 = v3 + cross(om3, links.l3)  # Eq. 4.26
-    sym = _is_symbolic(theta, theta_dot, links)
-    return [(_finish(o, sym), _finish(v, sym))
+    sym = is_symbolic(theta, theta_dot, links)
+    return [(finish(o, sym), finish(v, sym))
             for o, v in ((om1, v1), (om2, v2), (om3, v3), (om4, v4))]
 
 
@@ -368,13 +329,13 @@ def tip_velocity(theta, theta_dot, links: CraneLinks = DEFAULT_LINKS, frame: str
     if frame not in ("base", "tip"):
         raise ValueError(f"frame = {frame!r}: allowed are 'base' and 'tip'")
     om4, v4 = propagate_velocities(theta, theta_dot, links)[3]
-    sym = _is_symbolic(theta, theta_dot, links)
+    sym = is_symbolic(theta, theta_dot, links)
     if not sym:
         om4, v4 = ca.DM(om4), ca.DM(v4)
     if frame == "base":
         t1, t2, t3, _ = _angles(theta, links)
         v4 = ca.mtimes(_rot(t1 + t2 + t3), v4)  # Eq. 4.27
-    return _finish(ca.vertcat(v4, om4), sym)
+    return finish(ca.vertcat(v4, om4), sym)
 
 
 def jacobian_tip_frame(theta, links: CraneLinks = DEFAULT_LINKS):
@@ -407,7 +368,7 @@ def jacobian_tip_frame(theta, links: CraneLinks = DEFAULT_LINKS):
         ca.horzcat(l1 * c23 + l2 * c3 + l3, l2 * c3 + l3, l3 + 0 * t1),
         ca.horzcat(one, one, one),
     )  # Eq. 4.34 (corrected, see docstring)
-    return _finish(J, _is_symbolic(theta, links))
+    return finish(J, is_symbolic(theta, links))
 
 
 def jacobian_base_frame(theta, links: CraneLinks = DEFAULT_LINKS):
@@ -424,7 +385,7 @@ def jacobian_base_frame(theta, links: CraneLinks = DEFAULT_LINKS):
     R = _rot(t1 + t2 + t3)
     z = 0 * t1
     R3 = ca.vertcat(ca.horzcat(R, ca.vertcat(z, z)), ca.horzcat(z, z, 1 + z))
-    return _finish(ca.mtimes(R3, J4), _is_symbolic(theta, links))
+    return finish(ca.mtimes(R3, J4), is_symbolic(theta, links))
 
 
 def position_jacobian(theta, links: CraneLinks = DEFAULT_LINKS):
@@ -441,7 +402,7 @@ def position_jacobian(theta, links: CraneLinks = DEFAULT_LINKS):
     J0 = jacobian_base_frame(theta, links)
     if not isinstance(J0, ca.SX | ca.MX):
         J0 = ca.DM(J0)
-    return _finish(J0[0:2, 0:2], _is_symbolic(theta, links))
+    return finish(J0[0:2, 0:2], is_symbolic(theta, links))
 
 
 def effective_outer_link(links: CraneLinks = DEFAULT_LINKS):
@@ -452,8 +413,8 @@ def effective_outer_link(links: CraneLinks = DEFAULT_LINKS):
     """
     ex = links.l2 + links.l3 * ca.cos(links.theta3)
     ey = links.l3 * ca.sin(links.theta3)
-    sym = _is_symbolic(links)
-    return _finish(ca.sqrt(ex**2 + ey**2), sym), _finish(ca.atan2(ey, ex), sym)
+    sym = is_symbolic(links)
+    return finish(ca.sqrt(ex**2 + ey**2), sym), finish(ca.atan2(ey, ex), sym)
 
 
 # ----------------------------------------------------------- singularities --
@@ -471,7 +432,7 @@ def singularity_measure(theta, links: CraneLinks = DEFAULT_LINKS):
     else:
         _, delta = effective_outer_link(links)
         m = ca.sin(t2 + delta)
-    return _finish(m, _is_symbolic(theta, links))
+    return finish(m, is_symbolic(theta, links))
 
 
 def check_singularity(theta, tol: float = 1e-2,
@@ -505,7 +466,7 @@ def check_singularity(theta, tol: float = 1e-2,
     """
     if not 0.0 < tol < 1.0:
         raise ValueError(f"tol = {tol!r}: must be in (0, 1) (normalized determinant)")
-    if _is_symbolic(theta, links):
+    if is_symbolic(theta, links):
         raise ValueError("check_singularity needs numeric angles and links; got CasADi "
                          "symbols (use singularity_measure for an expression)")
     t1, t2, t3, n = _angles(theta, links)
@@ -556,9 +517,9 @@ def joint_rates(theta, tip_velocity, links: CraneLinks = DEFAULT_LINKS, tol: flo
     """
     if frame not in ("base", "tip"):
         raise ValueError(f"frame = {frame!r}: allowed are 'base' and 'tip'")
-    v = _components(tip_velocity, (2, 3), "tip_velocity")
+    v = components(tip_velocity, (2, 3), "tip_velocity")
     t1, t2, t3, n = _angles(theta, links)
-    sym = _is_symbolic(theta, tip_velocity, links)
+    sym = is_symbolic(theta, tip_velocity, links)
     if sym and check:
         raise ValueError("joint_rates: symbolic input cannot be checked for singularities; "
                          "pass check=False to get the unguarded expression J^-1 v")
@@ -579,7 +540,7 @@ def joint_rates(theta, tip_velocity, links: CraneLinks = DEFAULT_LINKS, tol: flo
     if not sym:
         J = ca.DM(J)
     rates = ca.solve(J, ca.vertcat(*v))  # Eq. 4.35
-    return _finish(rates, sym)
+    return finish(rates, sym)
 
 
 # ------------------------------------------------------- inverse kinematics --
@@ -613,7 +574,7 @@ def inverse_kinematics(x, y, links: CraneLinks = DEFAULT_LINKS, elbow: str = "up
     """
     if elbow not in ("up", "down"):
         raise ValueError(f"elbow = {elbow!r}: allowed are 'up' and 'down'")
-    sym = _is_symbolic(x, y, links)
+    sym = is_symbolic(x, y, links)
     le, delta = effective_outer_link(links)
     l1 = links.l1
     r2 = x**2 + y**2
@@ -633,5 +594,5 @@ def inverse_kinematics(x, y, links: CraneLinks = DEFAULT_LINKS, elbow: str = "up
     t1 = ca.atan2(ca.sin(t1), ca.cos(t1))  # wrap to (-pi, pi]
     t2 = q - delta
     t2 = ca.atan2(ca.sin(t2), ca.cos(t2))
-    return _finish(t1, sym), _finish(t2, sym)
+    return finish(t1, sym), finish(t2, sym)
 
