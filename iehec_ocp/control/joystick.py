@@ -47,7 +47,7 @@ chamber for a moment; at 1e-4 the results are not converged
 (pistons stuck or runaway), at 1e-6 and 1e-7 they agree.
 
 Singularity guard.  The 2x2 position Jacobian ``J`` (Eq. 4.34 reduced to the
-driven joints, :func:`~iehec_ocp.loads.crane.kinematics.position_jacobian`) is
+driven joints, :func:`~iehec_ocp.loads.crane.jacobians.position_jacobian`) is
 singular at full stretch and fully folded (``m = sin(theta2 + delta) = 0``,
 thesis section 4.7).  Inside the model a raising exception is not possible,
 so the joint rates are the damped least-squares solution (Nakamura and
@@ -62,8 +62,8 @@ the joint rates smoothly (``lambda^2`` is C1 in the state) inside the band
 ``|m| >= sin 5 deg = 0.087`` and the default band is ``m_0 = 0.05``: the
 guard never acts on the real crane, only on parameter sets that reach a
 singularity.  For numeric use the strict
-:func:`~iehec_ocp.loads.crane.kinematics.check_singularity` /
-:func:`~iehec_ocp.loads.crane.kinematics.joint_rates` stay the tools that raise.
+:func:`~iehec_ocp.loads.crane.jacobians.check_singularity` /
+:func:`~iehec_ocp.loads.crane.inverse.joint_rates` stay the tools that raise.
 """
 
 from __future__ import annotations
@@ -81,14 +81,9 @@ from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.loads.crane.geometry import CylinderMount, joint_angle_from_stroke, lever_arm, stroke_position
-from iehec_ocp.loads.crane.kinematics import (
-    CraneLinks,
-    check_singularity,
-    inverse_kinematics,
-    position_jacobian,
-    singularity_measure,
-    tip_position,
-)
+from iehec_ocp.loads.crane.inverse import inverse_kinematics
+from iehec_ocp.loads.crane.jacobians import check_singularity, position_jacobian, singularity_measure
+from iehec_ocp.loads.crane.kinematics import CraneLinks, tip_position
 from iehec_ocp.loads.crane.load import default_values, links_from_params, mounts_from_params
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import IehecTopology, iehec_topology
@@ -489,7 +484,7 @@ def joystick_line_cycle(topology: IehecTopology, crane: dict[str, float] | None 
     ValueError
         Bad arguments, a line that leaves the reachable set or the stroke box,
         or one that comes near a singularity
-        (:class:`~iehec_ocp.loads.crane.kinematics.SingularConfigurationError`).
+        (:class:`~iehec_ocp.loads.crane.jacobians.SingularConfigurationError`).
     """
     if split not in ("flow", "alternate"):
         raise ValueError(f"split = {split!r}: allowed are 'flow' and 'alternate'")

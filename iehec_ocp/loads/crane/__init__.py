@@ -1,6 +1,8 @@
-"""The LUT log crane: kinematics, cylinder geometry, Lagrangian dynamics and
-the :class:`~iehec_ocp.loads.crane.load.CraneLoad` adapter that plugs it into
-the circuit (thesis chapter 4, spec section 4).
+"""The LUT log crane: kinematics (forward, Jacobians and singularities,
+inverse), cylinder geometry, Lagrangian dynamics and the
+:class:`~iehec_ocp.loads.crane.load.CraneLoad` adapter that plugs it into the
+circuit (thesis chapter 4, spec section 4); :mod:`~iehec_ocp.loads.crane.symbolic`
+holds the numeric/symbolic helpers they share.
 
 The package offers the public names of its submodules (each module's own
 ``__all__``, written once), imported on first access (PEP 562)."""
@@ -9,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 
-_SUBMODULES = ("symbolic", "kinematics", "geometry", "dynamics", "load")
+_SUBMODULES = ("symbolic", "kinematics", "jacobians", "inverse", "geometry", "dynamics", "load")
 
 
 def _owner(name: str) -> str | None:

@@ -48,7 +48,8 @@ from iehec_ocp.loads.crane.geometry import (
     mount_from_pins,
     stroke_position,
 )
-from iehec_ocp.loads.crane.kinematics import CraneLinks, singularity_measure
+from iehec_ocp.loads.crane.jacobians import singularity_measure
+from iehec_ocp.loads.crane.kinematics import CraneLinks
 from iehec_ocp.model.component import InputSpec, ParamSpec, StateSpec
 from iehec_ocp.model.load import GRAVITY, MechanicalLoad, MechanicsEquations
 from iehec_ocp.model.units import split_key
