@@ -41,18 +41,13 @@ import numpy as np
 
 from iehec_ocp.apps.crane_figures import crane_figures
 from iehec_ocp.control.gains import load_gains
-from iehec_ocp.control.joystick import (
-    cartesian_control,
-    crane_values,
-    joystick_line_cycle,
-    path_tracking_error,
-    travel_cycle,
-)
+from iehec_ocp.control.joystick import cartesian_control, crane_values
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.joystick_cycles import joystick_line_cycle, path_tracking_error, travel_cycle
 from iehec_ocp.simulation.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -26,10 +26,6 @@ from iehec_ocp.control.joystick import (
     crane_values,
     cylinder_velocity_map,
     flow_duties,
-    joystick_line_cycle,
-    joystick_simulation,
-    path_tracking_error,
-    travel_cycle,
 )
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.model_file import load_model
@@ -46,6 +42,12 @@ from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
+from iehec_ocp.simulation.joystick_cycles import (
+    joystick_line_cycle,
+    joystick_simulation,
+    path_tracking_error,
+    travel_cycle,
+)
 from iehec_ocp.simulation.simulator import Simulator
 
 from .conftest import DEFAULT_GAINS, DEFAULT_MODEL, ROOT

@@ -42,7 +42,7 @@ def _build_run(args):
         if args.cycle == "joystick":
             if plant.metadata.get("load") != "crane":
                 raise ValueError(f"{args.model}: the joystick cycle needs a crane load ([load] type = 'crane')")
-            from iehec_ocp.control.joystick import joystick_simulation
+            from iehec_ocp.simulation.joystick_cycles import joystick_simulation
 
             system, cycle = joystick_simulation(plant, load_gains(args.gains))
             return model, system, cycle.schedule, args.duration or cycle.duration, cycle
@@ -95,7 +95,7 @@ def _cmd_simulate(args) -> int:
         figs = thesis_figures(result, out / "figures")
     if not args.no_figures and crane:
         from iehec_ocp.apps.crane_figures import crane_figures
-        from iehec_ocp.control.joystick import JoystickCycle, path_tracking_error
+        from iehec_ocp.simulation.joystick_cycles import JoystickCycle, path_tracking_error
 
         joystick = cycle if isinstance(cycle, JoystickCycle) else None
         figs.update(crane_figures(result, out / "figures", cycle=joystick))

@@ -27,9 +27,10 @@ import numpy as np
 from matplotlib import colormaps
 
 from iehec_ocp.apps.plotting import new_figure, position_figure, power_figure, save_figure, velocity_figure
-from iehec_ocp.control.joystick import JoystickCycle, crane_values
+from iehec_ocp.control.joystick import crane_values
 from iehec_ocp.loads.crane.kinematics import frame_origins
 from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.simulation.joystick_cycles import JoystickCycle
 from iehec_ocp.simulation.simulator import SimulationResult
 
 __all__ = [
