@@ -239,6 +239,55 @@ def flow_duties(flows, *, q_min: float = 1e-8, min_duty: float = 0.15) -> np.nda
     return d
 
 
+def _check_velocity_references(closed_loop: SystemModel) -> None:
+    """Raise ``ValueError`` unless ``closed_loop`` has the velocity references of both cylinders."""
+    missing = [f"{s}.v_ref" for s in CYLINDER_SLOTS if f"{s}.v_ref" not in closed_loop.input_index]
+    if missing:
+        raise ValueError(f"{closed_loop.name}: inputs {missing} not found; close the velocity loop "
+                         "first (iehec_ocp.control.velocity_pi.close_velocity_loop)")
+
+
+def _tip_position_feedback(closed_loop: SystemModel, theta, links: CraneLinks, vx: ca.SX, vy: ca.SX,
+                           position_gain: float) -> tuple[list, tuple[Any, Any], dict[str, tuple[Any, str]]]:
+    """Closed-loop inverse kinematics (Siciliano 1990) of :func:`cartesian_control`.
+
+    Returns
+    -------
+    (new_states, v_map, outputs)
+        For ``position_gain > 0``: the reference-position states ``tip.x_ref``,
+        ``tip.y_ref`` (``d p_ref / dt = v_joystick``, from the tip at the
+        model's initial state), the velocity to map ``v_joystick + K_p
+        (p_ref - p_tip)`` and the tip-error outputs; for 0: no states, the
+        joystick velocity itself and no outputs.
+    """
+    if position_gain <= 0.0:
+        return [], (vx, vy), {}
+    tip = tip_position(theta, links)  # Eq. 4.13
+    ix = closed_loop.state_index
+    x0 = closed_loop.x0
+    q0 = (float(x0[ix["crane.theta1"]]), float(x0[ix["crane.theta2"]]))
+    tip0 = tip_position(q0, links_from_params(crane_values(closed_loop)))
+    xr, yr = ca.SX.sym("tip.x_ref"), ca.SX.sym("tip.y_ref")
+    new_states = [("tip.x_ref", xr, vx, float(tip0[0]), 1.0, "m"),
+                  ("tip.y_ref", yr, vy, float(tip0[1]), 1.0, "m")]
+    v_map = (vx + position_gain * (xr - tip[0]), vy + position_gain * (yr - tip[1]))  # v + K_p (p_ref - p)
+    outputs = {"cartesian.tip_error_x": (xr - tip[0], "m"), "cartesian.tip_error_y": (yr - tip[1], "m")}
+    return new_states, v_map, outputs
+
+
+def _rate_outputs(theta, omega: ca.SX, links: CraneLinks, vmap: dict[str, Any]) -> dict[str, tuple[Any, str]]:
+    """Outputs of :func:`cartesian_control`: joint-rate references, damping, actual tip velocity."""
+    J = position_jacobian(theta, links)
+    tip_v = ca.mtimes(J, omega)  # (vx, vy) = J theta_dot (Eq. 4.34, driven joints)
+    return {
+        "cartesian.theta1_dot_ref": (vmap["theta_dot"][0], "rad/s"),
+        "cartesian.theta2_dot_ref": (vmap["theta_dot"][1], "rad/s"),
+        "cartesian.damping": (vmap["damping"], "m^2"),
+        "cartesian.tip_vx": (tip_v[0], "m/s"),
+        "cartesian.tip_vy": (tip_v[1], "m/s"),
+    }
+
+
 def cartesian_control(closed_loop: SystemModel, *, topology: IehecTopology | None = None,
                       singular_band: float = SINGULAR_BAND, max_damping: float = MAX_DAMPING,
                       position_gain: float = 0.0) -> SystemModel:
@@ -294,10 +343,7 @@ def cartesian_control(closed_loop: SystemModel, *, topology: IehecTopology | Non
         If the model is not a crane circuit with the two velocity references.
     """
     topo = topology or iehec_topology(closed_loop)
-    missing = [f"{s}.v_ref" for s in CYLINDER_SLOTS if f"{s}.v_ref" not in closed_loop.input_index]
-    if missing:
-        raise ValueError(f"{closed_loop.name}: inputs {missing} not found; close the velocity loop "
-                         "first (iehec_ocp.control.velocity_pi.close_velocity_loop)")
+    _check_velocity_references(closed_loop)
     for s in CYLINDER_SLOTS:
         topo.cylinder(s)
     crane_values(closed_loop)  # raises if not a crane
@@ -309,21 +355,7 @@ def cartesian_control(closed_loop: SystemModel, *, topology: IehecTopology | Non
     if not (position_gain >= 0.0 and math.isfinite(position_gain)):
         raise ValueError(f"position_gain = {position_gain!r}: must be a finite gain >= 0 1/s")
     vx, vy = ca.SX.sym(TIP_INPUTS[0]), ca.SX.sym(TIP_INPUTS[1])
-    new_states = []
-    v_map = (vx, vy)
-    outputs = {}
-    if position_gain > 0.0:
-        tip = tip_position(theta, links)
-        ix = closed_loop.state_index
-        x0 = closed_loop.x0
-        q0 = (float(x0[ix["crane.theta1"]]), float(x0[ix["crane.theta2"]]))
-        tip0 = tip_position(q0, links_from_params(crane_values(closed_loop)))
-        xr, yr = ca.SX.sym("tip.x_ref"), ca.SX.sym("tip.y_ref")
-        new_states = [("tip.x_ref", xr, vx, float(tip0[0]), 1.0, "m"),
-                      ("tip.y_ref", yr, vy, float(tip0[1]), 1.0, "m")]
-        v_map = (vx + position_gain * (xr - tip[0]), vy + position_gain * (yr - tip[1]))
-        outputs["cartesian.tip_error_x"] = (xr - tip[0], "m")
-        outputs["cartesian.tip_error_y"] = (yr - tip[1], "m")
+    new_states, v_map, outputs = _tip_position_feedback(closed_loop, theta, links, vx, vy, position_gain)
     vmap = cylinder_velocity_map(theta, v_map, links, lift, tilt, singular_band=singular_band,
                                  max_damping=max_damping)
     new_inputs = [(TIP_INPUTS[0], vx, 0.0, "m/s"), (TIP_INPUTS[1], vy, 0.0, "m/s")]
@@ -336,13 +368,7 @@ def cartesian_control(closed_loop: SystemModel, *, topology: IehecTopology | Non
         outputs[f"cartesian.{s}.v_mean_ref"] = (vmap[s], "m/s")
         outputs[f"cartesian.{s}.v_ref"] = (v_ref, "m/s")
         outputs[f"cartesian.{s}.flow"] = (topo.cylinder(s).area_line1 * ca.fabs(vmap[s]), "m^3/s")
-    J = position_jacobian(theta, links)
-    tip_v = ca.mtimes(J, omega)
-    outputs["cartesian.theta1_dot_ref"] = (vmap["theta_dot"][0], "rad/s")
-    outputs["cartesian.theta2_dot_ref"] = (vmap["theta_dot"][1], "rad/s")
-    outputs["cartesian.damping"] = (vmap["damping"], "m^2")
-    outputs["cartesian.tip_vx"] = (tip_v[0], "m/s")
-    outputs["cartesian.tip_vy"] = (tip_v[1], "m/s")
+    outputs.update(_rate_outputs(theta, omega, links, vmap))
     return closed_loop.extend(
         f"{closed_loop.name}+cartesian",
         new_states=new_states,

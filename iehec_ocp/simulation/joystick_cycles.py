@@ -41,10 +41,10 @@ from iehec_ocp.control.joystick import (
 from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.schedule import Schedule
-from iehec_ocp.loads.crane.geometry import joint_angle_from_stroke, stroke_position
+from iehec_ocp.loads.crane.geometry import CylinderMount, joint_angle_from_stroke, stroke_position
 from iehec_ocp.loads.crane.inverse import inverse_kinematics
 from iehec_ocp.loads.crane.jacobians import check_singularity
-from iehec_ocp.loads.crane.kinematics import tip_position
+from iehec_ocp.loads.crane.kinematics import CraneLinks, tip_position
 from iehec_ocp.loads.crane.load import default_values, links_from_params, mounts_from_params
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import IehecTopology, iehec_topology
@@ -101,6 +101,125 @@ def _profile(length: float, speed: float, ramp: float, pause: float, settle: flo
     t = [*leg, t_leg + pause, *(t_leg + pause + np.array(leg[1:])), 2 * t_leg + pause + settle]
     s = [0.0, speed, speed, 0.0, 0.0, -speed, -speed, 0.0, 0.0]
     return np.array(t), np.array(s)
+
+
+def _check_line_arguments(split: str, *, length: float, speed: float, ramp: float, pause: float,
+                          settle: float, valve_period: float, margin: float) -> None:
+    """Raise ``ValueError`` on a bad argument of :func:`joystick_line_cycle`."""
+    if split not in ("flow", "alternate"):
+        raise ValueError(f"split = {split!r}: allowed are 'flow' and 'alternate'")
+    for name, val in (("length", length), ("speed", speed), ("ramp", ramp),
+                      ("valve_period", valve_period)):
+        if not (val > 0 and math.isfinite(val)):
+            raise ValueError(f"{name} = {val!r}: must be > 0")
+    for name, val in (("pause", pause), ("settle", settle), ("margin", margin)):
+        if not (val >= 0 and math.isfinite(val)):
+            raise ValueError(f"{name} = {val!r}: must be >= 0")
+    if length / speed <= ramp:
+        raise ValueError(f"length / speed = {length / speed:g} s must exceed ramp = {ramp:g} s "
+                         "(trapezoidal profile)")
+
+
+def _line_start(start, vals: dict[str, float], links: CraneLinks, lift: CylinderMount,
+                tilt: CylinderMount) -> np.ndarray:
+    """Start of the line [m]: ``start``, or the tip at the initial pose (``lift_x0``, ``tilt_x0``)."""
+    if start is None:
+        q0 = (float(joint_angle_from_stroke(vals["lift_x0"], lift)),
+              float(joint_angle_from_stroke(vals["tilt_x0"], tilt)))
+        start = tip_position(q0, links)  # Eq. 4.13
+    start = np.asarray(start, float).ravel()
+    if start.size != 2 or not np.all(np.isfinite(start)):
+        raise ValueError(f"start = {start!r}: must be a finite (x, y) pair [m]")
+    return start
+
+
+def _plan_line(start: np.ndarray, unit: np.ndarray, length: float, speed: float, ramp: float,
+               pause: float, settle: float,
+               valve_period: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The planned path: valve-period grid [s], mean commanded speed of each period [m/s], tip positions [m].
+
+    The trapezoid of :func:`_profile` is integrated exactly, and each period
+    carries its mean speed, so the plan ends at ``start + length unit`` and
+    back; the last grid point is the end of the cycle.
+    """
+    tb, sb = _profile(length, speed, ramp, pause, settle)
+    duration = float(tb[-1])
+    n = int(math.ceil(duration / valve_period - 1e-9))
+    grid = valve_period * np.arange(n + 1)
+    grid[-1] = duration
+    fine = np.union1d(np.linspace(0.0, duration, 20 * n + 1), tb)  # breakpoints are nodes:
+    speed_fine = np.interp(fine, tb, sb)  # the trapezoid rule is exact for the profile
+    dist = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (speed_fine[1:] + speed_fine[:-1]))])
+    s_grid = np.interp(grid, fine, dist)
+    cmd = np.diff(s_grid) / np.diff(grid)  # mean speed over each period
+    tip_plan = start[None, :] + s_grid[:, None] * unit[None, :]  # p(t) = start + s(t) u
+    return grid, cmd, tip_plan
+
+
+def _check_stroke_box(tip_plan: np.ndarray, grid: np.ndarray, links: CraneLinks, lift: CylinderMount,
+                      tilt: CylinderMount, margin: float) -> None:
+    """Raise if a planned tip position is out of reach, near a singularity or outside a stroke.
+
+    Each planned position is mapped to the joint angles (inverse kinematics)
+    and the cylinder positions, which must keep ``margin`` from the stroke
+    ends; near a singularity
+    :class:`~iehec_ocp.loads.crane.jacobians.SingularConfigurationError`.
+    """
+    for k in range(len(grid)):  # the whole planned path stays in the stroke box
+        p_k = tip_plan[k]
+        q = inverse_kinematics(float(p_k[0]), float(p_k[1]), links, elbow="up")
+        check_singularity(q, SINGULAR_BAND, links)  # section 4.7
+        for mount, qq, s in ((lift, q[0], "lift"), (tilt, q[1], "tilt")):
+            x = float(stroke_position(qq, mount))
+            if not (margin - 1e-6 <= x <= float(mount.stroke) - margin + 1e-6):
+                raise ValueError(f"the line leaves the {s} stroke at t = {grid[k]:.3g} s, tip "
+                                 f"({p_k[0]:.3f}, {p_k[1]:.3f}) m: {s} position {x * 1e3:.1f} mm, "
+                                 f"allowed {margin * 1e3:g} .. {(float(mount.stroke) - margin) * 1e3:g}"
+                                 " mm; change start, direction_deg or length")
+
+
+def _flow_split_duties(tip_plan: np.ndarray, cmd: np.ndarray, unit: np.ndarray, links: CraneLinks,
+                       lift: CylinderMount, tilt: CylinderMount, roles: dict[str, Any],
+                       min_duty: float) -> np.ndarray:
+    """Duties ``(d_lift, d_tilt)`` of each valve period in proportion to the flows it needs.
+
+    At the planned pose of the middle of each period (inverse kinematics),
+    the commanded tip velocity is mapped to the cylinder velocities
+    (Eq. 4.35, lever arms) and the chamber flows ``Q_i = a_i |v_i|`` to the
+    duties of :func:`~iehec_ocp.control.joystick.flow_duties`.
+    """
+    duties = np.full((len(cmd), 2), 0.5)
+    for k in range(len(cmd)):
+        p_mid = 0.5 * (tip_plan[k] + tip_plan[k + 1])
+        q = inverse_kinematics(float(p_mid[0]), float(p_mid[1]), links, elbow="up")
+        vm = cylinder_velocity_map(q, cmd[k] * unit, links, lift, tilt)  # Eq. 4.35, lever arms
+        flows = [roles[s].area_line1 * abs(vm[s]) for s in CYLINDER_SLOTS]  # Q_i = a_i |v_i|
+        duties[k] = flow_duties(flows, min_duty=min_duty)
+    return duties
+
+
+def _valve_schedules(topology: IehecTopology, grid: np.ndarray, duties: np.ndarray, split: str,
+                     valve_period: float) -> tuple[Schedule, Schedule]:
+    """The valve commands and the duty inputs of the time sharing.
+
+    ``split="flow"``: every period opens the lift valves for ``d_lift`` of
+    it, then the tilt valves; ``"alternate"``: the thesis's alternation,
+    each cylinder for ``valve_period`` in turn, duties 1/2.
+    """
+    if split == "flow":
+        order = [topology.names.index(s) + 1 for s in CYLINDER_SLOTS]
+        vt, vm_ = [], []
+        for k in range(len(grid) - 1):
+            h = grid[k + 1] - grid[k]
+            vt += [grid[k], grid[k] + duties[k, 0] * h]
+            vm_ += order
+        valves = mode_schedule(topology, np.array(vt), np.array(vm_))
+        duty_sched = Schedule(grid[:-1], {"tip.duty.lift": duties[:, 0], "tip.duty.tilt": duties[:, 1]})
+    else:
+        times, modes = alternating_modes(float(grid[-1]), valve_period, len(topology.cylinders))
+        valves = mode_schedule(topology, times, modes)
+        duty_sched = Schedule(grid[:1], {"tip.duty.lift": [0.5], "tip.duty.tilt": [0.5]})
+    return valves, duty_sched
 
 
 def joystick_line_cycle(topology: IehecTopology, crane: dict[str, float] | None = None, *,
@@ -176,75 +295,23 @@ def joystick_line_cycle(topology: IehecTopology, crane: dict[str, float] | None 
         or one that comes near a singularity
         (:class:`~iehec_ocp.loads.crane.jacobians.SingularConfigurationError`).
     """
-    if split not in ("flow", "alternate"):
-        raise ValueError(f"split = {split!r}: allowed are 'flow' and 'alternate'")
-    for name, val in (("length", length), ("speed", speed), ("ramp", ramp),
-                      ("valve_period", valve_period)):
-        if not (val > 0 and math.isfinite(val)):
-            raise ValueError(f"{name} = {val!r}: must be > 0")
-    for name, val in (("pause", pause), ("settle", settle), ("margin", margin)):
-        if not (val >= 0 and math.isfinite(val)):
-            raise ValueError(f"{name} = {val!r}: must be >= 0")
-    if length / speed <= ramp:
-        raise ValueError(f"length / speed = {length / speed:g} s must exceed ramp = {ramp:g} s "
-                         "(trapezoidal profile)")
+    _check_line_arguments(split, length=length, speed=speed, ramp=ramp, pause=pause, settle=settle,
+                          valve_period=valve_period, margin=margin)
     vals = dict(default_values() if crane is None else crane)
     links = links_from_params(vals)
     lift, tilt = mounts_from_params(vals)
-    if start is None:
-        q0 = (float(joint_angle_from_stroke(vals["lift_x0"], lift)),
-              float(joint_angle_from_stroke(vals["tilt_x0"], tilt)))
-        start = tip_position(q0, links)
-    start = np.asarray(start, float).ravel()
-    if start.size != 2 or not np.all(np.isfinite(start)):
-        raise ValueError(f"start = {start!r}: must be a finite (x, y) pair [m]")
+    start = _line_start(start, vals, links, lift, tilt)
     a = math.radians(direction_deg)
     unit = np.array([math.cos(a), math.sin(a)])
-
-    tb, sb = _profile(length, speed, ramp, pause, settle)
-    duration = float(tb[-1])
-    n = int(math.ceil(duration / valve_period - 1e-9))
-    grid = valve_period * np.arange(n + 1)
-    grid[-1] = duration
-    fine = np.union1d(np.linspace(0.0, duration, 20 * n + 1), tb)  # breakpoints are nodes:
-    speed_fine = np.interp(fine, tb, sb)  # the trapezoid rule is exact for the profile
-    dist = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (speed_fine[1:] + speed_fine[:-1]))])
-    s_grid = np.interp(grid, fine, dist)
-    cmd = np.diff(s_grid) / np.diff(grid)  # mean speed over each period
-    tip_plan = start[None, :] + s_grid[:, None] * unit[None, :]
-
+    grid, cmd, tip_plan = _plan_line(start, unit, length, speed, ramp, pause, settle, valve_period)
+    duration = float(grid[-1])
     roles = {s: topology.cylinder(s) for s in CYLINDER_SLOTS}
-    duties = np.full((n, 2), 0.5)
-    for k in range(n + 1):  # the whole planned path stays in the stroke box
-        p_k = tip_plan[k]
-        q = inverse_kinematics(float(p_k[0]), float(p_k[1]), links, elbow="up")
-        check_singularity(q, SINGULAR_BAND, links)
-        for mount, qq, s in ((lift, q[0], "lift"), (tilt, q[1], "tilt")):
-            x = float(stroke_position(qq, mount))
-            if not (margin - 1e-6 <= x <= float(mount.stroke) - margin + 1e-6):
-                raise ValueError(f"the line leaves the {s} stroke at t = {grid[k]:.3g} s, tip "
-                                 f"({p_k[0]:.3f}, {p_k[1]:.3f}) m: {s} position {x * 1e3:.1f} mm, "
-                                 f"allowed {margin * 1e3:g} .. {(float(mount.stroke) - margin) * 1e3:g}"
-                                 " mm; change start, direction_deg or length")
+    _check_stroke_box(tip_plan, grid, links, lift, tilt, margin)
     if split == "flow":
-        for k in range(n):
-            p_mid = 0.5 * (tip_plan[k] + tip_plan[k + 1])
-            q = inverse_kinematics(float(p_mid[0]), float(p_mid[1]), links, elbow="up")
-            vm = cylinder_velocity_map(q, cmd[k] * unit, links, lift, tilt)
-            flows = [roles[s].area_line1 * abs(vm[s]) for s in CYLINDER_SLOTS]
-            duties[k] = flow_duties(flows, min_duty=min_duty)
-        order = [topology.names.index(s) + 1 for s in CYLINDER_SLOTS]
-        vt, vm_ = [], []
-        for k in range(n):
-            h = grid[k + 1] - grid[k]
-            vt += [grid[k], grid[k] + duties[k, 0] * h]
-            vm_ += order
-        valves = mode_schedule(topology, np.array(vt), np.array(vm_))
-        duty_sched = Schedule(grid[:-1], {"tip.duty.lift": duties[:, 0], "tip.duty.tilt": duties[:, 1]})
+        duties = _flow_split_duties(tip_plan, cmd, unit, links, lift, tilt, roles, min_duty)
     else:
-        times, modes = alternating_modes(duration, valve_period, len(topology.cylinders))
-        valves = mode_schedule(topology, times, modes)
-        duty_sched = Schedule(grid[:1], {"tip.duty.lift": [0.5], "tip.duty.tilt": [0.5]})
+        duties = np.full((len(cmd), 2), 0.5)
+    valves, duty_sched = _valve_schedules(topology, grid, duties, split, valve_period)
     joystick = Schedule(grid[:-1], {TIP_INPUTS[0]: cmd * unit[0], TIP_INPUTS[1]: cmd * unit[1]})
     schedule = valves.merged(joystick).merged(duty_sched)
     end = start + length * unit
