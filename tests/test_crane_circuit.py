@@ -173,7 +173,7 @@ def _mid_state(system, lift_x=0.2, tilt_x=0.4):
 
 
 def test_cartesian_layer_maps_a_pure_tip_x_command_to_the_inverse_jacobian(crane_loop, crane_topology):
-    cart = cartesian_control(crane_loop, topology=crane_topology)
+    cart = cartesian_control(crane_loop)
     assert "lift.v_ref" not in cart.input_index and "tilt.v_ref" not in cart.input_index
     assert set(TIP_INPUTS) <= set(cart.input_index)
     x, q, vals = _mid_state(cart)
@@ -275,7 +275,7 @@ def test_joystick_cycle_plan(crane_topology, crane_plant, crane_loop):
         assert flows[0] == pytest.approx(flows[1], rel=0.02)
         checked += 1
     assert checked > 5
-    cart = cartesian_control(crane_loop, topology=crane_topology)
+    cart = cartesian_control(crane_loop)
     sched.input_matrix(cart.input_names, cart.u0)  # every scheduled input exists
     with pytest.raises(ValueError, match="stroke"):
         joystick_line_cycle(crane_topology, vals, direction_deg=215.0, length=0.5)
