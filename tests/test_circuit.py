@@ -43,8 +43,10 @@ def test_oil_volume_balance_thesis_cycle(thesis_run, plant):
 def test_energy_balance_thesis_cycle(thesis_run):
     acc = energy_account(thesis_run)
     assert acc.electric["total"] > 0
-    assert abs(acc.residual) < 0.01 * acc.electric["total"]
-    assert acc.relative_residual < 0.01
+    # closes to the integration tolerance (3e-5 at rtol 1e-4): a whole loss class (the check valves,
+    # 0.4 kJ of 68) missing would leave a residual of 6e-3
+    assert abs(acc.residual) < 1e-4 * acc.electric["total"]
+    assert acc.relative_residual < 1e-4
     # the IEHEC draws more than the physical bound, and pays conversion losses
     assert acc.electric["iehec"] > acc.bound
     assert acc.losses["conversion"] > 0 and acc.losses["throttling"] > 0

@@ -26,14 +26,22 @@ def test_both_circuits_reach_every_target(comparison):
 
 def test_energy_balances_close(comparison):
     for (circuit, phase), acc in comparison.accounts.items():
-        assert acc.relative_residual < 0.01, (circuit, phase)
-        assert abs(acc.residual) < 0.01 * abs(acc.electric["total"]), (circuit, phase)
+        assert acc.relative_residual < 1e-4, (circuit, phase)
+        assert abs(acc.residual) < 1e-4 * abs(acc.electric["total"]), (circuit, phase)
 
 
-def test_phases_add_up_to_the_cycle(comparison):
+def test_the_cycle_returns_the_loads(comparison):
+    """Lifting stores what lowering releases: the potential-energy change over the cycle is only what the
+    target errors leave (m g |error| per cylinder), a small fraction of the lifting phase's."""
     for circuit in ("iehec", "conventional"):
-        parts = sum(comparison.accounts[circuit, p].electric["total"] for p in PHASES)
-        assert parts == pytest.approx(comparison.accounts[circuit, "cycle"].electric["total"], rel=1e-9)
+        lifted = comparison.accounts[circuit, "lifting"].stored["potential"]
+        lowered = comparison.accounts[circuit, "lowering"].stored["potential"]
+        assert lifted > 1e3 and lowered < -1e3  # 500 kg over 0.2 m each: about 2 kJ
+        cycle = comparison.accounts[circuit, "cycle"].stored["potential"]
+        slack = sum(500.0 * 9.81 * abs(comparison.reached[circuit, 10.0, c] - x)
+                    for c, x in comparison.targets[-1][1].items())
+        assert abs(cycle) <= slack + 1e-6 * lifted, circuit
+        assert abs(lifted + lowered) <= slack + 1e-6 * lifted, circuit
 
 
 def test_iehec_draws_less_and_nobody_beats_the_bound(comparison):

@@ -187,9 +187,12 @@ def test_lift_extends_supply_holds_and_energy_closes(lift_run):
     assert np.all(p_s > 97 * BAR) and np.all(p_s < 100.5 * BAR)
     assert np.all(np.abs(p_s[r.t > 2.0] - 100 * BAR) < 0.5 * BAR)  # dead-headed: at the cut-off
     ea = energy_account(r)
-    assert ea.relative_residual < 0.01
+    assert ea.relative_residual < 1e-4
     assert ea.losses["relief"] < 1.0  # the relief valve stays shut
-    assert ea.electric["supply"] == pytest.approx(r.integral("electric.supply")[-1])
+    # the supply's electric energy is its hydraulic power over eta * eta_drive = 0.90 (spec section 3),
+    # integrated here from the sampled pressure and flow
+    p_hyd = r["supply.p"] * r["pump.Q"]
+    assert ea.electric["supply"] == pytest.approx(np.trapezoid(np.clip(p_hyd, 0, None), r.t) / 0.90, rel=2e-3)
     assert ea.losses["throttling"] > ea.stored["potential"] > 0
 
 
@@ -220,4 +223,4 @@ def test_negative_signal_retracts_tilt_through_pb_and_at():
     assert np.all(np.abs(r["pv_tilt.Q_PA"][moving]) <= leak_max)
     assert np.all(np.abs(r["pv_tilt.Q_BT"][moving]) <= leak_max)
     assert np.all(r["supply.p"][moving] > 97 * BAR)
-    assert energy_account(r).relative_residual < 0.01
+    assert energy_account(r).relative_residual < 1e-4

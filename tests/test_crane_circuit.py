@@ -97,8 +97,8 @@ def _balance_ok(result):
     acc = energy_account(result)
     e_el = acc.electric["total"]
     assert abs(e_el) > 1e3  # a real cycle, kJ of electric energy
-    assert acc.relative_residual < 0.01
-    assert abs(acc.residual) < 0.01 * abs(e_el)
+    assert acc.relative_residual < 1e-4
+    assert abs(acc.residual) < 1e-4 * abs(e_el)
     return acc
 
 
