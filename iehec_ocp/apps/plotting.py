@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from iehec_ocp.io.files import atomic_path
 from iehec_ocp.simulation.simulator import SimulationResult
 
 __all__ = ["STYLE", "new_figure", "save_figure", "thesis_figures", "position_figure", "velocity_figure",
@@ -51,9 +52,8 @@ def save_figure(fig: Figure, path_stem: str | os.PathLike) -> list[Path]:
     with mpl.rc_context(STYLE):
         for ext in ("png", "pdf"):
             final = stem.with_suffix(f".{ext}")
-            tmp = final.with_name(f".{final.name}.tmp.{ext}")
-            fig.savefig(tmp, format=ext)
-            os.replace(tmp, final)
+            with atomic_path(final) as tmp:
+                fig.savefig(tmp, format=ext)
             out.append(final)
     return out
 

@@ -1,25 +1,83 @@
-"""File helpers: output files written whole or not at all, and TOML input files read with clear errors."""
+"""File helpers: output files written whole or not at all, and TOML input files read with clear errors.
+
+Every output file of the package goes through :func:`atomic_path` (or :func:`write_atomic`, built on
+it): the content is written to a temporary file beside the destination, flushed to disk, then moved
+over the destination with :func:`os.replace`.  Readers see either the old file or the whole new one,
+and a failure leaves neither a partial file nor the temporary file.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
-import tempfile
 import tomllib
-from collections.abc import Callable
+import uuid
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-__all__ = ["write_atomic", "read_toml"]
+__all__ = ["atomic_path", "write_atomic", "read_toml"]
 
 
-def write_atomic(path: str | os.PathLike, text: str) -> Path:
-    """Write a text file atomically: a temporary file in the same folder, then a rename.
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write; on success it replaces ``path``.
+
+    For writers that need a file name (``np.savez``, ``fig.savefig``, ``pq.write_table``).
+    The temporary file exists (empty, with the ordinary permissions of a new file, unlike
+    :func:`tempfile.mkstemp`'s 0o600) and ends with the destination's suffix, so that writers
+    which append a suffix (``np.savez``) keep its name.
 
     Parameters
     ----------
     path : path-like
         Destination (its folder is created).
-    text : str
-        Content.
+
+    Yields
+    ------
+    pathlib.Path
+        The temporary file to write.  When the ``with`` block raises, it is removed and
+        ``path`` is left as it was.
+
+    Examples
+    --------
+    >>> with atomic_path(tmp_path / "result.npz") as tmp:  # doctest: +SKIP
+    ...     np.savez(tmp, t=t)
+    """
+    path = Path(path)
+    directory = path.parent
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp = directory / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}"
+    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    if hasattr(os, "O_DIRECTORY"):  # persist the rename itself (POSIX), best effort
+        with contextlib.suppress(OSError):
+            fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
+    """Write a file whole or not at all (see :func:`atomic_path`).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination (its folder is created).
+    data : str or bytes
+        Content: text (written as UTF-8) or bytes.
 
     Returns
     -------
@@ -27,16 +85,12 @@ def write_atomic(path: str | os.PathLike, text: str) -> Path:
         The destination.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        if isinstance(data, bytes):
+            tmp.write_bytes(data)
+        else:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(data)
     return path
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.io.files import write_atomic
+from iehec_ocp.io.files import atomic_path, write_atomic
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 
@@ -143,22 +143,17 @@ class SimulationResult:
     def to_npz(self, path: str | os.PathLike) -> Path:
         """Write the result as a NumPy ``.npz`` archive (whole or not at all)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
         s = self.system
-        try:
-            np.savez_compressed(tmp, t=self.t, x=self.x, u=self.u, y=self.y, q=self.q,
-                                params=self.params, state_names=np.array(s.state_names),
-                                input_names=np.array(s.input_names),
-                                output_names=np.array(s.output_names),
-                                quadrature_names=np.array(s.quadrature_names),
-                                param_names=np.array(s.param_names))
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:  # a file object: savez adds no ".npz" to the name
+                np.savez_compressed(fh, t=self.t, x=self.x, u=self.u, y=self.y, q=self.q,
+                                    params=self.params, state_names=np.array(s.state_names),
+                                    input_names=np.array(s.input_names),
+                                    output_names=np.array(s.output_names),
+                                    quadrature_names=np.array(s.quadrature_names),
+                                    param_names=np.array(s.param_names))
             with zipfile.ZipFile(tmp):
                 pass
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
         return path
 
 
