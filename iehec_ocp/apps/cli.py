@@ -338,14 +338,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iehec-ocp`` console script."""
-    from iehec_ocp.io.model_file import ModelFileError
-    from iehec_ocp.io.schedule import ScheduleError
+    from iehec_ocp.io.errors import InputFileError
     from iehec_ocp.simulation.simulator import SimulationError
 
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ModelFileError, ScheduleError, SimulationError, ValueError, KeyError, FileNotFoundError,
+    except (InputFileError, SimulationError, ValueError, KeyError, FileNotFoundError,
             ImportError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"iehec-ocp {args.command}: error: {msg}", file=sys.stderr)

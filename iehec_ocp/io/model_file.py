@@ -10,7 +10,6 @@ and what is allowed.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from pathlib import Path
 import tomli_w
 
 from iehec_ocp.components import COMPONENT_TYPES
+from iehec_ocp.io.errors import NO_VALUE, InputFileError, did_you_mean
 from iehec_ocp.io.files import read_toml, write_atomic
 from iehec_ocp.loads.crane.load import CraneLoad
 from iehec_ocp.loads.mass import MassLoad
@@ -51,27 +51,41 @@ def register_load(cls: type[MechanicalLoad]) -> type[MechanicalLoad]:
     return cls
 
 
-class ModelFileError(ValueError):
-    """A model file that cannot be used; the message says where and why."""
+class ModelFileError(InputFileError):
+    """A model file that cannot be used; the message says where and why.
 
-    def __init__(self, path: str | os.PathLike, where: str, message: str):
-        self.path = str(path)
-        self.where = where
-        super().__init__(f"{self.path}: {where}: {message}" if where else f"{self.path}: {message}")
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    where : str
+        The table and key, e.g. ``"[components.lift] bore_mm"`` (``""``: the whole file).
+    message : str
+        What is wrong.
+    value, allowed : optional
+        The offending value and what is allowed (see :class:`InputFileError`).
+    """
+
+    def __init__(self, path: str | os.PathLike, where: str, message: str, *, value=NO_VALUE, allowed: str = ""):
+        super().__init__(message, path=path, key=where, value=value, allowed=allowed)
+
+    @property
+    def where(self) -> str:
+        """The table and key (the ``key`` of :class:`InputFileError`)."""
+        return self.key
 
 
 def _suggest(key: str, allowed) -> str:
-    close = difflib.get_close_matches(key, list(allowed), n=2)
-    return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+    return did_you_mean(key, allowed, n=2)
 
 
 def _check_value(path, where: str, spec: ParamSpec, value) -> float:
+    key = f"{where} {spec.key}"
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ModelFileError(path, where, f"{spec.key} = {value!r}: must be a number "
-                             f"({spec.description})")
+        raise ModelFileError(path, key, f"must be a number ({spec.description})", value=value)
     v = float(value)
     if not math.isfinite(v):
-        raise ModelFileError(path, where, f"{spec.key} = {value!r}: must be finite")
+        raise ModelFileError(path, key, "must be finite", value=value)
     rule = spec.check
     bad = {
         "positive": (v <= 0, "must be > 0"),
@@ -81,7 +95,7 @@ def _check_value(path, where: str, spec: ParamSpec, value) -> float:
         "any": (False, ""),
     }[rule]
     if bad[0]:
-        raise ModelFileError(path, where, f"{spec.key} = {value!r}: {bad[1]} ({spec.description})")
+        raise ModelFileError(path, key, f"{bad[1]} ({spec.description})", value=value)
     return v * split_key(spec.key)[1]
 
 
@@ -90,8 +104,8 @@ def _read_params(path, where: str, table: dict, specs, extra_allowed=()) -> dict
     allowed = {s.key for s in specs} | set(extra_allowed)
     for key in table:
         if key not in allowed:
-            raise ModelFileError(path, where, f"unknown key {key!r}{_suggest(key, allowed)}; "
-                                 f"allowed keys: {sorted(allowed)}")
+            raise ModelFileError(path, f"{where} {key}", f"unknown key{_suggest(key, allowed)}",
+                                 value=table[key], allowed=", ".join(sorted(allowed)))
     out = {}
     for spec in specs:
         name = split_key(spec.key)[0]
@@ -99,7 +113,7 @@ def _read_params(path, where: str, table: dict, specs, extra_allowed=()) -> dict
             if spec.optional:
                 out[name] = spec.default
                 continue
-            raise ModelFileError(path, where, f"missing key {spec.key!r} ({spec.description})")
+            raise ModelFileError(path, f"{where} {spec.key}", f"missing key ({spec.description})")
         out[name] = _check_value(path, where, spec, table[spec.key])
     return out
 
@@ -163,113 +177,138 @@ def load_model(path: str | os.PathLike) -> ModelFile:
     return _parse(path, read_toml(path, lambda msg: ModelFileError(path, "", msg)))
 
 
-def _parse(path: Path, data: dict) -> ModelFile:
+def _read_top(path: Path, data: dict) -> dict:
+    """The top-level tables and ``[model]``; returns ``[model]``."""
     for key in data:
         if key not in _TOP_KEYS:
-            raise ModelFileError(path, "top level", f"unknown table [{key}]"
-                                 f"{_suggest(key, _TOP_KEYS)}; allowed: {sorted(_TOP_KEYS)}")
+            raise ModelFileError(path, f"[{key}]", f"unknown table{_suggest(key, _TOP_KEYS)}",
+                                 allowed=", ".join(sorted(_TOP_KEYS)))
     for key in ("model", "fluid", "nodes", "components"):
         if key not in data:
-            raise ModelFileError(path, "top level", f"missing table [{key}]")
+            raise ModelFileError(path, f"[{key}]", "missing table")
     model = data["model"]
     for key in model:
         if key not in _MODEL_KEYS:
-            raise ModelFileError(path, "[model]", f"unknown key {key!r}{_suggest(key, _MODEL_KEYS)}")
+            raise ModelFileError(path, f"[model] {key}", f"unknown key{_suggest(key, _MODEL_KEYS)}",
+                                 value=model[key], allowed=", ".join(sorted(_MODEL_KEYS)))
     if "name" not in model:
-        raise ModelFileError(path, "[model]", "missing key 'name'")
+        raise ModelFileError(path, "[model] name", "missing key")
+    return model
 
-    fluid = _read_params(path, "[fluid]", data["fluid"], _FLUID)
 
+def _read_nodes(path: Path, table: dict) -> dict[str, float]:
+    """``[nodes]``: node name -> fixed volume [m^3]."""
     nodes: dict[str, float] = {}
     vol_spec = (ParamSpec("volume_L", "fixed volume of the node (hose, line, dead volume)",
                           "positive", "m^3"),)
-    for name, table in data["nodes"].items():
+    for name, node in table.items():
         if name == TANK:
             raise ModelFileError(path, f"[nodes.{name}]", "'tank' is the reservoir (0 bar) and "
                                  "must not be declared as a node")
-        if not isinstance(table, dict):
-            raise ModelFileError(path, f"[nodes] {name}", "must be a table {volume_L = ...}")
-        nodes[name] = _read_params(path, f"[nodes.{name}]", table, vol_spec)["volume"]
-    valid_nodes = sorted(set(nodes) | {TANK})
+        if not isinstance(node, dict):
+            raise ModelFileError(path, f"[nodes] {name}", "must be a table {volume_L = ...}", value=node)
+        nodes[name] = _read_params(path, f"[nodes.{name}]", node, vol_spec)["volume"]
+    return nodes
 
-    # ---- load ----------------------------------------------------------
-    load = None
+
+def _read_load(path: Path, lt: dict) -> tuple[MechanicalLoad, dict[str, float]]:
+    """``[load]``: the mechanical load and its SI values (``"slot.param"`` for slot tables)."""
+    kind = lt.get("type")
+    if kind not in LOAD_TYPES:
+        raise ModelFileError(path, "[load] type", f"unknown load type{_suggest(str(kind), LOAD_TYPES)}",
+                             value=kind, allowed=", ".join(sorted(LOAD_TYPES)))
+    slots = [k for k, v in lt.items() if isinstance(v, dict)]
+    options = {k: v for k, v in lt.items() if isinstance(v, str | bool) and k != "type"}
+    cls = LOAD_TYPES[kind]
+    load = cls(slots, options)
     load_values: dict[str, float] = {}
-    if "load" in data:
-        lt = data["load"]
-        kind = lt.get("type")
-        if kind not in LOAD_TYPES:
-            raise ModelFileError(path, "[load]", f"type = {kind!r}: allowed types are "
-                                 f"{sorted(LOAD_TYPES)}")
-        slots = [k for k, v in lt.items() if isinstance(v, dict)]
-        options = {k: v for k, v in lt.items() if isinstance(v, str | bool) and k != "type"}
-        cls = LOAD_TYPES[kind]
-        load = cls(slots, options)
-        glob = {k: v for k, v in lt.items() if not isinstance(v, dict | str | bool)}
-        load_values.update(_read_params(path, "[load]", glob, cls.global_params))
-        for slot in slots:
-            vals = _read_params(path, f"[load.{slot}]", lt[slot], cls.slot_params)
-            load_values.update({f"{slot}.{k}": v for k, v in vals.items()})
-        _check_load(path, load, load_values)
+    glob = {k: v for k, v in lt.items() if not isinstance(v, dict | str | bool)}
+    load_values.update(_read_params(path, "[load]", glob, cls.global_params))
+    for slot in slots:
+        vals = _read_params(path, f"[load.{slot}]", lt[slot], cls.slot_params)
+        load_values.update({f"{slot}.{k}": v for k, v in vals.items()})
+    _check_load(path, load, load_values)
+    return load, load_values
 
-    # ---- components ------------------------------------------------------
+
+def _read_components(path: Path, table: dict, valid_nodes: list[str], load: MechanicalLoad | None):
+    """``[components.*]``: the components and their SI parameter values by component name."""
     components = []
     values: dict[str, dict[str, float]] = {}
-    for name, table in data["components"].items():
+    for name, comp_t in table.items():
         where = f"[components.{name}]"
-        if not isinstance(table, dict):
-            raise ModelFileError(path, where, "must be a table")
-        kind = table.get("type")
+        if not isinstance(comp_t, dict):
+            raise ModelFileError(path, where, "must be a table", value=comp_t)
+        kind = comp_t.get("type")
         if kind not in COMPONENT_TYPES:
-            raise ModelFileError(path, where, f"type = {kind!r}{_suggest(str(kind), COMPONENT_TYPES)}"
-                                 f": allowed types are {sorted(COMPONENT_TYPES)}")
+            raise ModelFileError(path, f"{where} type", f"unknown component type"
+                                 f"{_suggest(str(kind), COMPONENT_TYPES)}", value=kind,
+                                 allowed=", ".join(sorted(COMPONENT_TYPES)))
         cls = COMPONENT_TYPES[kind]
-        port_keys = set(cls.port_names) | set(cls.mechanical_slots)
-        ports = {}
-        for port in cls.port_names:
-            if port not in table:
-                raise ModelFileError(path, where, f"missing port {port!r} ({kind} has ports "
-                                     f"{list(cls.port_names)})")
-            node = table[port]
-            if node not in valid_nodes:
-                raise ModelFileError(path, where, f"{port} = {node!r}: unknown node"
-                                     f"{_suggest(str(node), valid_nodes)}; nodes are {valid_nodes}")
-            ports[port] = node
-        for slot in cls.mechanical_slots:
-            allowed_slots = load.slots if load else []
-            if table.get(slot) not in allowed_slots:
-                raise ModelFileError(path, where, f"{slot} = {table.get(slot)!r}: must name a slot "
-                                     f"of [load]; slots are {allowed_slots}")
-            ports[slot] = table[slot]
+        ports = _read_ports(path, where, comp_t, cls, valid_nodes, load)
         options = {}
         for opt, choices in cls.option_names.items():
-            if opt in table:
-                if table[opt] not in choices:
-                    raise ModelFileError(path, where, f"{opt} = {table[opt]!r}: allowed "
-                                         f"{list(choices)}")
-                options[opt] = table[opt]
+            if opt in comp_t:
+                if comp_t[opt] not in choices:
+                    raise ModelFileError(path, f"{where} {opt}", "not one of the choices", value=comp_t[opt],
+                                         allowed=", ".join(repr(c) for c in choices))
+                options[opt] = comp_t[opt]
         comp = cls(name, ports, options)
-        rest = {k: v for k, v in table.items()
+        port_keys = set(cls.port_names) | set(cls.mechanical_slots)
+        rest = {k: v for k, v in comp_t.items()
                 if k not in port_keys and k != "type" and k not in cls.option_names}
         values[name] = _read_params(path, where, rest, comp.parameter_specs())
         components.append(comp)
-    _check_components(path, components, values)
+    return components, values
 
-    initial = data.get("initial", {})
-    init_p: dict[str, float] = {}
+
+def _read_ports(path: Path, where: str, table: dict, cls, valid_nodes: list[str],
+                load: MechanicalLoad | None) -> dict[str, str]:
+    """The hydraulic ports (node names) and mechanical slots (of ``[load]``) of one component."""
+    ports = {}
+    for port in cls.port_names:
+        if port not in table:
+            raise ModelFileError(path, f"{where} {port}", f"missing port ({cls.kind} has ports "
+                                 f"{list(cls.port_names)})")
+        node = table[port]
+        if node not in valid_nodes:
+            raise ModelFileError(path, f"{where} {port}", f"unknown node{_suggest(str(node), valid_nodes)}",
+                                 value=node, allowed=", ".join(valid_nodes))
+        ports[port] = node
+    for slot in cls.mechanical_slots:
+        allowed_slots = load.slots if load else []
+        if table.get(slot) not in allowed_slots:
+            raise ModelFileError(path, f"{where} {slot}", "must name a slot of [load]", value=table.get(slot),
+                                 allowed=", ".join(allowed_slots) or "none: the file has no [load] slots")
+        ports[slot] = table[slot]
+    return ports
+
+
+def _read_initial(path: Path, initial: dict, nodes: dict[str, float]) -> dict[str, float]:
+    """``[initial]``: initial gauge pressure of every node [Pa]."""
     allowed_init = {"pressure_bar", "pressures_bar"}
     for key in initial:
         if key not in allowed_init:
-            raise ModelFileError(path, "[initial]", f"unknown key {key!r}"
-                                 f"{_suggest(key, allowed_init)}; allowed: {sorted(allowed_init)}")
+            raise ModelFileError(path, f"[initial] {key}", f"unknown key{_suggest(key, allowed_init)}",
+                                 value=initial[key], allowed=", ".join(sorted(allowed_init)))
     p_default = float(initial.get("pressure_bar", 0.0)) * 1e5
-    for n in nodes:
-        init_p[n] = p_default
+    init_p = {n: p_default for n in nodes}
     for n, v in initial.get("pressures_bar", {}).items():
         if n not in nodes:
-            raise ModelFileError(path, "[initial.pressures_bar]", f"{n!r} is not a node"
-                                 f"{_suggest(n, nodes)}")
+            raise ModelFileError(path, f"[initial.pressures_bar] {n}", f"not a node{_suggest(n, nodes)}",
+                                 value=v, allowed=", ".join(nodes))
         init_p[n] = float(v) * 1e5
+    return init_p
+
+
+def _parse(path: Path, data: dict) -> ModelFile:
+    model = _read_top(path, data)
+    fluid = _read_params(path, "[fluid]", data["fluid"], _FLUID)
+    nodes = _read_nodes(path, data["nodes"])
+    load, load_values = _read_load(path, data["load"]) if "load" in data else (None, {})
+    components, values = _read_components(path, data["components"], sorted(set(nodes) | {TANK}), load)
+    _check_components(path, components, values)
+    init_p = _read_initial(path, data.get("initial", {}), nodes)
 
     circuit = Circuit(
         name=model["name"], fluid=fluid, nodes=nodes, components=components, values=values,

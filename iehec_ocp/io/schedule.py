@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.files import write_atomic
 
 __all__ = ["Schedule", "ScheduleError"]
 
 
-class ScheduleError(ValueError):
+class ScheduleError(InputFileError):
     """A schedule (or schedule file) that cannot be used."""
 
 
@@ -90,11 +91,7 @@ class Schedule:
         names = list(input_names)
         unknown = [n for n in self.values if n not in names]
         if unknown:
-            import difflib
-
-            hints = {n: difflib.get_close_matches(n, names, n=1) for n in unknown}
-            msg = ", ".join(f"{n!r}" + (f" (did you mean {h[0]!r}?)" if h else "")
-                            for n, h in hints.items())
+            msg = ", ".join(f"{n!r}{did_you_mean(n, names)}" for n in unknown)
             raise ScheduleError(f"unknown input(s) {msg}; inputs are {names}")
         out = np.tile(np.asarray(nominal, float), (self.times.size, 1))
         for n, v in self.values.items():
@@ -120,35 +117,33 @@ class Schedule:
         try:
             text = path.read_text()
         except OSError as exc:
-            raise ScheduleError(f"{path}: cannot read the file ({exc.strerror})") from None
+            raise ScheduleError(f"cannot read the file ({exc.strerror})", path=path) from None
         rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
         if not rows:
-            raise ScheduleError(f"{path}: empty schedule file")
+            raise ScheduleError("empty schedule file", path=path)
         header = [h.strip() for h in rows[0]]
         if not header or header[0] != "t":
-            raise ScheduleError(f"{path}: the first column must be 't' (time in s), "
-                                f"got {header[:1]}")
+            raise ScheduleError(f"the first column must be 't' (time in s), got {header[:1]}", path=path)
         if len(set(header)) != len(header):
-            raise ScheduleError(f"{path}: duplicate column names in {header}")
+            raise ScheduleError(f"duplicate column names in {header}", path=path)
         data = []
         for i, r in enumerate(rows[1:], start=2):
             if len(r) != len(header):
-                raise ScheduleError(f"{path}: row {i} has {len(r)} values, the header "
-                                    f"{len(header)}")
+                raise ScheduleError(f"{len(r)} values where the header has {len(header)}", path=path,
+                                    key=f"row {i}")
             try:
                 data.append([float(v) for v in r])
             except ValueError:
                 bad = next(v for v in r if not _is_float(v))
                 col = header[r.index(bad)]
-                raise ScheduleError(f"{path}: row {i}, column {col!r}: {bad!r} is not a "
-                                    "number") from None
+                raise ScheduleError("not a number", path=path, key=f"row {i}, column {col!r}", value=bad) from None
         if not data:
-            raise ScheduleError(f"{path}: no rows after the header")
+            raise ScheduleError("no rows after the header", path=path)
         arr = np.array(data)
         try:
             return cls(arr[:, 0], {h: arr[:, j] for j, h in enumerate(header) if j})
         except ScheduleError as exc:
-            raise ScheduleError(f"{path}: {exc}") from None
+            raise exc.located(path) from None
 
 
 def _is_float(v: str) -> bool:
