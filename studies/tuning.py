@@ -19,8 +19,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     """Tune over the grid of ``design/tune_velocity_pi.toml`` (a 4-point grid when quick)."""
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(MODELS[0])
-    spec = dataclasses.replace(spec, model=ROOT / spec.model, hand_gains=ROOT / spec.hand_gains,
-                               output=out / "velocity_pi_tuned.toml")
+    spec = dataclasses.replace(spec, output=out / "velocity_pi_tuned.toml")  # paths: relative to the spec file
     if quick:
         spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4)
     res = run_tuning(spec, progress=False)

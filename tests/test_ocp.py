@@ -62,13 +62,14 @@ def test_radau_matrices_integrate_polynomials():
 
 def test_problem_file_errors_name_file_key_value(tmp_path):
     p = _write(tmp_path, BASE.replace("POS", "30.0") + "[solver]\nhesian = 'exact'\n")
-    with pytest.raises(ProblemError, match=r"p\.toml.*\[solver\].*'hesian'.*did you mean 'hessian'"):
+    with pytest.raises(ProblemError, match=r"p\.toml: \[solver\] hesian = 'exact': unknown key "
+                                           r"\(did you mean 'hessian'\?\)"):
         load_problem(p)
     p = _write(tmp_path, BASE.replace("POS", "30.0").replace("slot = 0.1", "slot = -0.1"))
-    with pytest.raises(ProblemError, match=r"\[problem\] slot = -0.1 must be > 0"):
+    with pytest.raises(ProblemError, match=r"\[problem\] slot = -0.1: out of range; allowed: > 0"):
         load_problem(p)
     p = _write(tmp_path, BASE.replace("POS", "30.0").replace("time = 0.6", "time = 0.55"))
-    with pytest.raises(ProblemError, match="not a multiple of slot"):
+    with pytest.raises(ProblemError, match=r"\[\[targets\]\] #1 time = 0.55: not a multiple of slot"):
         load_problem(p)
     with pytest.raises(ProblemError, match="cannot read"):
         load_problem(tmp_path / "missing.toml")

@@ -98,7 +98,7 @@ def test_cycle_iae_tuning_beats_hand_gains_and_stays_robust(tmp_path):
 @pytest.mark.parametrize("text, words", [
     ("[tuning]\nname='x'\nmodel='m.toml'\nmethod='pid'\n", ["method", "pid"]),
     ("[tuning]\nname='x'\nmodel='m.toml'\nMs_max=0.9\n", ["Ms_max", "0.9"]),
-    ("[tuning]\nname='x'\n", ["missing key 'model'"]),
+    ("[tuning]\nname='x'\n", ["[tuning] model: missing key"]),
     ("[tuning]\nname='x'\nmodel='m.toml'\n[grid]\nspeed=0.5\n", ["speed", "0.15"]),
     ("[tunning]\n", ["unknown table"]),
 ])

@@ -39,8 +39,8 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
     int
         Exit status (see the module docstring).
     """
-    from iehec_ocp.io.schedule import ScheduleError
-    from iehec_ocp.ocp.problem import ProblemError, load_problem
+    from iehec_ocp.io.errors import InputFileError
+    from iehec_ocp.ocp.problem import load_problem
     from iehec_ocp.ocp.solve import OcpError, solve_problem
 
     try:
@@ -48,7 +48,7 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
         print(f"problem {problem.name} ({problem_path}): horizon {problem.horizon:g} s, {problem.n_slots} slots, "
               f"{len(problem.targets)} targets, valves {problem.valves!r}, {problem.hessian} Hessian", flush=True)
         sol = solve_problem(problem, quick=quick, log=lambda m: print(m, flush=True), print_level=5)
-    except (ProblemError, ScheduleError) as exc:
+    except InputFileError as exc:  # a bad problem, model or schedule file, or an infeasible problem
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OcpError as exc:

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
-from iehec_ocp.io.files import read_toml
+from pydantic import ConfigDict, Field, create_model
 
-__all__ = ["PIGains", "load_gains"]
+from iehec_ocp.io.errors import InputFileError
+from iehec_ocp.io.specs import SpecModel, load_spec
+
+__all__ = ["PIGains", "GainsFileError", "load_gains"]
 
 
 @dataclass(frozen=True)
@@ -42,27 +48,46 @@ class PIGains:
             raise ValueError(f"tracking_time = {self.tracking_time} must be > 0")
 
 
+class GainsFileError(InputFileError):
+    """A gains file that cannot be used (names file, key, value)."""
+
+
+#: Ranges of the gains-file keys; the other fields of :class:`PIGains` are checked by the class itself.
+_LIMITS = {"kp": Field(ge=0), "ki": Field(ge=0), "tracking_time": Field(gt=0)}
+
+
+@cache
+def _gains_file() -> type[SpecModel]:
+    """The file layout: a ``[pi]`` table with the fields of :class:`PIGains` (less ``source``), so that
+    a gain added to the class is a key of the file."""
+    hints = typing.get_type_hints(PIGains)
+    keys = {}
+    for f in dataclasses.fields(PIGains):
+        if f.name == "source" or not f.init:
+            continue
+        limits = _LIMITS.get(f.name)
+        ann = typing.Annotated[hints[f.name], limits] if limits is not None else hints[f.name]
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        default = ... if required else (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+        keys[f.name] = (ann, default)
+    table = create_model("PiTable", __base__=SpecModel, **keys)
+    # other tables of a design file are not the gains file's business
+    return create_model("GainsFile", __config__=ConfigDict(extra="ignore", strict=True),
+                        pi=(table, Field(description="a [pi] table with kp and ki")))
+
+
 def load_gains(path: str | Path) -> PIGains:
     """Read PI gains from a design file (``[pi]`` table: kp, ki, ...).
 
     Raises
     ------
-    ValueError
-        Naming the file and key when a gain is missing or invalid.
+    GainsFileError
+        Naming the file, the key, the value and what is allowed when a gain is missing, unknown or
+        invalid (a ``ValueError``).
     """
     path = Path(path)
-    data = read_toml(path, lambda msg: ValueError(f"{path}: gains: {msg}"))
-    table = data.get("pi")
-    if not isinstance(table, dict):
-        raise ValueError(f"{path}: missing table [pi] with kp and ki")
-    allowed = {"kp", "ki", "feedforward", "tracking_time"}
-    for key in table:
-        if key not in allowed:
-            raise ValueError(f"{path}: [pi] unknown key {key!r}; allowed: {sorted(allowed)}")
-    for key in ("kp", "ki"):
-        if key not in table:
-            raise ValueError(f"{path}: [pi] missing key {key!r}")
+    table = load_spec(path, _gains_file(), GainsFileError).pi
     try:
-        return PIGains(**{k: float(v) for k, v in table.items()}, source=str(path))
+        return PIGains(**dict(table), source=str(path))
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: [pi] {exc}") from None
+        raise GainsFileError(str(exc), path=path, key="[pi]") from None

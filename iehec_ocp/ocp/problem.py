@@ -41,17 +41,22 @@ A problem file is a TOML document::
     position_mm = 200.0
     tolerance_mm = 5.0
 
-Every error names the file, the key and the value (:class:`ProblemError`).
+Every error names the file, the key and the value (:class:`ProblemError`, an
+:class:`~iehec_ocp.io.errors.InputFileError`); the file's layout is validated by
+:func:`iehec_ocp.io.specs.load_spec`.  A problem built in Python has no file: its ``model`` and
+``conventional_model`` may be ``None`` (the model objects are then passed to the solver).
 """
 
 from __future__ import annotations
 
-import difflib
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
-from iehec_ocp.io.files import read_toml
+from pydantic import Field
+
+from iehec_ocp.io.errors import InputFileError, did_you_mean
+from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
 __all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
            "STARTS"]
@@ -65,7 +70,7 @@ HESSIANS = ("limited-memory", "exact")
 STARTS = ("thesis", "sequential")
 
 
-class ProblemError(ValueError):
+class ProblemError(InputFileError):
     """A problem file (or problem) that cannot be used; the message names file and key."""
 
 
@@ -91,12 +96,16 @@ class Target:
     tolerance: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class OcpProblem:
-    """An energy-optimal switching problem (see the module docstring for the file)."""
+    """An energy-optimal switching problem (see the module docstring for the file); SI values.
+
+    ``model`` and ``conventional_model`` are model-file paths, or ``None`` for a problem built in
+    Python without a file.  The fields are keyword-only.
+    """
 
     name: str
-    model: Path
+    model: Path | None = None
     horizon: float
     slot: float
     targets: tuple[Target, ...]
@@ -126,93 +135,65 @@ class OcpProblem:
 
     def with_(self, **changes) -> OcpProblem:
         """A copy with some fields replaced (validated again)."""
-        from dataclasses import replace
-
         out = replace(self, **changes)
         validate_problem(out)
         return out
 
 
-_ALLOWED = {
-    "problem": {"name", "model", "horizon", "slot", "description", "conventional_model"},
-    "constraints": {"relief_margin_bar", "p_min_bar", "v_max", "min_dwell_ms", "max_switches", "valves"},
-    "objective": {"regularisation"},
-    "solver": {"hessian", "elements_per_slot", "degree", "max_iter", "valve_dynamics", "switch_search",
-               "starts"},
-    "initial": None,  # state name -> value (SI), e.g. "lift.x" = 0.0
-    "params": None,  # parameter name -> value (SI)
-    "targets": {"cylinder", "time", "position_mm", "tolerance_mm"},
-}
+# ------------------------------------------------------------------------------------------ the file
 
 
-def _model_path(src: str, path: Path, key: str, value) -> Path:
-    """A model-file path of ``[problem]``, relative to the problem file, that exists."""
-    if not isinstance(value, str):
-        raise ProblemError(f"{src}: [problem] {key} = {value!r} must be a path string")
-    out = Path(value)
-    if not out.is_absolute():
-        out = (path.parent / out).resolve()
-    if not out.exists():
-        raise ProblemError(f"{src}: [problem] {key} = {value!r}: no such file ({out})")
-    return out
+class _ProblemTable(SpecModel):
+    name: str | None = None
+    description: str = ""
+    model: ExistingFile = Field(description="the model file, relative to the problem file")
+    conventional_model: ExistingFile | None = None
+    horizon: float = Field(gt=0, description="the horizon [s], > 0")
+    slot: float = Field(gt=0, description="the slot length [s], > 0")
 
 
-def _unknown(src: str, table: str, key: str, allowed) -> ProblemError:
-    close = difflib.get_close_matches(key, sorted(allowed), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ProblemError(f"{src}: [{table}] unknown key {key!r}{hint}; allowed: {sorted(allowed)}")
+class _Constraints(SpecModel):
+    relief_margin_bar: float | None = Field(None, ge=0)
+    p_min_bar: float | None = None
+    v_max: float | None = Field(None, gt=0)
+    min_dwell_ms: float | None = Field(None, ge=0)
+    max_switches: int | None = Field(None, ge=0)
+    valves: Literal[VALVE_OPTIONS] | None = None
 
 
-def _num(src: str, where: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ProblemError(f"{src}: {where} = {value!r} must be a finite number")
-    if positive and value <= 0:
-        raise ProblemError(f"{src}: {where} = {value!r} must be > 0")
-    if nonneg and value < 0:
-        raise ProblemError(f"{src}: {where} = {value!r} must be >= 0")
-    return float(value)
+class _Objective(SpecModel):
+    regularisation: float | None = Field(None, ge=0)
 
 
-def _int(src: str, where: str, value, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ProblemError(f"{src}: {where} = {value!r} must be an integer >= {lo}")
-    return int(value)
+class _Solver(SpecModel):
+    hessian: Literal[HESSIANS] | None = None
+    elements_per_slot: int | None = Field(None, ge=1)
+    degree: int | None = Field(None, ge=1, le=9)
+    max_iter: int | None = Field(None, ge=1)
+    valve_dynamics: bool | None = None
+    switch_search: int | None = Field(None, ge=0)
+    starts: list[Literal[STARTS]] | None = Field(None, min_length=1)
 
 
-def validate_problem(prob: OcpProblem) -> None:
-    """Check the consistency of a problem (times on the slot grid, ...).
+class _TargetTable(SpecModel):
+    cylinder: str = Field(description="a cylinder name of the model")
+    time: float = Field(gt=0, description="the time of the target [s], on the slot grid")
+    position_mm: float = Field(description="the target position [mm]")
+    tolerance_mm: float = Field(5.0, gt=0)
 
-    Raises
-    ------
-    ProblemError
-        Naming the source and the offending key and value.
-    """
-    src = prob.source
-    if prob.horizon <= 0 or prob.slot <= 0:
-        raise ProblemError(f"{src}: [problem] horizon and slot must be > 0")
-    n = prob.horizon / prob.slot
-    if abs(n - round(n)) > 1e-6:
-        raise ProblemError(f"{src}: [problem] horizon = {prob.horizon} is not a multiple of slot = {prob.slot}")
-    if prob.valves not in VALVE_OPTIONS:
-        raise ProblemError(f"{src}: [constraints] valves = {prob.valves!r}; allowed: {list(VALVE_OPTIONS)}")
-    for st in prob.starts:
-        if st not in STARTS:
-            raise ProblemError(f"{src}: [solver] starts contains {st!r}; allowed: {list(STARTS)}")
-    if prob.hessian not in HESSIANS:
-        raise ProblemError(f"{src}: [solver] hessian = {prob.hessian!r}; allowed: {list(HESSIANS)}")
-    if not prob.targets:
-        raise ProblemError(f"{src}: no [[targets]]: at least one target position is needed")
-    for k, t in enumerate(prob.targets):
-        where = f"[[targets]] #{k + 1} ({t.cylinder} at {t.time:g} s)"
-        if not 0 < t.time <= prob.horizon + 1e-9:
-            raise ProblemError(f"{src}: {where}: time = {t.time} must be in (0, horizon = {prob.horizon}]")
-        m = t.time / prob.slot
-        if abs(m - round(m)) > 1e-6:
-            raise ProblemError(f"{src}: {where}: time = {t.time} is not a multiple of slot = {prob.slot}")
-        if t.tolerance <= 0:
-            raise ProblemError(f"{src}: {where}: tolerance_mm must be > 0")
-    if prob.min_dwell < 0:
-        raise ProblemError(f"{src}: [constraints] min_dwell_ms = {prob.min_dwell * 1e3} must be >= 0")
+
+class _ProblemFile(SpecModel):
+    problem: _ProblemTable = Field(description="a [problem] table with model, horizon and slot")
+    constraints: _Constraints = _Constraints()
+    objective: _Objective = _Objective()
+    solver: _Solver = _Solver()
+    initial: dict[str, float] = {}  # state name -> value (SI), e.g. "lift.x" = 0.0
+    params: dict[str, float] = {}  # parameter name -> value (SI)
+    targets: list[_TargetTable] = []
+
+
+#: File keys in engineering units -> (field of OcpProblem, factor to SI).
+_SI = {"relief_margin_bar": ("relief_margin", 1e5), "p_min_bar": ("p_min", 1e5), "min_dwell_ms": ("min_dwell", 1e-3)}
 
 
 def load_problem(path: str | Path) -> OcpProblem:
@@ -234,96 +215,67 @@ def load_problem(path: str | Path) -> OcpProblem:
         an invalid value (the message names the file, the key and the value).
     """
     path = Path(path)
-    src = str(path)
-    data = read_toml(path, lambda msg: ProblemError(f"{src}: {msg}"))
-    for table in data:
-        if table not in _ALLOWED:
-            raise _unknown(src, "<top level>", table, _ALLOWED)
-    for table, keys in _ALLOWED.items():
-        if keys is None or table == "targets" or table not in data:
-            continue
-        if not isinstance(data[table], dict):
-            raise ProblemError(f"{src}: [{table}] must be a table")
-        for key in data[table]:
-            if key not in keys:
-                raise _unknown(src, table, key, keys)
-    prob_t = data.get("problem")
-    if not isinstance(prob_t, dict):
-        raise ProblemError(f"{src}: missing table [problem] (name, model, horizon, slot)")
-    for key in ("model", "horizon", "slot"):
-        if key not in prob_t:
-            raise ProblemError(f"{src}: [problem] missing key {key!r}")
-    model_path = _model_path(src, path, "model", prob_t["model"])
+    spec = load_spec(path, _ProblemFile, ProblemError)
     kw: dict = {}
-    if "conventional_model" in prob_t:
-        kw["conventional_model"] = _model_path(src, path, "conventional_model", prob_t["conventional_model"])
-    horizon = _num(src, "[problem] horizon", prob_t["horizon"], positive=True)
-    slot = _num(src, "[problem] slot", prob_t["slot"], positive=True)
-    con = data.get("constraints", {})
-    if "relief_margin_bar" in con:
-        kw["relief_margin"] = 1e5 * _num(src, "[constraints] relief_margin_bar", con["relief_margin_bar"], nonneg=True)
-    if "p_min_bar" in con:
-        kw["p_min"] = 1e5 * _num(src, "[constraints] p_min_bar", con["p_min_bar"])
-    if "v_max" in con:
-        kw["v_max"] = _num(src, "[constraints] v_max", con["v_max"], positive=True)
-    if "min_dwell_ms" in con:
-        kw["min_dwell"] = 1e-3 * _num(src, "[constraints] min_dwell_ms", con["min_dwell_ms"], nonneg=True)
-    if "max_switches" in con:
-        kw["max_switches"] = _int(src, "[constraints] max_switches", con["max_switches"], 0)
-    if "valves" in con:
-        kw["valves"] = con["valves"]
-    obj = data.get("objective", {})
-    if "regularisation" in obj:
-        kw["regularisation"] = _num(src, "[objective] regularisation", obj["regularisation"], nonneg=True)
-    sol = data.get("solver", {})
-    if "hessian" in sol:
-        kw["hessian"] = sol["hessian"]
-    for key in ("elements_per_slot", "degree", "max_iter"):
-        if key in sol:
-            kw[key] = _int(src, f"[solver] {key}", sol[key], 1)
-    if "switch_search" in sol:
-        kw["switch_search"] = _int(src, "[solver] switch_search", sol["switch_search"], 0)
-    if "valve_dynamics" in sol:
-        if not isinstance(sol["valve_dynamics"], bool):
-            raise ProblemError(f"{src}: [solver] valve_dynamics = {sol['valve_dynamics']!r} must be true or false")
-        kw["valve_dynamics"] = sol["valve_dynamics"]
-    if "starts" in sol:
-        st = sol["starts"]
-        if not isinstance(st, list) or not st or not all(isinstance(x, str) for x in st):
-            raise ProblemError(f"{src}: [solver] starts = {st!r} must be a non-empty list of names from "
-                               f"{list(STARTS)}")
-        kw["starts"] = tuple(st)
-    if kw.get("degree", 3) > 9:
-        raise ProblemError(f"{src}: [solver] degree = {kw['degree']} must be <= 9")
-    initial = {}
-    for k, v in data.get("initial", {}).items():
-        initial[k] = _num(src, f"[initial] {k}", v)
-    params = {}
-    for k, v in data.get("params", {}).items():
-        params[k] = _num(src, f"[params] {k}", v)
-    targets_t = data.get("targets", [])
-    if not isinstance(targets_t, list):
-        raise ProblemError(f"{src}: targets must be an array of tables [[targets]]")
-    targets = []
-    for k, t in enumerate(targets_t):
-        where = f"[[targets]] #{k + 1}"
-        if not isinstance(t, dict):
-            raise ProblemError(f"{src}: {where} must be a table")
-        for key in t:
-            if key not in _ALLOWED["targets"]:
-                raise _unknown(src, f"targets #{k + 1}", key, _ALLOWED["targets"])
-        for key in ("cylinder", "time", "position_mm"):
-            if key not in t:
-                raise ProblemError(f"{src}: {where} missing key {key!r}")
-        if not isinstance(t["cylinder"], str):
-            raise ProblemError(f"{src}: {where} cylinder = {t['cylinder']!r} must be a name")
-        targets.append(Target(
-            t["cylinder"],
-            _num(src, f"{where} time", t["time"], positive=True),
-            1e-3 * _num(src, f"{where} position_mm", t["position_mm"]),
-            1e-3 * _num(src, f"{where} tolerance_mm", t.get("tolerance_mm", 5.0), positive=True),
-        ))
-    prob = OcpProblem(name=str(prob_t.get("name", path.stem)), model=model_path, horizon=horizon, slot=slot,
-                      targets=tuple(targets), initial=initial, params=params, source=src, **kw)
+    for table in (spec.constraints, spec.objective, spec.solver):
+        for key, value in table.model_dump(exclude_unset=True).items():
+            name, scale = _SI.get(key, (key, None))
+            kw[name] = value * scale if scale else value
+    if "starts" in kw:
+        kw["starts"] = tuple(kw["starts"])
+    p = spec.problem
+    targets = tuple(Target(t.cylinder, t.time, 1e-3 * t.position_mm, 1e-3 * t.tolerance_mm) for t in spec.targets)
+    prob = OcpProblem(name=p.name or path.stem, model=p.model, conventional_model=p.conventional_model,
+                      horizon=p.horizon, slot=p.slot, targets=targets, initial=dict(spec.initial),
+                      params=dict(spec.params), source=str(path), **kw)
     validate_problem(prob)
     return prob
+
+
+def _choice(prob: OcpProblem, key: str, value, choices) -> None:
+    if value not in choices:
+        raise ProblemError(f"not one of the choices{did_you_mean(value, choices)}", path=prob.source, key=key,
+                           value=value, allowed=", ".join(repr(c) for c in choices))
+
+
+def _on_grid(t: float, slot: float) -> bool:
+    m = t / slot
+    return abs(m - round(m)) <= 1e-6
+
+
+def validate_problem(prob: OcpProblem) -> None:
+    """Check the consistency of a problem (times on the slot grid, ...).
+
+    Raises
+    ------
+    ProblemError
+        Naming the source and the offending key and value.
+    """
+    src = prob.source
+    for key in ("horizon", "slot"):
+        if not getattr(prob, key) > 0:
+            raise ProblemError("out of range", path=src, key=f"[problem] {key}", value=getattr(prob, key),
+                               allowed="> 0")
+    if not _on_grid(prob.horizon, prob.slot):
+        raise ProblemError(f"not a multiple of slot = {prob.slot:g}", path=src, key="[problem] horizon",
+                           value=prob.horizon)
+    _choice(prob, "[constraints] valves", prob.valves, VALVE_OPTIONS)
+    for k, st in enumerate(prob.starts):
+        _choice(prob, f"[solver] starts #{k + 1}", st, STARTS)
+    _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
+    if not prob.targets:
+        raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
+    for k, t in enumerate(prob.targets):
+        where = f"[[targets]] #{k + 1}"
+        if not 0 < t.time <= prob.horizon + 1e-9:
+            raise ProblemError(f"out of range (target of {t.cylinder})", path=src, key=f"{where} time",
+                               value=t.time, allowed=f"in (0, horizon = {prob.horizon:g}] s")
+        if not _on_grid(t.time, prob.slot):
+            raise ProblemError(f"not a multiple of slot = {prob.slot:g} (target of {t.cylinder})", path=src,
+                               key=f"{where} time", value=t.time)
+        if not t.tolerance > 0:
+            raise ProblemError("out of range", path=src, key=f"{where} tolerance_mm", value=t.tolerance * 1e3,
+                               allowed="> 0")
+    if prob.min_dwell < 0:
+        raise ProblemError("out of range", path=src, key="[constraints] min_dwell_ms", value=prob.min_dwell * 1e3,
+                           allowed=">= 0")

@@ -1,13 +1,21 @@
 """Tuning spec files (``design/tune_*.toml``): the model, the operating grid, the method
-and its constraints, and the verification settings."""
+and its constraints, and the verification settings.
+
+The paths of a spec (``model``, ``hand_gains``, ``output``) are relative to the spec file, like
+those of a problem file; its layout is validated by :func:`iehec_ocp.io.specs.load_spec`.
+"""
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
-from iehec_ocp.io.files import read_toml
+from pydantic import Field
+
+from iehec_ocp.io.errors import InputFileError
+from iehec_ocp.io.specs import RelativePath, SpecModel, load_spec
 
 __all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec"]
 
@@ -15,7 +23,7 @@ __all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning
 METHODS = ("migo", "phase_margin", "simc", "cycle_iae")
 
 
-class TuningSpecError(ValueError):
+class TuningSpecError(InputFileError):
     """A tuning spec file that cannot be used (names file, key, value)."""
 
 
@@ -66,16 +74,40 @@ class TuningSpec:
                 itertools.product(self.cylinders, self.directions, self.positions, self.masses)]
 
 
-_KEYS = {
-    "tuning": {"name", "model", "method", "Ms_max", "phase_margin_deg", "hand_gains", "output",
-               "max_evaluations"},
-    "grid": {"cylinders", "directions", "positions", "masses", "speed"},
-    "verify": {"step", "step_duration", "cycle_duration"},
-}
+class _TuningTable(SpecModel):
+    name: str = Field(description="the name of the run (file names)")
+    model: RelativePath = Field(description="the model file, relative to the spec file")
+    method: Literal[METHODS] = "migo"
+    Ms_max: float = Field(1.4, gt=1)
+    phase_margin_deg: float = Field(60.0, gt=0, lt=90)
+    hand_gains: RelativePath | None = None
+    output: RelativePath | None = None
+    max_evaluations: int = Field(60, ge=1)
+
+
+class _GridTable(SpecModel):
+    cylinders: list[str] = Field(["lift", "tilt"], min_length=1)
+    directions: list[Literal[1, -1]] = Field([1, -1], min_length=1)
+    positions: list[Annotated[float, Field(ge=0, le=1)]] = Field([0.1, 0.5, 0.9], min_length=1,
+                                                               description="fractions of the stroke in [0, 1]")
+    masses: list[Annotated[float, Field(gt=0)]] = Field([50.0, 500.0], min_length=1, description="loads > 0 kg")
+    speed: float = Field(0.05, gt=0, le=0.15)
+
+
+class _VerifyTable(SpecModel):
+    step: float = Field(0.02, gt=0, lt=0.1)
+    step_duration: float = Field(0.6, gt=0)
+    cycle_duration: float = Field(20.0, gt=0)
+
+
+class _TuningFile(SpecModel):
+    tuning: _TuningTable = Field(description="a [tuning] table with name and model")
+    grid: _GridTable = _GridTable()
+    verify: _VerifyTable = _VerifyTable()
 
 
 def load_tuning_spec(path: str | Path) -> TuningSpec:
-    """Read and validate a tuning spec (TOML); relative paths are relative to the CWD.
+    """Read and validate a tuning spec (TOML); relative paths are relative to the spec file.
 
     Raises
     ------
@@ -83,47 +115,11 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
         Naming the file, the key, the value and what is allowed.
     """
     path = Path(path)
-    data = read_toml(path, lambda msg: TuningSpecError(f"{path}: {msg}"))
-    for table, keys in data.items():
-        if table not in _KEYS:
-            raise TuningSpecError(f"{path}: unknown table [{table}]; allowed: {sorted(_KEYS)}")
-        for k in keys:
-            if k not in _KEYS[table]:
-                raise TuningSpecError(f"{path}: [{table}] unknown key {k!r}; allowed: {sorted(_KEYS[table])}")
-    t, g, v = data.get("tuning", {}), data.get("grid", {}), data.get("verify", {})
-    for key in ("name", "model"):
-        if key not in t:
-            raise TuningSpecError(f"{path}: [tuning] missing key {key!r}")
-    method = t.get("method", "migo")
-    if method not in METHODS:
-        raise TuningSpecError(f"{path}: [tuning] method = {method!r}: allowed {list(METHODS)}")
-    spec = TuningSpec(
-        name=str(t["name"]), model=Path(t["model"]), method=method,
-        Ms_max=float(t.get("Ms_max", 1.4)), phase_margin_deg=float(t.get("phase_margin_deg", 60.0)),
-        speed=float(g.get("speed", 0.05)),
-        cylinders=tuple(g.get("cylinders", ("lift", "tilt"))),
-        directions=tuple(int(d) for d in g.get("directions", (1, -1))),
-        positions=tuple(float(x) for x in g.get("positions", (0.1, 0.5, 0.9))),
-        masses=tuple(float(m) for m in g.get("masses", (50.0, 500.0))),
-        hand_gains=Path(t["hand_gains"]) if "hand_gains" in t else None,
-        output=Path(t["output"]) if "output" in t else None,
-        step=float(v.get("step", 0.02)), step_duration=float(v.get("step_duration", 0.6)),
-        cycle_duration=float(v.get("cycle_duration", 20.0)),
-        max_evaluations=int(t.get("max_evaluations", 60)), source=path)
-    checks = [
-        ("[tuning] Ms_max", spec.Ms_max, spec.Ms_max > 1.0, "> 1"),
-        ("[tuning] phase_margin_deg", spec.phase_margin_deg, 0 < spec.phase_margin_deg < 90, "in (0, 90)"),
-        ("[grid] speed", spec.speed, 0 < spec.speed <= 0.15, "in (0, 0.15] m/s"),
-        ("[grid] directions", spec.directions, set(spec.directions) <= {1, -1} and spec.directions, "+1 / -1"),
-        ("[grid] positions", spec.positions, all(0 <= x <= 1 for x in spec.positions) and spec.positions,
-         "fractions of the stroke in [0, 1]"),
-        ("[grid] masses", spec.masses, all(m > 0 for m in spec.masses) and spec.masses, "> 0 kg"),
-        ("[verify] step", spec.step, 0 < spec.step < 0.1, "in (0, 0.1) m/s"),
-    ]
-    for where, value, ok, allowed in checks:
-        if not ok:
-            raise TuningSpecError(f"{path}: {where} = {value!r}: allowed {allowed}")
-    return spec
-
-
-# ---------------------------------------------------------------------------
+    f = load_spec(path, _TuningFile, TuningSpecError)
+    t, g, v = f.tuning, f.grid, f.verify
+    return TuningSpec(
+        name=t.name, model=t.model, method=t.method, Ms_max=t.Ms_max, phase_margin_deg=t.phase_margin_deg,
+        speed=g.speed, cylinders=tuple(g.cylinders), directions=tuple(g.directions), positions=tuple(g.positions),
+        masses=tuple(g.masses), hand_gains=t.hand_gains, output=t.output, step=v.step,
+        step_duration=v.step_duration, cycle_duration=v.cycle_duration, max_evaluations=t.max_evaluations,
+        source=path)
