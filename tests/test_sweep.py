@@ -22,6 +22,7 @@ from iehec_ocp.apps.sweep.engine import (
     make_executor,
     run_sweep,
 )
+from iehec_ocp.io.errors import InputFileError
 
 FUNC = "iehec_ocp.apps.sweep.engine:example_case"
 
@@ -226,41 +227,46 @@ def test_from_toml_valid(tmp_path):
     [
         (
             '[sweep]\nname = "a"\nfunction = "F"\n[grdi]\nmass = [1]\n',
-            "grdi",
-            ["unknown key", "did you mean 'grid'?", "'sweep', 'base', 'grid', 'cases'"],
+            "[grdi]",
+            ["unknown table", "(did you mean 'grid'?)", "allowed: base, cases, grid, sweep"],
         ),
         (
             '[sweep]\nname = "a"\nfucntion = "F"\n[grid]\nmass = [1]\n',
-            "sweep.fucntion",
-            ["unknown key", "did you mean 'function'?"],
+            "[sweep] fucntion",
+            ["unknown key", "did you mean 'function'?", "allowed: description, function, name"],
         ),
         (
             '[sweep]\nname = "a"\nfunction = "F"\n[grid]\nmass = []\n',
-            "grid.mass",
-            ["empty grid", "got []", "a non-empty list of values"],
+            "[grid] mass",
+            ["= []", "empty grid", "a non-empty list of values"],
         ),
         (
             '[sweep]\nname = "a"\nfunction = "F"\n[grid]\nmass = 3\n',
-            "grid.mass",
-            ["not a list", "got 3"],
+            "[grid] mass",
+            ["= 3", "not a list"],
         ),
         (
             '[sweep]\nname = "a"\nfunction = "F"\n',
-            "grid",
+            "[grid]",
             ["the sweep has no case", "[[cases]]"],
         ),
         (
             '[sweep]\nname = "a"\nfunction = "F"\n[grid]\nstatus = [1]\n',
-            "grid.status",
+            "[grid] status",
+            ["reserved column name"],
+        ),
+        (
+            '[sweep]\nname = "a"\nfunction = "F"\n[[cases]]\nmass = 1\n[[cases]]\nstatus = 2\n',
+            "[[cases]] #2 status",
             ["reserved column name"],
         ),
         (
             '[sweep]\nname = "a"\n[grid]\nmass = [1]\n',
-            "sweep.function",
+            "[sweep] function",
             ["missing key", "package.module:function"],
         ),
-        ("[grid]\nmass = [1]\n", "sweep", ["missing [sweep] table"]),
-        ('[sweep]\nname = "a"\nfunction = \n', "<file>", ["TOML syntax error"]),
+        ("[grid]\nmass = [1]\n", "[sweep]", ["missing table"]),
+        ('[sweep]\nname = "a"\nfunction = \n', "", ["not valid TOML"]),
     ],
 )
 def test_from_toml_errors(tmp_path, text, key, fragments):
@@ -268,10 +274,10 @@ def test_from_toml_errors(tmp_path, text, key, fragments):
     with pytest.raises(SweepSpecError) as info:
         SweepSpec.from_toml(path)
     err = info.value
-    assert isinstance(err, ValueError)
-    assert err.key == key
+    assert isinstance(err, InputFileError) and isinstance(err, ValueError)
+    assert err.key == key and err.path == str(path)
     message = str(err)
-    assert message.startswith(f"{path}: {key}: ")
+    assert message.startswith(f"{path}: {key}" if key else f"{path}: ")
     for fragment in fragments:
         assert fragment in message, message
 
@@ -291,14 +297,14 @@ def test_from_toml_bad_function_path(tmp_path, function, fragments):
     with pytest.raises(SweepSpecError) as info:
         SweepSpec.from_toml(path)
     message = str(info.value)
-    assert message.startswith(f"{path}: sweep.function: ")
+    assert message.startswith(f"{path}: [sweep] function = ")
     assert repr(function) in message
     for fragment in fragments:
         assert fragment in message, message
 
 
 def test_spec_built_in_code_is_validated():
-    with pytest.raises(SweepSpecError, match=r"<SweepSpec>: grid\.mass: empty grid"):
+    with pytest.raises(SweepSpecError, match=r"<SweepSpec>: \[grid\] mass = \[\]: empty grid"):
         SweepSpec(name="a", function=FUNC, grid={"mass": []})
     with pytest.raises(SweepSpecError, match="bad parameter name"):
         SweepSpec(name="a", function=FUNC, cases=[{"not an identifier": 1}])

@@ -48,21 +48,21 @@ Example
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
-import csv
 import math
-import multiprocessing
-import numbers
 import os
-import re
 import time
-import uuid
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
+from iehec_ocp.apps.sweep.executors import as_cf_executor, make_executor
+from iehec_ocp.apps.sweep.results import SweepResult
+from iehec_ocp.apps.sweep.spec import (
+    RESERVED_COLUMNS,
+    SweepSpec,
+    SweepSpecError,
+    expand_cases,
+    resolve_function,
+)
 
 __all__ = [
     "RESERVED_COLUMNS",
@@ -75,16 +75,6 @@ __all__ = [
     "resolve_function",
     "run_sweep",
 ]
-
-#: Column names that the engine adds to every row; case parameters and outputs may not use them.
-from iehec_ocp.apps.sweep.spec import (  # noqa: E402 - re-exported API
-    _DASK_HINT,
-    RESERVED_COLUMNS,
-    SweepSpec,
-    SweepSpecError,
-    expand_cases,
-    resolve_function,
-)
 
 # --------------------------------------------------------------------------- worker side
 
@@ -168,292 +158,6 @@ def example_case(
 # --------------------------------------------------------------------------- results
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
-@dataclass
-class SweepResult:
-    """Rows of a finished sweep, in case order.
-
-    Parameters
-    ----------
-    rows : list of dict
-        One dict per case with every key of ``columns``: ``case_id`` (0-based position in
-        :func:`expand_cases` order), the case parameters (``None`` where a case lacks one),
-        the outputs (NaN for a failed case), ``status`` (``"ok"`` or ``"failed"``),
-        ``error`` (``""`` or ``"ExceptionType: message"``) and ``wall_time_s`` (time spent
-        in the case function, measured on the worker).
-    columns : list of str
-        Column order: ``case_id``, parameters, outputs, ``status``, ``error``,
-        ``wall_time_s``.
-    param_names : list of str, optional
-        The parameter columns.
-    output_names : list of str, optional
-        The output columns (union over successful cases, in order of first appearance).
-    name : str, optional
-        Name of the sweep.
-    """
-
-    rows: list[dict[str, Any]]
-    columns: list[str]
-    param_names: list[str] = field(default_factory=list)
-    output_names: list[str] = field(default_factory=list)
-    name: str = "sweep"
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    @property
-    def failed(self) -> list[dict[str, Any]]:
-        """The rows whose case failed (``status == "failed"``), in case order."""
-        return [row for row in self.rows if row["status"] == "failed"]
-
-    def as_arrays(self) -> dict[str, np.ndarray]:
-        """Return the columns as numpy arrays.
-
-        Returns
-        -------
-        dict of str to numpy.ndarray
-            ``case_id`` as int, outputs and ``wall_time_s`` as float (NaN for failures),
-            parameters as float where every value is a real number (else object arrays),
-            ``status`` and ``error`` as str arrays.
-        """
-        arrays: dict[str, np.ndarray] = {}
-        for col in self.columns:
-            values = [row[col] for row in self.rows]
-            if col == "case_id":
-                arrays[col] = np.asarray(values, dtype=int)
-            elif col in ("status", "error"):
-                arrays[col] = np.asarray(values, dtype=str)
-            elif col == "wall_time_s" or col in self.output_names:
-                arrays[col] = np.asarray(values, dtype=float)
-            elif values and all(_is_number(v) for v in values):
-                arrays[col] = np.asarray(values, dtype=float)
-            else:
-                arr = np.empty(len(values), dtype=object)
-                arr[:] = values
-                arrays[col] = arr
-        return arrays
-
-    def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write the rows to a CSV file, atomically.
-
-        The file is written to a temporary file in the same directory, flushed to disk, then
-        moved over ``path`` with :func:`os.replace`: readers see either the old file or the
-        whole new one, and a failure leaves no partial file (nor the temporary file).
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            Destination file.
-
-        Returns
-        -------
-        pathlib.Path
-            ``path``.
-
-        Notes
-        -----
-        Floats are written with ``repr`` (exact round trip), NaN as ``nan``, a missing
-        parameter (``None``) as an empty field.
-        """
-
-        def write(tmp: Path) -> None:
-            with open(tmp, "w", newline="", encoding="utf-8") as fh:
-                writer = csv.writer(fh)
-                writer.writerow(self.columns)
-                for row in self.rows:
-                    writer.writerow(["" if row[c] is None else row[c] for c in self.columns])
-                fh.flush()
-                os.fsync(fh.fileno())
-
-        return _atomic_write(Path(path), write)
-
-    def to_parquet(self, path: str | os.PathLike[str]) -> Path:
-        """Write the rows to a Parquet file, atomically (see :meth:`to_csv`).
-
-        Parameters
-        ----------
-        path : str or os.PathLike
-            Destination file.
-
-        Returns
-        -------
-        pathlib.Path
-            ``path``.
-
-        Raises
-        ------
-        ImportError
-            If neither pyarrow nor pandas (with a Parquet engine) is installed.
-        """
-        try:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-        except ImportError:
-            pa = pq = None
-        if pa is not None:
-
-            def write(tmp: Path) -> None:
-                table = pa.Table.from_pylist(
-                    [{c: row[c] for c in self.columns} for row in self.rows]
-                )
-                pq.write_table(table, tmp)
-
-            return _atomic_write(Path(path), write)
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError(
-                "SweepResult.to_parquet needs pyarrow (or pandas with a Parquet engine): "
-                "pip install pyarrow"
-            ) from None
-
-        def write_pd(tmp: Path) -> None:
-            pd.DataFrame(self.rows, columns=self.columns).to_parquet(tmp, index=False)
-
-        return _atomic_write(Path(path), write_pd)
-
-
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    directory = path.parent
-    directory.mkdir(parents=True, exist_ok=True)
-    tmp = directory / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
-    # Create it ourselves (mode 0o666 minus umask, like a plain open()) so the final file
-    # gets ordinary permissions, unlike tempfile's 0o600.
-    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    if hasattr(os, "O_DIRECTORY"):  # persist the rename itself (POSIX), best effort
-        with contextlib.suppress(OSError):
-            fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-    return path
-
-
-# --------------------------------------------------------------------------- executors
-
-
-class _DaskExecutor(cf.Executor):
-    """A ``ClientExecutor`` that also closes the client (and cluster) it owns on shutdown."""
-
-    def __init__(self, client: Any, cluster: Any = None) -> None:
-        self.client = client
-        self.cluster = cluster
-        self._inner = client.get_executor(pure=False)
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> cf.Future:
-        return self._inner.submit(fn, *args, **kwargs)
-
-    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        self._inner.shutdown(wait=wait and not cancel_futures)
-        self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-
-    def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.client!r}>"
-
-
-def _import_distributed() -> Any:
-    try:
-        import distributed
-    except ImportError as exc:
-        raise ImportError(_DASK_HINT) from exc
-    return distributed
-
-
-def make_executor(scheduler: str | None = None, max_workers: int | None = None) -> cf.Executor:
-    """Create an executor for :func:`run_sweep`.
-
-    Parameters
-    ----------
-    scheduler : str or None, optional
-        * ``None`` or ``"process"``: a :class:`concurrent.futures.ProcessPoolExecutor` with
-          the ``"spawn"`` start method.  Spawn (rather than Linux's default ``fork``) is
-          safe in a process that already runs threads (tqdm, a dask client, BLAS or CasADi
-          thread pools) and behaves the same on every OS; its workers start a fresh
-          interpreter with the parent's ``sys.path``, so the calling script needs an
-          ``if __name__ == "__main__":`` guard.
-        * ``"local"``: a local ``dask.distributed.LocalCluster`` (one single-threaded
-          worker process per core, bound to 127.0.0.1; its HTTP server and
-          dashboard, if bokeh is installed, on a free loopback port) and a client on it.
-        * an address such as ``"tcp://10.0.0.5:8786"``: a ``dask.distributed.Client``
-          connected to that scheduler.  Its workers must be able to import ``iehec_ocp``
-          and the case function.
-    max_workers : int or None, optional
-        Number of worker processes (``os.cpu_count()`` when None).  Ignored for a remote
-        scheduler address.
-
-    Returns
-    -------
-    concurrent.futures.Executor
-        For dask, a wrapper around ``client.get_executor(pure=False)`` whose ``shutdown``
-        also closes the client and, for ``"local"``, the cluster.  Use it as a context
-        manager or call ``shutdown()``.
-
-    Raises
-    ------
-    ImportError
-        For ``"local"`` or an address when dask is not installed
-        (``pip install "iehec-ocp[dask]"``).
-    ValueError
-        For any other string, or a non-positive ``max_workers``.
-    """
-    if max_workers is not None and (not isinstance(max_workers, int) or max_workers < 1):
-        raise ValueError(f"max_workers must be a positive int or None, got {max_workers!r}")
-    if scheduler is None or scheduler == "process":
-        return cf.ProcessPoolExecutor(
-            max_workers=max_workers, mp_context=multiprocessing.get_context("spawn")
-        )
-    if scheduler == "local":
-        distributed = _import_distributed()
-        cluster = distributed.LocalCluster(
-            n_workers=max_workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        )
-        try:
-            client = distributed.Client(cluster)
-        except BaseException:
-            cluster.close()
-            raise
-        return _DaskExecutor(client, cluster)
-    if isinstance(scheduler, str) and re.match(r"^[a-z][a-z0-9+.-]*://\S+$", scheduler):
-        distributed = _import_distributed()
-        return _DaskExecutor(distributed.Client(scheduler))
-    raise ValueError(
-        f"unknown scheduler {scheduler!r}; allowed: None or 'process' (local process pool), "
-        "'local' (local dask cluster), or a dask scheduler address such as "
-        "'tcp://host:8786'"
-    )
-
-
-def _as_cf_executor(executor: Any) -> cf.Executor:
-    if isinstance(executor, cf.Executor):
-        return executor
-    get_executor = getattr(executor, "get_executor", None)
-    if callable(get_executor):  # dask.distributed.Client
-        # pure=False: Client.submit defaults to pure=True, which gives identical cases the
-        # same key and runs them once; each case must run (and be timed) on its own.
-        return get_executor(pure=False)
-    raise TypeError(
-        "executor must be a concurrent.futures.Executor or a dask.distributed.Client, "
-        f"got {type(executor).__name__}"
-    )
-
-
 # --------------------------------------------------------------------------- engine
 
 
@@ -508,7 +212,7 @@ def run_sweep(
         workers = min(max_workers or os.cpu_count() or 1, max(n, 1))
         pool: cf.Executor = make_executor(None, workers)
     else:
-        pool = _as_cf_executor(executor)
+        pool = as_cf_executor(executor)
 
     results: list[dict[str, Any] | None] = [None] * n
     futures: dict[cf.Future, int] = {}

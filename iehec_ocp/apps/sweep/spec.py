@@ -5,15 +5,18 @@ See :mod:`iehec_ocp.apps.sweep.engine` for running them.
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import itertools
 import os
 import re
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+from pydantic import Field
+
+from iehec_ocp.io.errors import InputFileError, did_you_mean
+from iehec_ocp.io.specs import SpecModel, load_spec
 
 __all__ = ["SweepSpecError", "SweepSpec", "expand_cases", "resolve_function", "RESERVED_COLUMNS"]
 
@@ -26,62 +29,43 @@ _FUNCTION_PATH_HELP = (
     'a dotted path "package.module:function" to a top-level function, '
     'e.g. "iehec_ocp.apps.sweep.engine:example_case"'
 )
-_DASK_HINT = 'dask is not installed: pip install "iehec-ocp[dask]"'
-
-# Allowed TOML keys: top-level tables and the keys of the [sweep] table.
-_TOP_LEVEL_KEYS = ("sweep", "base", "grid", "cases")
-_SWEEP_KEYS = ("name", "function", "description")
+_FUNCTION_KEY = "[sweep] function"
 
 
-class SweepSpecError(ValueError):
+class SweepSpecError(InputFileError):
     """An invalid sweep specification.
 
-    The message names the source (a TOML file or ``<SweepSpec>``), the offending key, the bad
-    value and what is allowed.  The same pieces are available as attributes.
-
-    Parameters
-    ----------
-    source : str
-        The file the spec was read from, or ``"<SweepSpec>"`` for a spec built in code.
-    key : str
-        Dotted key of the offending entry, e.g. ``"sweep.function"`` or ``"grid.mass"``.
-    value : Any
-        The bad value.
-    allowed : str
-        What would have been accepted.
-    problem : str, optional
-        A short description of what is wrong.
+    The message names the source (a TOML file or ``<SweepSpec>``), the offending key (e.g.
+    ``"[sweep] function"``, ``"[grid] mass"``, ``"[[cases]] #2 mass"``), the bad value and what is
+    allowed; the same pieces are attributes (see :class:`~iehec_ocp.io.errors.InputFileError`).
     """
 
-    def __init__(
-        self, source: str, key: str, value: Any, allowed: str, problem: str = "invalid value"
-    ) -> None:
-        self.source = source
-        self.key = key
-        self.value = value
-        self.allowed = allowed
-        self.problem = problem
-        super().__init__(f"{source}: {key}: {problem} (got {value!r}); allowed: {allowed}")
+    @property
+    def source(self) -> str | None:
+        """The file the spec was read from, or ``"<SweepSpec>"`` for a spec built in code."""
+        return self.path
+
+    @property
+    def problem(self) -> str:
+        """What is wrong (the ``reason``)."""
+        return self.reason
 
 
-def _did_you_mean(word: str, choices: Sequence[str]) -> str:
-    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    return f" - did you mean {close[0]!r}?" if close else ""
+class _SweepTable(SpecModel):
+    name: str = Field(description="a non-empty string")
+    function: str = Field(description=_FUNCTION_PATH_HELP)
+    description: str = ""
 
 
-def _reject_unknown_keys(
-    source: str, section: str, table: Mapping[str, Any], allowed: Sequence[str]
-) -> None:
-    for key in table:
-        if key not in allowed:
-            full = f"{section}.{key}" if section else key
-            raise SweepSpecError(
-                source,
-                full,
-                key,
-                ", ".join(repr(a) for a in allowed),
-                problem="unknown key" + _did_you_mean(key, allowed),
-            )
+class _SweepFile(SpecModel):
+    sweep: _SweepTable = Field(description='a [sweep] table with "name" and "function"')
+    base: dict[str, Any] = {}
+    grid: dict[str, list[Any]] = {}
+    cases: list[dict[str, Any]] = []
+
+
+def _error(source: str, key: str, value: Any, allowed: str, problem: str = "invalid value") -> SweepSpecError:
+    return SweepSpecError(problem, path=source, key=key, value=value, allowed=allowed)
 
 
 def resolve_function(path: str, *, source: str = "<SweepSpec>") -> Callable[..., Any]:
@@ -106,14 +90,14 @@ def resolve_function(path: str, *, source: str = "<SweepSpec>") -> Callable[...,
         If the path is malformed, the module cannot be imported, the attribute is missing
         (with a did-you-mean suggestion) or is not callable.
     """
-    key = "sweep.function"
+    key = _FUNCTION_KEY
     if not isinstance(path, str) or not _FUNCTION_PATH_RE.match(path):
-        raise SweepSpecError(source, key, path, _FUNCTION_PATH_HELP, problem="malformed path")
+        raise _error(source, key, path, _FUNCTION_PATH_HELP, problem="malformed path")
     module_name, func_name = path.split(":")
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise SweepSpecError(
+        raise _error(
             source,
             key,
             path,
@@ -124,16 +108,16 @@ def resolve_function(path: str, *, source: str = "<SweepSpec>") -> Callable[...,
         func = getattr(module, func_name)
     except AttributeError:
         public = [n for n in dir(module) if not n.startswith("_")]
-        raise SweepSpecError(
+        raise _error(
             source,
             key,
             path,
             f"a top-level function of module {module_name!r}",
             problem=f"module {module_name!r} has no attribute {func_name!r}"
-            + _did_you_mean(func_name, public),
+            + did_you_mean(func_name, public),
         ) from None
     if not callable(func):
-        raise SweepSpecError(
+        raise _error(
             source,
             key,
             path,
@@ -185,39 +169,39 @@ class SweepSpec:
     # Validation is shared with from_toml, which re-runs it to name the file in errors.
     def _validate(self, source: str) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise SweepSpecError(source, "sweep.name", self.name, "a non-empty string")
+            raise _error(source, "[sweep] name", self.name, "a non-empty string")
         if not isinstance(self.function, str) or not _FUNCTION_PATH_RE.match(self.function):
-            raise SweepSpecError(
+            raise _error(
                 source,
-                "sweep.function",
+                _FUNCTION_KEY,
                 self.function,
                 _FUNCTION_PATH_HELP,
                 problem="malformed path",
             )
         if not isinstance(self.description, str):
-            raise SweepSpecError(source, "sweep.description", self.description, "a string")
+            raise _error(source, "[sweep] description", self.description, "a string")
         if not isinstance(self.base, Mapping):
-            raise SweepSpecError(source, "base", self.base, "a table of keyword arguments")
+            raise _error(source, "[base]", self.base, "a table of keyword arguments")
         for key in self.base:
-            _check_param_name(source, f"base.{key}", key)
+            _check_param_name(source, f"[base] {key}", key)
 
         if not isinstance(self.grid, Mapping):
-            raise SweepSpecError(source, "grid", self.grid, "a table: name -> list of values")
+            raise _error(source, "[grid]", self.grid, "a table: name -> list of values")
         grid: dict[str, tuple[Any, ...]] = {}
         for key, values in self.grid.items():
-            _check_param_name(source, f"grid.{key}", key)
+            _check_param_name(source, f"[grid] {key}", key)
             if isinstance(values, str | bytes) or not isinstance(values, Sequence):
-                raise SweepSpecError(
+                raise _error(
                     source,
-                    f"grid.{key}",
+                    f"[grid] {key}",
                     values,
                     "a non-empty list of values",
                     problem="not a list",
                 )
             if len(values) == 0:
-                raise SweepSpecError(
+                raise _error(
                     source,
-                    f"grid.{key}",
+                    f"[grid] {key}",
                     values,
                     "a non-empty list of values",
                     problem="empty grid",
@@ -225,21 +209,21 @@ class SweepSpec:
             grid[key] = tuple(values)
 
         if isinstance(self.cases, Mapping | str | bytes) or not isinstance(self.cases, Sequence):
-            raise SweepSpecError(
-                source, "cases", self.cases, "a list of tables ([[cases]] in TOML)"
+            raise _error(
+                source, "[[cases]]", self.cases, "a list of tables ([[cases]] in TOML)"
             )
         cases: list[dict[str, Any]] = []
         for i, case in enumerate(self.cases):
             if not isinstance(case, Mapping):
-                raise SweepSpecError(source, f"cases[{i}]", case, "a table of keyword arguments")
+                raise _error(source, f"[[cases]] #{i + 1}", case, "a table of keyword arguments")
             for key in case:
-                _check_param_name(source, f"cases[{i}].{key}", key)
+                _check_param_name(source, f"[[cases]] #{i + 1} {key}", key)
             cases.append(dict(case))
 
         if not grid and not cases:
-            raise SweepSpecError(
+            raise _error(
                 source,
-                "grid",
+                "[grid]",
                 dict(self.grid),
                 "at least one [grid] entry or one [[cases]] table",
                 problem="the sweep has no case",
@@ -259,7 +243,7 @@ class SweepSpec:
             ``description``), an optional ``[base]`` table, an optional ``[grid]`` table of
             lists and optional ``[[cases]]`` tables.
         check_function : bool, optional
-            Also import ``sweep.function`` now (default), so that a bad path fails here
+            Also import ``[sweep] function`` now (default), so that a bad path fails here
             rather than in every case.
 
         Returns
@@ -269,11 +253,9 @@ class SweepSpec:
         Raises
         ------
         SweepSpecError
-            Naming the file, the key, the bad value and what is allowed, for a TOML syntax
-            error, an unknown key (with a did-you-mean suggestion), a missing or ill-typed
-            entry, an empty grid or a bad function path.
-        OSError
-            If the file cannot be read.
+            Naming the file, the key, the bad value and what is allowed, for an unreadable
+            file, a TOML syntax error, an unknown key (with a did-you-mean suggestion), a
+            missing or ill-typed entry, an empty grid or a bad function path.
 
         Examples
         --------
@@ -288,50 +270,18 @@ class SweepSpec:
             mass = [100, 300, 500]
         """
         source = os.fspath(path)
-        with open(source, "rb") as fh:
-            try:
-                data = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as exc:
-                raise SweepSpecError(
-                    source, "<file>", str(exc), "valid TOML", problem="TOML syntax error"
-                ) from exc
-
-        _reject_unknown_keys(source, "", data, _TOP_LEVEL_KEYS)
-        sweep = data.get("sweep")
-        if not isinstance(sweep, dict):
-            raise SweepSpecError(
-                source,
-                "sweep",
-                sweep,
-                'a [sweep] table with "name" and "function"',
-                problem="missing [sweep] table" if sweep is None else "not a table",
-            )
-        _reject_unknown_keys(source, "sweep", sweep, _SWEEP_KEYS)
-        for required in ("name", "function"):
-            if required not in sweep:
-                allowed = "a non-empty string" if required == "name" else _FUNCTION_PATH_HELP
-                raise SweepSpecError(
-                    source, f"sweep.{required}", None, allowed, problem="missing key"
-                )
-        for table in ("base", "grid"):
-            if table in data and not isinstance(data[table], dict):
-                raise SweepSpecError(source, table, data[table], f"a [{table}] table")
-        cases = data.get("cases", [])
-        if not isinstance(cases, list):
-            raise SweepSpecError(source, "cases", cases, "[[cases]] tables (an array of tables)")
-
+        data = load_spec(source, _SweepFile, SweepSpecError)
         try:
             spec = cls(
-                name=sweep["name"],
-                function=sweep["function"],
-                base=data.get("base", {}),
-                grid=data.get("grid", {}),
-                cases=cases,
-                description=sweep.get("description", ""),
+                name=data.sweep.name,
+                function=data.sweep.function,
+                base=data.base,
+                grid=data.grid,
+                cases=data.cases,
+                description=data.sweep.description,
             )
         except SweepSpecError as exc:
-            # Re-raise with the file name instead of "<SweepSpec>".
-            raise SweepSpecError(source, exc.key, exc.value, exc.allowed, exc.problem) from None
+            raise exc.located(source) from None  # the file's name instead of "<SweepSpec>"
         if check_function:
             resolve_function(spec.function, source=source)
         return spec
@@ -339,7 +289,7 @@ class SweepSpec:
 
 def _check_param_name(source: str, key: str, name: Any) -> None:
     if not isinstance(name, str) or not _IDENTIFIER_RE.match(name):
-        raise SweepSpecError(
+        raise _error(
             source,
             key,
             name,
@@ -347,7 +297,7 @@ def _check_param_name(source: str, key: str, name: Any) -> None:
             problem="bad parameter name",
         )
     if name in RESERVED_COLUMNS:
-        raise SweepSpecError(
+        raise _error(
             source,
             key,
             name,
