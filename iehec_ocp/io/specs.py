@@ -74,7 +74,8 @@ def load_spec(path: str | os.PathLike, model: type[M], error: type[InputFileErro
     model : type of SpecModel
         Its layout.
     error : type of InputFileError, optional
-        The exception raised (a subclass of :class:`InputFileError`).
+        The exception raised: a subclass of :class:`InputFileError` with its constructor
+        (``error(reason, path=..., key=..., value=..., allowed=...)``).
 
     Returns
     -------
