@@ -7,6 +7,7 @@ import math
 import control
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from iehec_ocp.analysis.linearize import (
     TrimError,
@@ -211,9 +212,58 @@ def test_minimal_and_reduced_models(plant, op):
         reduce(G, 1)  # fewer than the marginal modes kept exactly
 
 
-def test_bode_figure_of_linearisation(plant, op):
-    from iehec_ocp.analysis.frequency import bode_figure
+def _random_stable(rng: np.random.Generator, n: int) -> control.StateSpace:
+    """SISO system with real and complex poles in Re p in [-20, -0.5], in random coordinates."""
+    blocks = []
+    while sum(b.shape[0] for b in blocks) < n:
+        sigma = -rng.uniform(0.5, 20.0)
+        if n - sum(b.shape[0] for b in blocks) >= 2 and rng.random() < 0.5:
+            wd = rng.uniform(0.5, 30.0)
+            blocks.append(np.array([[sigma, wd], [-wd, sigma]]))
+        else:
+            blocks.append(np.array([[sigma]]))
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    T = Q @ np.diag(rng.uniform(0.2, 5.0, n))
+    A = T @ sla.block_diag(*blocks) @ np.linalg.inv(T)
+    return control.StateSpace(A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), rng.normal(size=(1, 1)))
 
-    G = linearize(plant, op, remove_states=["lift.x", "tilt.x"], minimal=True)
-    fig = bode_figure({"omega_ref -> lift.v": G}, omega=np.logspace(0, 4, 50))
-    assert len(fig.axes) == 2
+
+def _hankel_scipy(G: control.StateSpace) -> np.ndarray:
+    """Hankel singular values from the two Gramians (scipy Lyapunov solver), descending."""
+    Wc = sla.solve_continuous_lyapunov(G.A, -G.B @ G.B.T)
+    Wo = sla.solve_continuous_lyapunov(G.A.T, -G.C.T @ G.C)
+    return np.sqrt(np.sort(np.abs(np.linalg.eigvals(Wc @ Wo)))[::-1])
+
+
+def test_reduce_bound_holds_on_random_stable_systems():
+    rng = np.random.default_rng(7)
+    w = np.logspace(-3, 3, 4000)
+    for n, order in ((8, 3), (12, 5), (6, 1)):
+        G = _random_stable(rng, n)
+        red = reduce(G, order)
+        assert red.method == "balred" and red.n_unstable == 0 and red.sys.nstates <= order
+        np.testing.assert_allclose(red.hankel[:order + 1], _hankel_scipy(G)[:order + 1], rtol=1e-6)
+        assert red.error_bound == pytest.approx(2 * np.sum(red.hankel[order:]))
+        err = np.max(np.abs(np.ravel(red.sys(1j * w)) - np.ravel(G(1j * w))))
+        assert red.hankel[order] * (1 - 1e-6) <= err <= red.error_bound * (1 + 1e-6)  # AB09MD's two-sided bound
+    full = reduce(G, G.nstates)
+    assert full.method == "none" and full.error_bound == 0.0 and full.sys.nstates == G.nstates
+
+
+def test_reduce_keeps_integrator_and_unstable_mode_exactly():
+    stable = control.ss(control.tf([1.0, 3.0], [1.0, 4.0, 9.0]) * control.tf([5.0], [1.0, 5.0])
+                        * control.tf([20.0], [1.0, 20.0]))
+    rest = control.ss(control.tf([1.0], [1.0, 0.0]) + control.tf([0.5], [1.0, -0.3]))  # integrator + unstable
+    G = control.parallel(stable, rest)
+    red = reduce(G, 3)
+    assert red.n_unstable == 2 and red.hankel.size == stable.nstates
+    p = np.sort_complex(red.sys.poles())
+    kept = p[p.real > -1e-6]
+    np.testing.assert_allclose(np.sort(kept.real), [0.0, 0.3], atol=1e-9)
+    # the error is the truncation error of the stable part alone
+    w = np.logspace(-2, 3, 2000)
+    err = np.max(np.abs(np.ravel(red.sys(1j * w)) - np.ravel(G(1j * w))))
+    assert err <= red.error_bound * (1 + 1e-6)
+    np.testing.assert_allclose(red.hankel, _hankel_scipy(stable), rtol=1e-6)
+    with pytest.raises(ValueError, match="order 1 < 2 modes"):
+        reduce(G, 1)

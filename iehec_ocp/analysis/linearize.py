@@ -5,7 +5,8 @@
   point (CasADi algorithmic differentiation, exact) as a named
   :class:`control.StateSpace`.
 * :func:`minimal_realization` and :func:`reduce` remove uncontrollable /
-  unobservable states and truncate the model (balanced truncation).
+  unobservable states and truncate the model (balanced truncation; SLICOT
+  through slycot).
 * :func:`hydraulic_natural_frequency` compares the resonance of the
   linearised, valve-closed cylinder with the textbook formula
   ``omega_h = sqrt(beta_e (A_A^2 / V_A + A_B^2 / V_B) / m)``.
@@ -18,7 +19,7 @@ Examples
 >>> G = linearize(plant, op)                                  # omega_ref -> lift.v
 >>> G2 = linearize(plant, op, inputs=["iehec.omega_ref", "lift.F_ext"],
 ...                outputs=["lift.v", "lift_A.p"])             # 2 x 2, named signals
->>> bode_figure({"omega_ref -> v": G})                          # iehec_ocp.analysis.frequency
+>>> bode_figure({"omega_ref -> v": G})                          # iehec_ocp.apps.frequency_figures
 >>> red = reduce(G, 6); red.sys, red.error_bound
 >>> hydraulic_natural_frequency(plant, op, "lift").wn_poles
 """
@@ -33,7 +34,8 @@ from dataclasses import dataclass
 import casadi as ca
 import control
 import numpy as np
-import scipy.linalg as sla
+from slycot import ab09md
+from slycot.exceptions import SlycotResultWarning
 
 from iehec_ocp.analysis.trim import OperatingPoint, TrimError, _cylinder_states, holding_point, trim
 from iehec_ocp.model.system import SystemModel
@@ -162,66 +164,27 @@ def linearize(
     return minimal_realization(sys, tol) if minimal else sys
 
 
-def _staircase(A: np.ndarray, B: np.ndarray, tol: float) -> tuple[np.ndarray, int]:
-    """Orthogonal ``T`` and the dimension of the controllable subspace (staircase form)."""
-    n = A.shape[0]
-    T = np.eye(n)
-    At = A.copy()
-    blk = B.copy()
-    off = 0
-    scale = max(np.linalg.norm(A, 1), np.linalg.norm(B, 1), 1.0)
-    while off < n and blk.size:
-        U, s, _ = np.linalg.svd(blk, full_matrices=True)
-        r = int(np.sum(s > tol * scale))
-        if r == 0:
-            break
-        Tk = np.eye(n)
-        Tk[off:, off:] = U
-        At = Tk.T @ At @ Tk
-        T = T @ Tk
-        blk = At[off + r:, off:off + r]
-        off += r
-    return T, off
-
-
 def minimal_realization(sys: control.StateSpace, tol: float = 1e-9) -> control.StateSpace:
     """Remove uncontrollable and unobservable states.
 
-    Uses :func:`control.minreal` when slycot is installed; otherwise an
-    orthogonal controllability / observability staircase (Rosenbrock /
-    Varga) on the diagonally balanced model (:func:`scipy.linalg.matrix_balance`),
-    with the rank tolerance ``tol`` relative to the matrix norms.
+    :func:`control.minreal`, i.e. SLICOT ``TB01PD`` (orthogonal staircase
+    reduction of the scaled model; Varga 1981) through slycot.
 
     Parameters
     ----------
     sys : control.StateSpace
         Continuous-time model.
     tol : float
-        Rank tolerance.
+        Rank tolerance (``TB01PD``: a block whose estimated reciprocal
+        condition number is below ``tol`` counts as rank deficient).
 
     Returns
     -------
     control.StateSpace
         Minimal model with the same inputs and outputs (states unnamed).
     """
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            red = control.minreal(sys, tol=tol, verbose=False)
-        return control.StateSpace(red.A, red.B, red.C, red.D, inputs=sys.input_labels,
-                                  outputs=sys.output_labels)
-    except (TypeError, ImportError, control.ControlSlycot):
-        pass
-    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
-    if A.shape[0] == 0:
-        return control.StateSpace(A, B, C, D, inputs=sys.input_labels, outputs=sys.output_labels)
-    _, (sc, _) = sla.matrix_balance(A, permute=False, separate=True)
-    A, B, C = A * (1 / sc)[:, None] * sc[None, :], B / sc[:, None], C * sc[None, :]
-    T, nc = _staircase(A, B, tol)
-    A, B, C = (T.T @ A @ T)[:nc, :nc], (T.T @ B)[:nc], (C @ T)[:, :nc]
-    T, no = _staircase(A.T, C.T, tol)
-    A, B, C = (T.T @ A @ T)[:no, :no], (T.T @ B)[:no], (C @ T)[:, :no]
-    return control.StateSpace(A, B, C, D, inputs=sys.input_labels, outputs=sys.output_labels)
+    red = control.minreal(sys, tol=tol, verbose=False)
+    return control.StateSpace(red.A, red.B, red.C, red.D, inputs=sys.input_labels, outputs=sys.output_labels)
 
 
 # ---------------------------------------------------------------------------
@@ -244,7 +207,8 @@ class ReducedModel:
     n_unstable : int
         Number of kept modes with ``Re(p) >= -stability_margin`` (integrators).
     method : str
-        ``"balred"`` (python-control + slycot) or ``"sqrt-balanced"`` (scipy).
+        ``"balred"`` (square-root balanced truncation, SLICOT ``AB09MD``) or
+        ``"none"`` (``order`` = number of states: the model is returned as is).
     """
 
     sys: control.StateSpace
@@ -254,40 +218,45 @@ class ReducedModel:
     method: str
 
 
-def _split_stable(A, B, C, margin):
-    """Block-diagonalise into (stable, rest) parts: ordered Schur + Sylvester."""
-    n = A.shape[0]
-    T, Z, ns = sla.schur(A, output="real", sort=lambda re, im: re < -margin)
-    if ns in (0, n):
-        return (Z.T @ A @ Z, Z.T @ B, C @ Z, ns)
-    A11, A12, A22 = T[:ns, :ns], T[:ns, ns:], T[ns:, ns:]
-    X = sla.solve_sylvester(A11, -A22, -A12)  # A11 X - X A22 + A12 = 0
-    W = np.eye(n)
-    W[:ns, ns:] = X
-    Winv = np.eye(n)
-    Winv[:ns, ns:] = -X
-    M = Z @ W
-    Minv = Winv @ Z.T
-    return Minv @ A @ M, Minv @ B, C @ M, ns
+def _ab09md(sys: control.StateSpace, order: int, margin: float) -> tuple[control.StateSpace, int, np.ndarray]:
+    """SLICOT ``AB09MD``: balanced truncation of the ``Re(p) < -margin`` part, the rest kept.
+
+    Returns the reduced model (at most ``order`` states), the dimension of the
+    stable part and its Hankel singular values.
+    """
+    n, m, p = sys.nstates, sys.ninputs, sys.noutputs
+    A, B, C = (np.array(M, dtype=float, order="F") for M in (sys.A, sys.B, sys.C))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SlycotResultWarning)  # "order > minimal order: order reduced"
+        nr, Ar, Br, Cr, ns, hsv = ab09md("C", "B", "N", n, m, p, A, B, C, alpha=-margin, nr=order, tol=0.0)
+    red = control.StateSpace(Ar[:nr, :nr], Br[:nr], Cr[:, :nr], sys.D, inputs=sys.input_labels,
+                             outputs=sys.output_labels)
+    return red, int(ns), np.asarray(hsv[:ns], dtype=float)
 
 
 def reduce(sys: control.StateSpace, order: int, *, stability_margin: float = 1e-8) -> ReducedModel:
-    """Balanced truncation to ``order`` states.
+    """Balanced truncation to ``order`` states, integrators and unstable modes kept exactly.
 
-    With slycot, :func:`control.balred` (method ``"truncate"``, which itself
-    keeps the unstable part).  Without it, a square-root balanced truncation
-    (Laub / Tombs-Postlethwaite) with scipy: the model is split into its
-    stable part (``Re(p) < -stability_margin``) and the rest (integrators,
-    unstable modes), which is kept exactly; the stable part is truncated to
-    ``order - n_rest`` states.  ``error_bound = 2 sum(discarded Hankel
-    singular values)`` bounds the H-infinity norm of the error in both cases.
+    Square-root balanced truncation (Tombs & Postlethwaite 1987) of the stable
+    part after an additive stable / unstable decomposition (Safonov, Jonckheere,
+    Verma & Limebeer 1987): SLICOT ``AB09MD`` through slycot, the routine
+    :func:`control.balred` calls for unstable systems.  It is called directly
+    because ``balred`` drops the Hankel singular values and the dimension of
+    the stable part, and switches to ``AB09AD`` (no stability boundary) when
+    every pole has ``Re(p) < 0``, so that a numerically marginal integrator
+    (``Re(p) = -1e-20``) would be balanced as a stable mode.  Here the
+    boundary is ``Re(p) < -stability_margin`` (``alpha`` of ``AB09MD``);
+    ``error_bound = 2 sum(discarded Hankel singular values)`` bounds the
+    H-infinity norm of the error.
 
     Parameters
     ----------
     sys : control.StateSpace
         Continuous-time model.
     order : int
-        Number of states of the reduced model.
+        Number of states of the reduced model.  ``AB09MD`` never keeps more
+        stable states than the stable part's minimal order (Hankel singular
+        values above ``n eps sigma_1``), so the result may have fewer.
     stability_margin : float
         Poles with real part above ``-stability_margin`` are not truncated.
 
@@ -300,61 +269,21 @@ def reduce(sys: control.StateSpace, order: int, *, stability_margin: float = 1e-
     ValueError
         If ``order`` is not in ``[n_rest, n]``.
     """
-    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
-    n = A.shape[0]
+    n = sys.nstates
     if not (isinstance(order, int | np.integer) and 0 <= order <= n):
         raise ValueError(f"order must be an integer in [0, {n}], got {order!r}")
-    As, Bs, Cs, ns = _split_stable(A, B, C, stability_margin)
+    if n == 0:
+        return ReducedModel(sys, np.zeros(0), 0.0, 0, "none")
+    _, ns, hsv = _ab09md(sys, n, stability_margin)  # the stable part's dimension and Hankel singular values
     n_rest = n - ns
     if order < n_rest:
         raise ValueError(f"order {order} < {n_rest} modes with Re(p) >= -{stability_margin} "
                          "(integrators / unstable), which balanced truncation keeps")
-    A11, B1, C1 = As[:ns, :ns], Bs[:ns], Cs[:, :ns]
-    if ns:
-        Wc = sla.solve_continuous_lyapunov(A11, -B1 @ B1.T)
-        Wo = sla.solve_continuous_lyapunov(A11.T, -C1.T @ C1)
-        hsv = np.sqrt(np.clip(np.linalg.eigvals(Wc @ Wo).real, 0, None))
-        hsv = np.sort(hsv)[::-1]
-    else:
-        hsv = np.zeros(0)
-    k = order - n_rest
-    bound = float(2 * np.sum(hsv[k:]))
     if order == n:
-        return ReducedModel(control.StateSpace(A, B, C, D, inputs=sys.input_labels,
-                                               outputs=sys.output_labels), hsv, 0.0, n_rest, "none")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            red = control.balred(sys, order, method="truncate")
-        return ReducedModel(control.StateSpace(red.A, red.B, red.C, red.D, inputs=sys.input_labels,
-                                               outputs=sys.output_labels),
-                            hsv, bound, n_rest, "balred")
-    except (TypeError, ImportError, ValueError, control.ControlSlycot):
-        pass
-    if ns:
-        Lc = _psd_factor(Wc)
-        Lo = _psd_factor(Wo)
-        U, s, Vt = np.linalg.svd(Lo.T @ Lc)
-        s_k = np.maximum(s[:k], np.finfo(float).eps * max(s[0], np.finfo(float).tiny))
-        Si = np.diag(1 / np.sqrt(s_k))
-        Tl = Si @ U[:, :k].T @ Lo.T  # k x ns
-        Tr = Lc @ Vt[:k].T @ Si  # ns x k
-        Ar, Br, Cr = Tl @ A11 @ Tr, Tl @ B1, C1 @ Tr
-    else:
-        Ar, Br, Cr = np.zeros((0, 0)), np.zeros((0, B.shape[1])), np.zeros((C.shape[0], 0))
-    A2, B2, C2 = As[ns:, ns:], Bs[ns:], Cs[:, ns:]
-    Af = sla.block_diag(Ar, A2)
-    Bf = np.vstack([Br, B2])
-    Cf = np.hstack([Cr, C2])
-    out = control.StateSpace(Af, Bf, Cf, D, inputs=sys.input_labels, outputs=sys.output_labels)
-    return ReducedModel(out, hsv, bound, n_rest, "sqrt-balanced")
-
-
-def _psd_factor(W: np.ndarray) -> np.ndarray:
-    """``L`` with ``L L^T = W`` for a symmetric positive semi-definite ``W``."""
-    W = 0.5 * (W + W.T)
-    w, V = np.linalg.eigh(W)
-    return V * np.sqrt(np.clip(w, 0, None))[None, :]
+        full = control.StateSpace(sys.A, sys.B, sys.C, sys.D, inputs=sys.input_labels, outputs=sys.output_labels)
+        return ReducedModel(full, hsv, 0.0, n_rest, "none")
+    red, _, _ = _ab09md(sys, order, stability_margin)
+    return ReducedModel(red, hsv, float(2 * np.sum(hsv[order - n_rest:])), n_rest, "balred")
 
 
 # ---------------------------------------------------------------------------
