@@ -251,6 +251,36 @@ def test_migo_mt_bound_and_state_space() -> None:
     assert ms_np(nd, g.Kp, g.Ki) <= 1.4 + 1e-3
 
 
+def pump_cylinder_si():
+    """Shaft speed reference [rad/s] -> piston velocity [m/s] of a pump and cylinder, states in SI units.
+
+    States: shaft speed [rad/s], chamber pressure [Pa], piston velocity [m/s] (entries of A from
+    1e-5 to 1e10).  The transfer function (well scaled) is returned as well.
+    """
+    tau, beta, V, Dp, Ac, m, b = 0.032, 1.2e9, 1e-3, 28e-6 / (2 * np.pi), np.pi / 4 * 0.1**2, 500.0, 2000.0
+    A = np.array([[-1 / tau, 0.0, 0.0], [beta / V * Dp, 0.0, -beta / V * Ac], [0.0, Ac / m, -b / m]])
+    G = control.ss(A, [[1 / tau], [0.0], [0.0]], [[0.0, 0.0, 1.0]], 0.0)
+    k = beta / V * Dp * Ac / m / tau  # v / omega_ref = k / ((s + 1/tau)(s^2 + b/m s + beta Ac^2/(V m)))
+    H = control.tf([k], np.polymul([1.0, 1 / tau], [1.0, b / m, beta / V * Ac**2 / m]).tolist())
+    return G, H
+
+
+def test_migo_on_a_plant_in_si_units() -> None:
+    """MIGO must not depend on the state coordinates (regression: the crane grid found no Ki > 0).
+
+    python-control's state-space -> transfer-function conversion (SLICOT TB04AD with slycot) returns
+    0/1 for this realisation, so a stability test on the characteristic polynomial called every
+    closed loop unstable.
+    """
+    G, H = pump_cylinder_si()
+    np.testing.assert_allclose(np.ravel(G(1j * W_DENSE[::1000])), np.ravel(H(1j * W_DENSE[::1000])), rtol=1e-6)
+    g_ss, g_tf = tune_migo(G), tune_migo(H)
+    assert g_ss.Ki > 0
+    assert g_ss.Kp == pytest.approx(g_tf.Kp, rel=1e-4, abs=1e-6 * g_tf.Ki)
+    assert g_ss.Ki == pytest.approx(g_tf.Ki, rel=1e-4)
+    assert g_ss.metrics[0].Ms == pytest.approx(1.4, abs=2e-3)
+
+
 def test_migo_errors() -> None:
     G = as_tf(PLANTS[(10.0, 0.1)])
     with pytest.raises(ValueError, match="Ms_max"):

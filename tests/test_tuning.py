@@ -151,3 +151,29 @@ def test_trim_and_loop_plant_on_the_crane():
     assert np.all(poles.real < 0)
     osc = poles[np.abs(poles.imag) > 1e-3]
     assert 5 < np.abs(osc).min() < 100
+
+
+def test_migo_on_the_crane_grid_is_the_committed_pure_integral_controller(tmp_path):
+    """Two crane points, one of them the active point of the committed 24-point design (regression:
+    "no PI gains with Ki > 0" with slycot installed)."""
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    p = tmp_path / "crane.toml"
+    p.write_text(f"""
+[tuning]
+name = "crane"
+model = "{ROOT}/models/iehec_crane.toml"
+method = "migo"
+Ms_max = 1.4
+[grid]
+cylinders = ["lift", "tilt"]
+directions = [-1]
+positions = [0.9]
+masses = [250.0]
+speed = 0.05
+""")
+    res = run_tuning(load_tuning_spec(p), verify=False, progress=False)
+    committed = load_gains(ROOT / "design" / "velocity_pi_crane_tuned.toml")
+    assert res.design.Kp == 0.0
+    assert res.design.Ki == pytest.approx(committed.ki, rel=5e-3)
+    assert max(m.Ms for m in res.metrics) == pytest.approx(1.4, abs=2e-3)
+    assert all(m.stable for m in res.metrics)

@@ -382,7 +382,7 @@ def tune_phase_margin(
 # 2. MIGO
 # ---------------------------------------------------------------------------
 class _LoopSet:
-    """Precomputed frequency responses and polynomials of a set of plants."""
+    """Precomputed frequency responses and state-space matrices of a set of plants."""
 
     def __init__(
         self,
@@ -396,8 +396,7 @@ class _LoopSet:
         self.Mt_max = Mt_max
         self.G: list[np.ndarray] = []
         self.inv_jw: list[np.ndarray] = []
-        self.num: list[np.ndarray] = []
-        self.den: list[np.ndarray] = []
+        self.ss: list[tuple[np.ndarray, ...]] = []
         self.n_eval = 0
         dc = []
         for i, p in enumerate(plants):
@@ -421,22 +420,30 @@ class _LoopSet:
             )
             self.G.append(evaluate(p, w))
             self.inv_jw.append(1.0 / (1j * w))
-            num, den = control.tfdata(p)
-            self.num.append(np.atleast_1d(np.asarray(num[0][0], dtype=float)))
-            self.den.append(np.atleast_1d(np.asarray(den[0][0], dtype=float)))
+            # state space, not polynomials: a transfer function of a plant in SI units (pressures
+            # ~1e7 Pa next to velocities ~0.1 m/s) is numerically meaningless (SLICOT TB04AD
+            # returns 0/1 for the crane's plants, numpy's roots of its order-12 sum are inaccurate)
+            r = control.ss(p)
+            self.ss.append(tuple(np.asarray(M, dtype=float) for M in (r.A, r.B, r.C, r.D)))
         self.dc_max = max(dc)
         self.w_low = min(float(np.min(np.abs(np.asarray(control.poles(p))))) for p in plants)
 
     def _stable(self, kp: float, ki: float, j: int) -> bool:
-        a, b = self.den[j], self.num[j]
-        if ki == 0.0:
-            char = np.polyadd(a, kp * b)
-        else:
-            char = np.polyadd(np.polymul([1.0, 0.0], a), np.polymul([kp, ki], b))
-        char = np.trim_zeros(char, "f")
-        if char.size <= 1:
+        """Whether the unity-feedback loop of plant ``j`` with ``kp + ki/s`` is asymptotically stable.
+
+        Eigenvalues of the closed loop's A matrix (plant ``x' = A x + B u, y = C x + D u``,
+        integrator ``xi' = r - y``, ``u = kp (r - y) + ki xi``, solved for ``u``).
+        """
+        A, B, C, D = self.ss[j]
+        if 1.0 + kp * float(D[0, 0]) == 0.0:
+            return False  # ill-posed loop
+        g = 1.0 / (1.0 + kp * float(D[0, 0]))
+        if A.shape[0] == 0 and ki == 0.0:
             return True
-        return bool(np.all(np.roots(char).real < 0.0))
+        Acl = A - g * kp * (B @ C)
+        if ki != 0.0:
+            Acl = np.block([[Acl, g * ki * B], [-g * C, -g * ki * D]])
+        return bool(np.all(np.linalg.eigvals(Acl).real < 0.0))
 
     def peaks(self, kp: float, ki: float) -> tuple[float, float]:
         """Worst grid Ms and Mt over the plants (inf if any loop is unstable)."""
@@ -572,7 +579,7 @@ def tune_migo(
     Notes
     -----
     Algorithm.  For fixed ``Kp`` the admissible set in ``Ki`` (all closed
-    loops stable - polynomial roots of ``s a(s) + (Kp s + Ki) b(s)`` - and
+    loops stable - eigenvalues of the closed loop's state matrix - and
     grid ``Ms <= Ms_max`` for every plant) is an interval ``[0, Ki_max(Kp)]``;
     its end is found by geometric expansion and bisection.  ``Kp`` ranges over
     ``[0, Kp_max]`` where ``Kp_max`` is the largest admissible P gain (also by
