@@ -14,6 +14,7 @@ from iehec_ocp.analysis.frequency import (
     as_siso,
     bode_figure,
     dominant_resonance,
+    equilibrate,
     evaluate,
     frequency_grid,
     loop_metrics,
@@ -154,6 +155,42 @@ def test_loop_metrics_unstable_and_duck_typing() -> None:
     m1 = loop_metrics(G, Dummy())
     m2 = loop_metrics(G, control.tf([10.0, 1.0e3], [1.0, 0.0]))
     assert m1 == m2
+
+
+def pump_cylinder_si():
+    """Shaft speed reference [rad/s] -> piston velocity [m/s] of a pump and a cylinder with a zero.
+
+    States in SI units: shaft speed [rad/s], chamber pressure [Pa], piston velocity [m/s], a
+    output ``v + p Ac / (4 m)`` for a zero at ``-(4 + b/m) = -8`` rad/s (entries of A from 1e-5 to
+    1e10), and its (well scaled) transfer function.
+    """
+    tau, beta, V, Dp, Ac, m, b = 0.032, 1.2e9, 1e-3, 28e-6 / (2 * np.pi), np.pi / 4 * 0.1**2, 500.0, 2000.0
+    A = np.array([[-1 / tau, 0.0, 0.0], [beta / V * Dp, 0.0, -beta / V * Ac], [0.0, Ac / m, -b / m]])
+    k = beta / V * Dp * Ac / m / tau  # v / omega_ref = k / ((s + 1/tau)(s^2 + b/m s + beta Ac^2/(V m)))
+    # p = (m s + b) v / Ac, so v + p Ac / (4 m) = v (s + 8) / 4
+    G = control.ss(A, [[1 / tau], [0.0], [0.0]], [[0.0, Ac / (4 * m), 1.0]], 0.0)
+    H = control.tf([k / 4, 2 * k], np.polymul([1.0, 1 / tau], [1.0, b / m, beta / V * Ac**2 / m]).tolist())
+    return G, H
+
+
+def test_analysis_does_not_depend_on_state_coordinates() -> None:
+    """A plant in SI units: python-control's SLICOT routines need the balanced realisation.
+
+    Unbalanced, TB04AD turns it into the transfer function 0/1 (stability_margins then reports no
+    crossover) and TB05AD's frequency response loses digits.
+    """
+    G, H = pump_cylinder_si()
+    w = np.logspace(-1, 4, 200)
+    np.testing.assert_allclose(evaluate(G, w), evaluate(H, w), rtol=1e-12)
+    Ge = equilibrate(G)
+    assert isinstance(Ge, control.StateSpace) and np.abs(Ge.A).max() < 1e-3 * np.abs(G.A).max()
+    assert np.abs(control.zeros(Ge)) == pytest.approx([8.0], rel=1e-9)
+    C = control.tf([0.0, 139.0], [1.0, 0.0])
+    m_ss, m_tf = loop_metrics(G, C), loop_metrics(H, C)
+    assert np.isfinite(m_ss.phase_margin_deg) and np.isfinite(m_ss.gain_margin)
+    for key, value in m_tf.as_dict().items():
+        assert m_ss.as_dict()[key] == pytest.approx(value, rel=1e-7), key
+    assert equilibrate(H) is H
 
 
 def test_frequency_grid_contains_resonance_and_validates() -> None:

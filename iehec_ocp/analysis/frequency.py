@@ -31,12 +31,14 @@ import control
 import numpy as np
 from matplotlib.figure import Figure
 from scipy.optimize import minimize_scalar
+from slycot import tb01id
 
 __all__ = [
     "LoopMetrics",
     "as_siso",
     "dominant_resonance",
     "bode_figure",
+    "equilibrate",
     "evaluate",
     "frequency_grid",
     "loop_metrics",
@@ -49,6 +51,37 @@ __all__ = [
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
+def equilibrate(sys: control.LTI) -> control.LTI:
+    """The same system with its state-space matrices balanced (other LTI objects unchanged).
+
+    SLICOT ``TB01ID`` (through slycot) applies a diagonal similarity
+    ``inv(D) A D``, ``inv(D) B``, ``C D`` with ``D`` a power of the radix
+    (exact), making the rows and columns of ``[[A, B], [C, 0]]`` close in
+    norm.  python-control's SLICOT routines do not scale the model
+    themselves: on a linearised circuit in SI units (pressures in Pa next to
+    velocities in m/s) the frequency response (``TB05AD``) loses five
+    digits, ``AB08ND`` drops zeros, and the conversion to a transfer function
+    (``TB04AD``, used by :func:`control.stability_margins`) returns ``0/1``.
+
+    Parameters
+    ----------
+    sys : control.LTI
+        Continuous-time system.
+
+    Returns
+    -------
+    control.LTI
+        A :class:`control.StateSpace` with the same transfer function, inputs
+        and outputs (state coordinates scaled, states unnamed), or ``sys``
+        itself if it is not a state space with states.
+    """
+    if not isinstance(sys, control.StateSpace) or sys.nstates == 0:
+        return sys
+    A, B, C = (np.array(M, dtype=float, order="F") for M in (sys.A, sys.B, sys.C))
+    _, A, B, C, _ = tb01id(sys.nstates, sys.ninputs, sys.noutputs, 0.0, A, B, C, job="A")
+    return control.StateSpace(A, B, C, sys.D, inputs=sys.input_labels, outputs=sys.output_labels)
+
+
 def as_siso(sys: object, name: str = "system") -> control.LTI:
     """Validate and return a SISO python-control LTI system.
 
@@ -64,7 +97,8 @@ def as_siso(sys: object, name: str = "system") -> control.LTI:
     Returns
     -------
     control.LTI
-        The (possibly converted) system.
+        The (possibly converted) system; a state space is
+        :func:`equilibrate`-d.
 
     Raises
     ------
@@ -90,13 +124,13 @@ def as_siso(sys: object, name: str = "system") -> control.LTI:
         )
     if sys.isdtime(strict=True):
         raise ValueError(f"{name} must be a continuous-time system, got dt={sys.dt}")
-    return sys
+    return equilibrate(sys)
 
 
 def _characteristic_frequencies(sys: control.LTI) -> np.ndarray:
     """Return the nonzero finite |poles| and |zeros| of ``sys`` [rad/s]."""
     feats = []
-    for roots in (control.poles(sys), control.zeros(sys)):
+    for roots in (control.poles(sys), control.zeros(equilibrate(sys))):
         roots = np.asarray(roots, dtype=complex)
         mags = np.abs(roots)
         feats.append(mags[np.isfinite(mags) & (mags > 1e-12)])
@@ -412,7 +446,7 @@ def loop_metrics(
     """
     G = as_siso(plant, "plant")
     C = _controller_lti(controller)
-    L = control.series(C, G)
+    L = equilibrate(control.series(C, G))
     T = control.feedback(L, 1)
     poles = np.asarray(control.poles(T), dtype=complex)
     stable = bool(poles.size == 0 or np.all(poles.real < 0.0))

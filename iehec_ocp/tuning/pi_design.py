@@ -43,6 +43,7 @@ from scipy.optimize import minimize_scalar
 from iehec_ocp.analysis.frequency import (
     LoopMetrics,
     as_siso,
+    equilibrate,
     evaluate,
     frequency_grid,
     loop_metrics,
@@ -223,7 +224,7 @@ def _pm_design_check(
         return False, kp, ki
     if math.degrees(math.atan2(ki, kp * wc)) < min_integral_phase_deg - 1e-9:
         return False, kp, ki
-    L = control.series(control.tf([kp, ki], [1.0, 0.0]), plant)
+    L = equilibrate(control.series(control.tf([kp, ki], [1.0, 0.0]), plant))
     poles = np.asarray(control.poles(control.feedback(L, 1)), dtype=complex)
     if poles.size and np.any(poles.real >= 0.0):
         return False, kp, ki
