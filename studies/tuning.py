@@ -7,6 +7,7 @@ import warnings
 from pathlib import Path
 
 from iehec_ocp.apps.report import Artifact
+from iehec_ocp.apps.tuning_figures import tuning_figures
 from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +26,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
         spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4)
     res = run_tuning(spec, progress=False)
     files = res.write(out)
-    figs = res.figures(out)
+    figs = tuning_figures(res, out)
     d = res.design
     return [
         Artifact("figure", figs["bode_plants"][0], "Bode diagrams of the loop plants (shaft-speed reference to "

@@ -5,14 +5,11 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from matplotlib import _pylab_helpers
-from matplotlib.figure import Figure
 from scipy.optimize import brentq
 
 from iehec_ocp.analysis.frequency import (
     LoopMetrics,
     as_siso,
-    bode_figure,
     dominant_resonance,
     equilibrate,
     evaluate,
@@ -20,7 +17,6 @@ from iehec_ocp.analysis.frequency import (
     loop_metrics,
     max_complementary_sensitivity,
     max_sensitivity,
-    nyquist_figure,
 )
 
 TAU = 0.032
@@ -219,43 +215,3 @@ def test_as_siso_errors() -> None:
         as_siso(control.tf([1.0], [1.0, -0.5], 0.01))
     with pytest.raises(ValueError, match="omega"):
         max_sensitivity(control.tf([1.0], [1.0, 1.0]), omega=[1.0, 2.0])
-
-
-def _no_pyplot_figures() -> bool:
-    return _pylab_helpers.Gcf.get_num_fig_managers() == 0
-
-
-def test_bode_figure_headless(tmp_path) -> None:
-    num, den = hydraulic_tf(2e-4, 10.0, 0.1)
-    G = control.tf(num, den)
-    L = G * control.tf([50.0, 8e4], [1.0, 0.0])
-    fig = bode_figure({"plant G": G, "loop L": control.ss(L)}, title="test")
-    assert isinstance(fig, Figure)
-    ax_mag, ax_ph = fig.axes[:2]
-    assert ax_ph.get_xlabel() == "Frequency [Hz]"
-    assert ax_mag.get_ylabel() == "Magnitude [dB]"
-    assert ax_ph.get_ylabel() == "Phase [deg]"
-    labels = [t.get_text() for t in ax_mag.get_legend().get_texts()]
-    assert labels == ["plant G", "loop L"]
-    fig2 = bode_figure(G, hz=False, db=False)
-    assert fig2.axes[1].get_xlabel() == "Frequency [rad/s]"
-    assert fig2.axes[0].get_ylabel() == "Magnitude [-]"
-    fig.savefig(tmp_path / "bode.png")
-    assert (tmp_path / "bode.png").stat().st_size > 1000
-    assert _no_pyplot_figures()
-    with pytest.raises(ValueError, match="non-empty"):
-        bode_figure({})
-
-
-def test_nyquist_figure_headless(tmp_path) -> None:
-    num, den = hydraulic_tf(2e-4, 10.0, 0.1)
-    L = control.tf(num, den) * control.tf([50.0, 8e4], [1.0, 0.0])
-    fig = nyquist_figure(L, Ms_circle=[1.4, 2.0], xlim=(-3, 1), ylim=(-2, 2))
-    ax = fig.axes[0]
-    assert "Re" in ax.get_xlabel() and "Im" in ax.get_ylabel()
-    assert ax.get_xlim() == (-3, 1)
-    fig.savefig(tmp_path / "nyq.png")
-    assert _no_pyplot_figures()
-    nyquist_figure(L, Ms_circle=None)
-    with pytest.raises(ValueError, match="Ms_circle"):
-        nyquist_figure(L, Ms_circle=0.9)

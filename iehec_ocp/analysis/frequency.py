@@ -12,24 +12,23 @@ Conventions
 * The loop transfer function is ``L = G C`` (plant times controller) with
   unity negative feedback; ``S = 1/(1 + L)`` and ``T = L/(1 + L)``.
 * python-control is used wherever it has the function (margins, bandwidth,
-  damping, feedback, Bode and Nyquist plots).  Peak values of ``|S|`` and
+  damping, feedback).  Peak values of ``|S|`` and
   ``|T|`` are computed here on a dense logarithmic grid followed by a local
   bounded refinement, because python-control only reports the stability
   margin ``1/Ms`` from its own (coarser) grid.
 
-Figures are created as :class:`matplotlib.figure.Figure` objects that are not
-registered with pyplot, so everything works headless (Agg) and nothing is shown.
+Bode and Nyquist figures of these systems are in
+:mod:`iehec_ocp.apps.frequency_figures`.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 
 import control
 import numpy as np
-from matplotlib.figure import Figure
 from scipy.optimize import minimize_scalar
 from slycot import tb01id
 
@@ -37,14 +36,12 @@ __all__ = [
     "LoopMetrics",
     "as_siso",
     "dominant_resonance",
-    "bode_figure",
     "equilibrate",
     "evaluate",
     "frequency_grid",
     "loop_metrics",
     "max_complementary_sensitivity",
     "max_sensitivity",
-    "nyquist_figure",
 ]
 
 
@@ -113,15 +110,11 @@ def as_siso(sys: object, name: str = "system") -> control.LTI:
             raise ValueError(f"{name} must be finite, got {sys!r}")
         return control.tf([float(sys)], [1.0])
     if not isinstance(sys, control.LTI):
-        raise ValueError(
-            f"{name} must be a control.StateSpace or control.TransferFunction "
-            f"(or a real number), got {type(sys).__name__}"
-        )
+        raise ValueError(f"{name} must be a control.StateSpace or control.TransferFunction "
+                         f"(or a real number), got {type(sys).__name__}")
     if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ValueError(
-            f"{name} must be SISO (1 input, 1 output), got {sys.ninputs} inputs "
-            f"and {sys.noutputs} outputs"
-        )
+        raise ValueError(f"{name} must be SISO (1 input, 1 output), got {sys.ninputs} inputs "
+                         f"and {sys.noutputs} outputs")
     if sys.isdtime(strict=True):
         raise ValueError(f"{name} must be a continuous-time system, got dt={sys.dt}")
     return equilibrate(sys)
@@ -213,10 +206,21 @@ def evaluate(sys: control.LTI, omega: np.ndarray | float) -> np.ndarray:
     numpy.ndarray
         Complex response with the shape of ``np.atleast_1d(omega)``.
     """
-    sys = as_siso(sys)
+    return _response(as_siso(sys), omega)
+
+
+def _response(sys: control.LTI, omega: np.ndarray | float) -> np.ndarray:
+    """:func:`evaluate` of a system that :func:`as_siso` has already checked."""
     w = np.atleast_1d(np.asarray(omega, dtype=float))
-    val = sys(1j * w, warn_infinite=False)
-    return np.asarray(val, dtype=complex).reshape(w.shape)
+    return np.asarray(sys(1j * w, warn_infinite=False), dtype=complex).reshape(w.shape)
+
+
+def _loop_grid(L: control.LTI, omega: np.ndarray | None) -> np.ndarray:
+    """The sorted grid of :func:`max_sensitivity` / :func:`max_complementary_sensitivity`."""
+    w = frequency_grid(L) if omega is None else np.sort(np.asarray(omega, dtype=float))
+    if w.ndim != 1 or w.size < 3 or np.any(w <= 0):
+        raise ValueError("omega must be a 1-D array of at least 3 positive frequencies [rad/s]")
+    return w
 
 
 def _loop_dc(L: control.LTI) -> complex:
@@ -287,14 +291,11 @@ def max_sensitivity(L: control.LTI, omega: np.ndarray | None = None) -> tuple[fl
     :attr:`LoopMetrics.stable` (or the closed-loop poles) as well.
     """
     L = as_siso(L, "L")
-    w = frequency_grid(L) if omega is None else np.asarray(omega, dtype=float)
-    if w.ndim != 1 or w.size < 3 or np.any(w <= 0):
-        raise ValueError("omega must be a 1-D array of at least 3 positive frequencies [rad/s]")
-    w = np.sort(w)
+    w = _loop_grid(L, omega)
 
     def s_mag(x: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore"):
-            return 1.0 / np.abs(1.0 + evaluate(L, x))
+            return 1.0 / np.abs(1.0 + _response(L, x))
 
     ms, w_at = _peak(s_mag, w)
     # the grid is open towards w -> 0: include the steady-state value |S(0)|
@@ -327,12 +328,10 @@ def max_complementary_sensitivity(
         resonance peak).
     """
     L = as_siso(L, "L")
-    w = frequency_grid(L) if omega is None else np.sort(np.asarray(omega, dtype=float))
-    if w.ndim != 1 or w.size < 3 or np.any(w <= 0):
-        raise ValueError("omega must be a 1-D array of at least 3 positive frequencies [rad/s]")
+    w = _loop_grid(L, omega)
 
     def t_mag(x: np.ndarray) -> np.ndarray:
-        lv = evaluate(L, x)
+        lv = _response(L, x)
         with np.errstate(divide="ignore", invalid="ignore"):
             out = np.abs(lv / (1.0 + lv))
         return np.where(np.isinf(lv), 1.0, out)
@@ -400,19 +399,7 @@ class LoopMetrics:
 
     def as_dict(self) -> dict[str, float | bool]:
         """Scalar metrics as a plain dict (poles omitted), e.g. for tables."""
-        return {
-            "gain_margin": self.gain_margin,
-            "gain_margin_db": self.gain_margin_db,
-            "phase_margin_deg": self.phase_margin_deg,
-            "phase_crossover": self.phase_crossover,
-            "gain_crossover": self.gain_crossover,
-            "Ms": self.Ms,
-            "w_ms": self.w_ms,
-            "Mt": self.Mt,
-            "w_mt": self.w_mt,
-            "bandwidth": self.bandwidth,
-            "stable": self.stable,
-        }
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "closed_loop_poles"}
 
 
 def _controller_lti(controller: object) -> control.LTI:
@@ -465,20 +452,9 @@ def loop_metrics(
             bw = float("nan")
     else:
         bw = float("nan")
-    return LoopMetrics(
-        gain_margin=gm,
-        gain_margin_db=gm_db,
-        phase_margin_deg=float(pm),
-        phase_crossover=float(wpc),
-        gain_crossover=float(wgc),
-        Ms=float(ms),
-        w_ms=float(w_ms),
-        Mt=float(mt),
-        w_mt=float(w_mt),
-        bandwidth=bw,
-        stable=stable,
-        closed_loop_poles=tuple(complex(p) for p in poles),
-    )
+    return LoopMetrics(gain_margin=gm, gain_margin_db=gm_db, phase_margin_deg=float(pm), phase_crossover=float(wpc),
+                       gain_crossover=float(wgc), Ms=float(ms), w_ms=float(w_ms), Mt=float(mt), w_mt=float(w_mt),
+                       bandwidth=bw, stable=stable, closed_loop_poles=tuple(complex(p) for p in poles))
 
 
 def dominant_resonance(sys: control.LTI) -> tuple[float, float]:
@@ -519,128 +495,3 @@ def dominant_resonance(sys: control.LTI) -> tuple[float, float]:
     idx = np.flatnonzero(osc)
     k = idx[np.argmin(zeta[idx])]
     return float(wn[k]), float(zeta[k])
-
-
-# ---------------------------------------------------------------------------
-# figures
-# ---------------------------------------------------------------------------
-def bode_figure(
-    systems: Mapping[str, control.LTI] | control.LTI,
-    omega: np.ndarray | None = None,
-    *,
-    hz: bool = True,
-    db: bool = True,
-    title: str | None = None,
-    figsize: tuple[float, float] = (7.0, 5.5),
-) -> Figure:
-    """Bode diagram of one or several labelled SISO systems (headless).
-
-    Parameters
-    ----------
-    systems : dict of str to control.LTI, or control.LTI
-        Systems to overlay, keyed by legend label.  A single system is
-        labelled ``"sys"``.
-    omega : array_like, optional
-        Angular frequencies [rad/s]; default a common :func:`frequency_grid`
-        (100 points per decade) of all systems.  Always given in rad/s,
-        independent of ``hz``.
-    hz : bool, optional
-        If True (default) the frequency axis is in Hz, else in rad/s.
-    db : bool, optional
-        Magnitude in dB (default) or as an absolute ratio [-] on a log axis.
-    title : str, optional
-        Figure title (default ``"Bode diagram"``).
-    figsize : tuple of float, optional
-        Figure size in inches.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Figure with two axes (magnitude, phase [deg]); not registered with
-        pyplot, save it with ``fig.savefig``.
-    """
-    if isinstance(systems, control.LTI):
-        systems = {"sys": systems}
-    if not isinstance(systems, Mapping) or not systems:
-        raise ValueError("systems must be a non-empty dict {label: control.LTI} or one LTI")
-    syss = {str(k): as_siso(v, f"systems[{k!r}]") for k, v in systems.items()}
-    if omega is None:
-        omega = frequency_grid(*syss.values(), points_per_decade=100, decades_beyond=1.0)
-    omega = np.asarray(omega, dtype=float)
-    if omega.ndim != 1 or omega.size < 3 or np.any(omega <= 0):
-        # python-control treats a 2-element list as omega_limits; insist on a grid
-        raise ValueError("omega must be a 1-D array of at least 3 positive frequencies [rad/s]")
-    fig = Figure(figsize=figsize, layout="constrained")
-    axs = fig.subplots(2, 1, sharex=True, squeeze=False)
-    for label, sys in syss.items():
-        control.bode_plot(
-            sys, omega, ax=axs, Hz=hz, dB=db, deg=True, label=label, title=title or "Bode diagram"
-        )
-    unit = "Hz" if hz else "rad/s"
-    axs[0, 0].set_ylabel("Magnitude [dB]" if db else "Magnitude [-]")
-    axs[1, 0].set_ylabel("Phase [deg]")
-    axs[1, 0].set_xlabel(f"Frequency [{unit}]")
-    axs[0, 0].legend(loc="best", fontsize="small")
-    fig.suptitle(title or "Bode diagram")
-    return fig
-
-
-def nyquist_figure(
-    L: control.LTI,
-    Ms_circle: float | Sequence[float] | None = 1.4,
-    *,
-    omega: np.ndarray | None = None,
-    label: str = "L(jω)",
-    title: str | None = None,
-    xlim: tuple[float, float] | None = None,
-    ylim: tuple[float, float] | None = None,
-    figsize: tuple[float, float] = (6.0, 5.5),
-) -> Figure:
-    """Nyquist diagram of a loop transfer function with Ms circles (headless).
-
-    Parameters
-    ----------
-    L : control.LTI
-        SISO loop transfer function ``G C``.
-    Ms_circle : float or sequence of float or None, optional
-        Draw the circle(s) ``|1 + L| = 1/Ms`` (centre -1, radius ``1/Ms``):
-        the loop satisfies ``max|S| <= Ms`` iff the curve stays outside.
-        Default 1.4; ``None`` draws none.
-    omega : array_like, optional
-        Angular frequencies [rad/s]; default chosen by python-control.
-    label : str, optional
-        Legend label of the curve.
-    title : str, optional
-        Figure title (default ``"Nyquist diagram"``).
-    xlim, ylim : tuple of float, optional
-        Axis limits (real / imaginary part), e.g. to zoom on -1.
-    figsize : tuple of float, optional
-        Figure size in inches.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        Figure with one axes (real part [-], imaginary part [-]).
-    """
-    L = as_siso(L, "L")
-    circles = None
-    if Ms_circle is not None:
-        circles = np.atleast_1d(np.asarray(Ms_circle, dtype=float)).tolist()
-        if any((not np.isfinite(m)) or m <= 1.0 for m in circles):
-            raise ValueError(f"Ms_circle values must be finite and > 1, got {Ms_circle}")
-    if omega is not None:
-        omega = np.asarray(omega, dtype=float)
-        if omega.ndim != 1 or omega.size < 3 or np.any(omega <= 0):
-            raise ValueError("omega must be a 1-D array of at least 3 positive frequencies")
-    fig = Figure(figsize=figsize, layout="constrained")
-    ax = fig.subplots()
-    control.nyquist_plot(L, omega, ax=ax, ms_circles=circles, label=label, title=title)
-    ax.set_xlabel("Re L(jω) [-]")
-    ax.set_ylabel("Im L(jω) [-]")
-    ax.set_title(title or "Nyquist diagram")
-    if xlim is not None:
-        ax.set_xlim(*xlim)
-    if ylim is not None:
-        ax.set_ylim(*ylim)
-    ax.legend(loc="best", fontsize="small")
-    return fig

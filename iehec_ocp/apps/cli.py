@@ -133,8 +133,9 @@ def _cmd_linearize(args) -> int:
     import control
     import numpy as np
 
-    from iehec_ocp.analysis.frequency import bode_figure, loop_metrics, nyquist_figure
+    from iehec_ocp.analysis.frequency import loop_metrics
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
+    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
     from iehec_ocp.apps.plotting import save_figure
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
@@ -186,6 +187,7 @@ def _cmd_linearize(args) -> int:
 def _cmd_tune(args) -> int:
     import warnings
 
+    from iehec_ocp.apps.tuning_figures import tuning_figures
     from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
@@ -194,7 +196,7 @@ def _cmd_tune(args) -> int:
     res = run_tuning(spec, verify=not args.no_verify, progress=True)
     out = Path(args.out)
     files = res.write(out)
-    figs = res.figures(out / "figures")
+    figs = tuning_figures(res, out / "figures")
     print(res.table())
     print(f"wrote gains {files['gains']}, table {files['csv']} and {2 * len(figs)} figure files")
     return 0

@@ -168,33 +168,6 @@ class TuningResult:
         files["gains"] = write_atomic(target, header + tomli_w.dumps(doc))
         return files
 
-    def figures(self, out_dir: str | Path) -> dict[str, list[Path]]:
-        """Bode of the grid plants, Nyquist of the worst loop, step verification."""
-        from iehec_ocp.analysis.frequency import bode_figure, nyquist_figure
-        from iehec_ocp.apps.plotting import new_figure, save_figure
-
-        out_dir = Path(out_dir)
-        files = {}
-        fig = bode_figure({p.label: G for p, G in zip(self.points, self.plants, strict=True)},
-                          title="Loop plants: shaft-speed reference -> piston velocity (pumping sense)")
-        files["bode_plants"] = save_figure(fig, out_dir / f"{self.spec.name}_bode")
-        k = int(np.argmax([m.Ms for m in self.metrics]))
-        L = self.plants[k] * self.design.controller()
-        fig = nyquist_figure(L, Ms_circle=self.spec.Ms_max, label=f"L(jw), {self.points[k].label}",
-                             title=f"Nyquist of the worst loop (Ms = {self.metrics[k].Ms:.2f})",
-                             xlim=(-3, 2), ylim=(-3, 2))
-        files["nyquist_worst"] = save_figure(fig, out_dir / f"{self.spec.name}_nyquist")
-        if self.steps:
-            fig, ax = new_figure(height=3.2)
-            a = ax[0, 0]
-            for s in self.steps[: min(6, len(self.steps))]:
-                line, = a.plot(s["t"], s["v"], label=f"{s['point']} nonlinear")
-                a.plot(s["t"], s["v_linear"], "--", color=line.get_color(), lw=0.9, label="linear")
-            a.set(xlabel="time [s]", ylabel="velocity change [m/s]",
-                  title="Velocity steps: nonlinear model (solid) vs linear prediction (dashed)")
-            a.legend(fontsize=7, ncols=2)
-            files["steps"] = save_figure(fig, out_dir / f"{self.spec.name}_steps")
-        return files
 
 
 def _tune(spec: TuningSpec, plants: list[control.StateSpace], system: SystemModel,
