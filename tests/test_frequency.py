@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from iehec_ocp.analysis.checks import as_siso, equilibrate
 from iehec_ocp.analysis.frequency import (
     LoopMetrics,
-    as_siso,
     dominant_resonance,
-    equilibrate,
     evaluate,
     frequency_grid,
     loop_metrics,

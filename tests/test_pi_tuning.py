@@ -1,4 +1,4 @@
-"""Tests for iehec_ocp.tuning.pi_design (checked independently with numpy)."""
+"""Tests for the PI design methods in iehec_ocp.tuning and the FOPTD fit (checked independently with numpy)."""
 
 from __future__ import annotations
 
@@ -8,17 +8,14 @@ import control
 import numpy as np
 import pytest
 
+from iehec_ocp.analysis.foptd import FOPTDFit, fit_foptd
 from iehec_ocp.analysis.frequency import LoopMetrics
-from iehec_ocp.tuning.pi_design import (
-    FOPTDFit,
-    PIDesign,
-    fit_foptd,
-    pi_at_crossover,
-    tune_migo,
-    tune_migo_schedule,
-    tune_phase_margin,
-    tune_simc,
-)
+from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
+from iehec_ocp.tuning.phase_margin import pi_at_crossover, tune_phase_margin
+from iehec_ocp.tuning.pi_design import PIDesign
+from iehec_ocp.tuning.simc import tune_simc
+
+from .test_frequency import pump_cylinder_si
 
 TAU = 0.032
 K_PLANT = 2.0e-4  # (m/s) per (rad/s): piston velocity per pump speed, order of magnitude
@@ -249,20 +246,6 @@ def test_migo_mt_bound_and_state_space() -> None:
     lv = L_np(nd, g.Kp, g.Ki, W_DENSE)
     assert np.max(np.abs(lv / (1 + lv))) <= 1.1 + 1e-3
     assert ms_np(nd, g.Kp, g.Ki) <= 1.4 + 1e-3
-
-
-def pump_cylinder_si():
-    """Shaft speed reference [rad/s] -> piston velocity [m/s] of a pump and cylinder, states in SI units.
-
-    States: shaft speed [rad/s], chamber pressure [Pa], piston velocity [m/s] (entries of A from
-    1e-5 to 1e10).  The transfer function (well scaled) is returned as well.
-    """
-    tau, beta, V, Dp, Ac, m, b = 0.032, 1.2e9, 1e-3, 28e-6 / (2 * np.pi), np.pi / 4 * 0.1**2, 500.0, 2000.0
-    A = np.array([[-1 / tau, 0.0, 0.0], [beta / V * Dp, 0.0, -beta / V * Ac], [0.0, Ac / m, -b / m]])
-    G = control.ss(A, [[1 / tau], [0.0], [0.0]], [[0.0, 0.0, 1.0]], 0.0)
-    k = beta / V * Dp * Ac / m / tau  # v / omega_ref = k / ((s + 1/tau)(s^2 + b/m s + beta Ac^2/(V m)))
-    H = control.tf([k], np.polymul([1.0, 1 / tau], [1.0, b / m, beta / V * Ac**2 / m]).tolist())
-    return G, H
 
 
 def test_migo_on_a_plant_in_si_units() -> None:

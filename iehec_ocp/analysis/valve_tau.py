@@ -29,7 +29,8 @@ import control
 import numpy as np
 from scipy.optimize import brentq, least_squares
 
-from iehec_ocp.analysis.frequency import as_siso, evaluate, frequency_grid
+from iehec_ocp.analysis.checks import as_siso
+from iehec_ocp.analysis.frequency import evaluate, frequency_grid
 
 __all__ = [
     "BodeData",

@@ -13,7 +13,8 @@ import control
 import numpy as np
 from matplotlib.figure import Figure
 
-from iehec_ocp.analysis.frequency import as_siso, frequency_grid
+from iehec_ocp.analysis.checks import as_siso
+from iehec_ocp.analysis.frequency import frequency_grid
 
 __all__ = ["bode_figure", "nyquist_figure"]
 
@@ -35,7 +36,7 @@ def bode_figure(
         Systems to overlay, keyed by legend label.  A single system is
         labelled ``"sys"``.
     omega : array_like, optional
-        Angular frequencies [rad/s]; default a common :func:`frequency_grid`
+        Angular frequencies [rad/s]; default a common :func:`~iehec_ocp.analysis.frequency.frequency_grid`
         (100 points per decade) of all systems.  Always given in rad/s,
         independent of ``hz``.
     hz : bool, optional

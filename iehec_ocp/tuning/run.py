@@ -22,6 +22,7 @@ import control
 import numpy as np
 import tomli_w
 
+from iehec_ocp.analysis.foptd import fit_foptd
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.analysis.linearize import linearize
 from iehec_ocp.analysis.trim import OperatingPoint, trim
@@ -34,7 +35,10 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
-from iehec_ocp.tuning.pi_design import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
+from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
+from iehec_ocp.tuning.phase_margin import tune_phase_margin
+from iehec_ocp.tuning.pi_design import PIDesign
+from iehec_ocp.tuning.simc import tune_simc
 from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
