@@ -32,7 +32,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
         Artifact("figure", figs["bode_plants"][0], "Bode diagrams of the loop plants (shaft-speed reference to "
                  "piston velocity) at every grid point."),
         Artifact("figure", figs["nyquist_worst"][0], f"Nyquist diagram of the worst loop with the tuned gains "
-                 f"(Kp = {d.Kp:.0f}, Ki = {d.Ki:.0f}) and the Ms = {spec.Ms_max} circle."),
+                 f"(Kp = {d.gains.kp:.0f}, Ki = {d.gains.ki:.0f}) and the Ms = {spec.Ms_max} circle."),
         Artifact("figure", figs["steps"][0], "Velocity-reference steps: nonlinear model against the linear "
                  "prediction."),
         Artifact("table", files["csv"], f"Margins, Ms, bandwidth and step metrics per grid point; thesis-cycle "

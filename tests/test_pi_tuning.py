@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from iehec_ocp.analysis.foptd import FOPTDFit, fit_foptd
-from iehec_ocp.analysis.frequency import LoopMetrics
+from iehec_ocp.analysis.frequency import LoopMetrics, loop_metrics
+from iehec_ocp.control.gains import PIGains
 from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
 from iehec_ocp.tuning.phase_margin import pi_at_crossover, tune_phase_margin
 from iehec_ocp.tuning.pi_design import PIDesign
@@ -68,25 +69,29 @@ PLANTS = {(f, z): hydraulic(f, z) for f in (5.0, 10.0, 15.0) for z in (0.05, 0.1
 # ---------------------------------------------------------------------------
 # PIDesign
 # ---------------------------------------------------------------------------
-def test_pigains_controller_and_ti() -> None:
-    g = PIDesign(2.0, 0.5, "manual")
+def test_pigains_controller_and_design() -> None:
+    g = PIGains(2.0, 0.5)
     C = g.controller()
     assert isinstance(C, control.TransferFunction)
     w = np.array([0.3, 1.0, 7.0])
     assert C(1j * w) == pytest.approx(2.0 + 0.5 / (1j * w))
-    assert g.Ti == pytest.approx(4.0)
-    p = PIDesign(3.0, 0.0)
-    assert p.Ti == np.inf
+    assert g.integral_time == pytest.approx(4.0)
+    p = PIGains(3.0, 0.0)
+    assert p.integral_time == np.inf
     assert control.poles(p.controller()).size == 0
+    assert PIGains(np.float64(2.0), np.int64(1)).ki == 1.0
     with pytest.raises(dataclasses.FrozenInstanceError):
-        g.Kp = 1.0  # type: ignore[misc]
-    with pytest.raises(ValueError, match="Kp must be finite"):
-        PIDesign(np.nan, 1.0)
-    with pytest.raises(ValueError, match="Ki must be a real number"):
-        PIDesign(1.0, "x")  # type: ignore[arg-type]
-    assert hash(g) == hash(PIDesign(2.0, 0.5, "manual", info={"a": 1}))
-    m = g.evaluate_on([as_tf(PLANTS[(10.0, 0.1)])]).metrics
+        g.kp = 1.0  # type: ignore[misc]
+    for bad in (np.nan, -1.0, "x", True):
+        with pytest.raises(ValueError, match="kp"):
+            PIGains(bad, 1.0)  # type: ignore[arg-type]
+    d = PIDesign(g, "manual")
+    assert hash(d) == hash(PIDesign(PIGains(2.0, 0.5), "manual", info={"a": 1}))
+    with pytest.raises(ValueError, match="PIGains"):
+        PIDesign((2.0, 0.5))  # type: ignore[arg-type]
+    m = d.evaluate_on([as_tf(PLANTS[(10.0, 0.1)])]).metrics
     assert len(m) == 1 and isinstance(m[0], LoopMetrics)
+    assert m[0] == loop_metrics(as_tf(PLANTS[(10.0, 0.1)]), C)
 
 
 # ---------------------------------------------------------------------------
@@ -99,18 +104,18 @@ PM_FEASIBLE = [(10.0, 0.1), (10.0, 0.3), (15.0, 0.05), (15.0, 0.1), (15.0, 0.3)]
 def test_phase_margin_design_independent(key) -> None:
     nd = PLANTS[key]
     g = tune_phase_margin(as_tf(nd), 60.0)
-    assert g.method == "phase_margin" and g.Kp > 0 and g.Ki > 0
+    assert g.method == "phase_margin" and g.gains.kp > 0 and g.gains.ki > 0
     wc = g.crossover
-    lc = L_np(nd, g.Kp, g.Ki, np.array([wc]))[0]
+    lc = L_np(nd, g.gains.kp, g.gains.ki, np.array([wc]))[0]
     assert abs(lc) == pytest.approx(1.0, abs=1e-9)
     assert np.degrees(np.angle(lc)) == pytest.approx(-120.0, abs=0.5)
     assert np.degrees(np.angle(lc)) == pytest.approx(-120.0, abs=1e-6)
     # the whole loop: stable, every crossover has PM >= 60, |GM| >= 6 dB, PI lag >= 10 deg
-    assert stable_np(nd, g.Kp, g.Ki)
-    pms, gms = crossovers_np(nd, g.Kp, g.Ki)
+    assert stable_np(nd, g.gains.kp, g.gains.ki)
+    pms, gms = crossovers_np(nd, g.gains.kp, g.gains.ki)
     assert min(pms) >= 60.0 - 0.5
     assert min(gms) >= 6.0 - 1e-3
-    assert np.degrees(np.arctan(g.Ki / (g.Kp * wc))) >= 10.0 - 1e-6
+    assert np.degrees(np.arctan(g.gains.ki / (g.gains.kp * wc))) >= 10.0 - 1e-6
     assert g.metrics[0].phase_margin_deg == pytest.approx(60.0, abs=1e-6)
     assert g.metrics[0].stable
     # "highest": 2 % above the chosen crossover one of the requirements fails
@@ -133,7 +138,7 @@ def test_phase_margin_given_crossover_and_state_space() -> None:
     nd = PLANTS[(10.0, 0.3)]
     G = control.ss(as_tf(nd))
     g = tune_phase_margin(G, 45.0, crossover=30.0)
-    lc = L_np(nd, g.Kp, g.Ki, np.array([30.0]))[0]
+    lc = L_np(nd, g.gains.kp, g.gains.ki, np.array([30.0]))[0]
     assert abs(lc) == pytest.approx(1.0, rel=1e-9)
     assert np.degrees(np.angle(lc)) == pytest.approx(-135.0, abs=1e-6)
     assert g.crossover == 30.0
@@ -156,10 +161,10 @@ def test_phase_margin_infeasible_for_low_lightly_damped_resonance() -> None:
         tune_phase_margin(G, 60.0)
     g = tune_phase_margin(G, 60.0, min_gain_margin_db=None)
     nd = PLANTS[(5.0, 0.3)]
-    lc = L_np(nd, g.Kp, g.Ki, np.array([g.crossover]))[0]
+    lc = L_np(nd, g.gains.kp, g.gains.ki, np.array([g.crossover]))[0]
     assert abs(lc) == pytest.approx(1.0, abs=1e-9)
     assert 180 + np.degrees(np.angle(lc)) == pytest.approx(60.0, abs=1e-6)
-    assert stable_np(nd, g.Kp, g.Ki) and min(crossovers_np(nd, g.Kp, g.Ki)[0]) >= 59.5
+    assert stable_np(nd, g.gains.kp, g.gains.ki) and min(crossovers_np(nd, g.gains.kp, g.gains.ki)[0]) >= 59.5
     assert 0.0 < g.metrics[0].gain_margin_db < 6.0
 
 
@@ -204,24 +209,24 @@ def brute_force_ki(nds, Ms_max, kp_grid, ki_grid, w) -> float:
 def test_migo_constraint_and_optimality(keys) -> None:
     nds = [PLANTS[k] for k in keys]
     g = tune_migo([as_tf(nd) for nd in nds], Ms_max=1.4)
-    assert g.method == "MIGO" and g.Ki > 0 and g.Kp >= 0
+    assert g.method == "MIGO" and g.gains.ki > 0 and g.gains.kp >= 0
     # independent check of the returned gains on every plant
     for nd in nds:
-        assert stable_np(nd, g.Kp, g.Ki)
-        assert ms_np(nd, g.Kp, g.Ki) <= 1.4 + 1e-3
+        assert stable_np(nd, g.gains.kp, g.gains.ki)
+        assert ms_np(nd, g.gains.kp, g.gains.ki) <= 1.4 + 1e-3
     assert len(g.metrics) == len(nds)
     assert max(m.Ms for m in g.metrics) <= 1.4 + 1e-6
     assert all(m.stable for m in g.metrics)
     # the constraint is active (otherwise Ki could be larger)
-    assert max(ms_np(nd, g.Kp, g.Ki) for nd in nds) == pytest.approx(1.4, abs=2e-3)
+    assert max(ms_np(nd, g.gains.kp, g.gains.ki) for nd in nds) == pytest.approx(1.4, abs=2e-3)
     # coarse brute force over (Kp, Ki) with the same constraint
     kp_grid = np.linspace(0.0, 1.2 * g.info["Kp_max"], 41)
-    ki_grid = np.linspace(0.0, 2.0 * g.Ki, 101)
+    ki_grid = np.linspace(0.0, 2.0 * g.gains.ki, 101)
     w = np.logspace(-1, 4, 6000)
     ki_bf = brute_force_ki(nds, 1.4, kp_grid, ki_grid, w)
     assert ki_bf > 0
-    assert g.Ki >= 0.97 * ki_bf
-    assert g.Ki <= 1.03 * ki_bf  # and the brute force is not far above (sanity)
+    assert g.gains.ki >= 0.97 * ki_bf
+    assert g.gains.ki <= 1.03 * ki_bf  # and the brute force is not far above (sanity)
 
 
 def test_migo_robust_is_conservative_and_schedule() -> None:
@@ -232,20 +237,20 @@ def test_migo_robust_is_conservative_and_schedule() -> None:
     robust = tune_migo(list(plants.values()), Ms_max=1.4)
     for k, g in sched.items():
         assert g.info["key"] == k
-        assert ms_np(PLANTS[k], g.Kp, g.Ki) <= 1.4 + 1e-3
-        assert robust.Ki <= g.Ki * (1 + 1e-4)
+        assert ms_np(PLANTS[k], g.gains.kp, g.gains.ki) <= 1.4 + 1e-3
+        assert robust.gains.ki <= g.gains.ki * (1 + 1e-4)
     # a looser bound allows a larger integral gain
     loose = tune_migo([plants[(10.0, 0.3)]], Ms_max=2.0)
-    assert loose.Ki > sched[(10.0, 0.3)].Ki
+    assert loose.gains.ki > sched[(10.0, 0.3)].gains.ki
 
 
 def test_migo_mt_bound_and_state_space() -> None:
     G = control.ss(as_tf(PLANTS[(10.0, 0.3)]))
     g = tune_migo(G, Ms_max=1.4, Mt_max=1.1)
     nd = PLANTS[(10.0, 0.3)]
-    lv = L_np(nd, g.Kp, g.Ki, W_DENSE)
+    lv = L_np(nd, g.gains.kp, g.gains.ki, W_DENSE)
     assert np.max(np.abs(lv / (1 + lv))) <= 1.1 + 1e-3
-    assert ms_np(nd, g.Kp, g.Ki) <= 1.4 + 1e-3
+    assert ms_np(nd, g.gains.kp, g.gains.ki) <= 1.4 + 1e-3
 
 
 def test_migo_on_a_plant_in_si_units() -> None:
@@ -258,9 +263,9 @@ def test_migo_on_a_plant_in_si_units() -> None:
     G, H = pump_cylinder_si()
     np.testing.assert_allclose(np.ravel(G(1j * W_DENSE[::1000])), np.ravel(H(1j * W_DENSE[::1000])), rtol=1e-6)
     g_ss, g_tf = tune_migo(G), tune_migo(H)
-    assert g_ss.Ki > 0
-    assert g_ss.Kp == pytest.approx(g_tf.Kp, rel=1e-4, abs=1e-6 * g_tf.Ki)
-    assert g_ss.Ki == pytest.approx(g_tf.Ki, rel=1e-4)
+    assert g_ss.gains.ki > 0
+    assert g_ss.gains.kp == pytest.approx(g_tf.gains.kp, rel=1e-4, abs=1e-6 * g_tf.gains.ki)
+    assert g_ss.gains.ki == pytest.approx(g_tf.gains.ki, rel=1e-4)
     assert g_ss.metrics[0].Ms == pytest.approx(1.4, abs=2e-3)
 
 
@@ -286,24 +291,26 @@ def test_migo_errors() -> None:
 def test_simc_hand_computed() -> None:
     # K=2, T=10 s, theta=1 s, tau_c = theta = 1: Kc = 10/(2*2) = 2.5, Ti = min(10, 8) = 8
     g = tune_simc(2.0, 10.0, 1.0)
-    assert g.Kp == pytest.approx(2.5)
-    assert g.Ti == pytest.approx(8.0)
-    assert g.Ki == pytest.approx(0.3125)
+    assert g.gains.kp == pytest.approx(2.5)
+    assert g.gains.integral_time == pytest.approx(8.0)
+    assert g.gains.ki == pytest.approx(0.3125)
     assert g.method == "SIMC" and g.info["tau_c"] == 1.0
     # tau_c = 3: Kc = 10/(2*4) = 1.25, Ti = min(10, 16) = 10, Ki = 0.125
     g3 = tune_simc(2.0, 10.0, 1.0, tau_c=3.0)
-    assert (g3.Kp, g3.Ti, g3.Ki) == pytest.approx((1.25, 10.0, 0.125))
+    assert (g3.gains.kp, g3.gains.integral_time, g3.gains.ki) == pytest.approx((1.25, 10.0, 0.125))
     # lag dominant vs delay dominant: K=0.5, T=1, theta=0.5 -> Kc = 1/(0.5*1) = 2, Ti = 1
     g4 = tune_simc(0.5, 1.0, 0.5)
-    assert (g4.Kp, g4.Ti) == pytest.approx((2.0, 1.0))
-    # theta = 0 needs tau_c; K < 0 gives reverse acting gains
-    g5 = tune_simc(-4.0, 2.0, 0.0, tau_c=0.5)
-    assert (g5.Kp, g5.Ti) == pytest.approx((-1.0, 2.0))
+    assert (g4.gains.kp, g4.gains.integral_time) == pytest.approx((2.0, 1.0))
+    # theta = 0 needs tau_c: K=4, T=2, tau_c=0.5 -> Kc = 2/(4*0.5) = 1, Ti = min(2, 2) = 2
+    g5 = tune_simc(4.0, 2.0, 0.0, tau_c=0.5)
+    assert (g5.gains.kp, g5.gains.integral_time) == pytest.approx((1.0, 2.0))
+    with pytest.raises(ValueError, match="K must be finite and > 0"):
+        tune_simc(-4.0, 2.0, 0.0, tau_c=0.5)  # reverse acting: flip the plant's sign
     with pytest.raises(ValueError, match="tau_c must be given"):
         tune_simc(1.0, 1.0, 0.0)
     with pytest.raises(ValueError, match="T must be finite and > 0"):
         tune_simc(1.0, 0.0, 0.1)
-    with pytest.raises(ValueError, match="K must be finite and nonzero"):
+    with pytest.raises(ValueError, match="K must be finite and > 0"):
         tune_simc(0.0, 1.0, 0.1)
     with pytest.raises(ValueError, match="theta"):
         tune_simc(1.0, 1.0, -0.1)

@@ -60,12 +60,12 @@ def _ms_numpy(G, kp, ki):
 def test_robust_gains_respect_ms_at_every_grid_point(migo):
     assert len(migo.points) == 4
     for G in migo.plants:
-        assert _ms_numpy(G, migo.design.Kp, migo.design.Ki) <= 1.4 + 2e-3
+        assert _ms_numpy(G, migo.design.gains.kp, migo.design.gains.ki) <= 1.4 + 2e-3
     # the schedule's per-point gains also respect the bound, each at its own point
     for pt, G in zip(migo.points, migo.plants, strict=True):
         d = migo.schedule[pt]
-        assert _ms_numpy(G, d.Kp, d.Ki) <= 1.4 + 2e-3
-        assert d.Ki >= migo.design.Ki * (1 - 1e-6)  # a point alone admits at least the robust Ki
+        assert _ms_numpy(G, d.gains.kp, d.gains.ki) <= 1.4 + 2e-3
+        assert d.gains.ki >= migo.design.gains.ki * (1 - 1e-6)  # a point alone admits at least the robust Ki
 
 
 def test_linear_prediction_matches_nonlinear_steps(migo):
@@ -88,10 +88,10 @@ def test_cycle_iae_tuning_beats_hand_gains_and_stays_robust(tmp_path):
     assert res.cycle["iae_tuned"] <= res.cycle["iae_hand"]
     assert res.cycle["growth_tuned"] < 1.2
     for G in res.plants:
-        assert _ms_numpy(G, res.design.Kp, res.design.Ki) <= 1.4 + 2e-3
+        assert _ms_numpy(G, res.design.gains.kp, res.design.gains.ki) <= 1.4 + 2e-3
     files = res.write(tmp_path / "out")
     g = load_gains(files["gains"])
-    assert g.kp == pytest.approx(res.design.Kp) and g.ki == pytest.approx(res.design.Ki)
+    assert g.kp == pytest.approx(res.design.gains.kp) and g.ki == pytest.approx(res.design.gains.ki)
     assert files["csv"].read_text().count("\n") == 5
 
 
@@ -173,7 +173,7 @@ speed = 0.05
 """)
     res = run_tuning(load_tuning_spec(p), verify=False, progress=False)
     committed = load_gains(ROOT / "design" / "velocity_pi_crane_tuned.toml")
-    assert res.design.Kp == 0.0
-    assert res.design.Ki == pytest.approx(committed.ki, rel=5e-3)
+    assert res.design.gains.kp == 0.0
+    assert res.design.gains.ki == pytest.approx(committed.ki, rel=5e-3)
     assert max(m.Ms for m in res.metrics) == pytest.approx(1.4, abs=2e-3)
     assert all(m.stable for m in res.metrics)

@@ -347,7 +347,7 @@ def loop_metrics(
     plant : control.LTI
         SISO plant ``G``.
     controller : control.LTI or float or object with ``controller()``
-        SISO controller ``C`` (e.g. a :class:`~iehec_ocp.tuning.pi_design.PIDesign`).
+        SISO controller ``C`` (e.g. a :class:`~iehec_ocp.control.gains.PIGains`).
     omega : array_like, optional
         Grid [rad/s] for ``Ms`` / ``Mt``; default :func:`frequency_grid` of
         ``plant`` and ``L``.

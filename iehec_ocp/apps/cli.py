@@ -139,7 +139,6 @@ def _cmd_linearize(args) -> int:
     from iehec_ocp.apps.plotting import save_figure
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
-    from iehec_ocp.tuning.pi_design import PIDesign
     from iehec_ocp.tuning.run import _removed_states
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
@@ -173,8 +172,8 @@ def _cmd_linearize(args) -> int:
         from iehec_ocp.model.topology import iehec_topology
 
         sign = iehec_topology(system).cylinder(args.cylinder).sign
-        L = sign * G * PIDesign(g.kp, g.ki).controller()
-        m = loop_metrics(sign * G, PIDesign(g.kp, g.ki).controller())
+        L = sign * G * g.controller()
+        m = loop_metrics(sign * G, g)
         print(f"loop with {args.gains}: GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg, "
               f"Ms {m.Ms:.3f}, bandwidth {m.bandwidth:.1f} rad/s, stable {m.stable}")
         files["nyquist"] = save_figure(nyquist_figure(L, Ms_circle=1.4, xlim=(-3, 2), ylim=(-3, 2),

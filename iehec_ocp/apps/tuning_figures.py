@@ -36,7 +36,7 @@ def tuning_figures(result: TuningResult, out_dir: str | Path) -> dict[str, list[
                       title="Loop plants: shaft-speed reference -> piston velocity (pumping sense)")
     files["bode_plants"] = save_figure(fig, out_dir / f"{name}_bode")
     k = int(np.argmax([m.Ms for m in result.metrics]))
-    L = result.plants[k] * result.design.controller()
+    L = result.plants[k] * result.design.gains.controller()
     fig = nyquist_figure(L, Ms_circle=result.spec.Ms_max, label=f"L(jw), {result.points[k].label}",
                          title=f"Nyquist of the worst loop (Ms = {result.metrics[k].Ms:.2f})",
                          xlim=(-3, 2), ylim=(-3, 2))

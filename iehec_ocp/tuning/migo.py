@@ -26,6 +26,7 @@ from iehec_ocp.analysis.frequency import (
     max_complementary_sensitivity,
     max_sensitivity,
 )
+from iehec_ocp.control.gains import PIGains
 from iehec_ocp.tuning.pi_design import PIDesign, plant_list
 
 __all__ = ["tune_migo", "tune_migo_schedule"]
@@ -163,7 +164,7 @@ class _LoopSet:
 
 def _refined_worst(plants: list[control.LTI], kp: float, ki: float, Mt: bool) -> tuple[float, ...]:
     """Independent check: refined Ms (and Mt) and stability via python-control."""
-    C = control.tf([kp, ki], [1.0, 0.0]) if ki else control.tf([kp], [1.0])
+    C = PIGains(kp, ki).controller()
     ms_w, mt_w = 0.0, 0.0
     for p in plants:
         L = control.series(C, p)
@@ -269,11 +270,11 @@ def tune_migo(
         "Kp_scan": tuple(float(v) for v in kps),
         "Ki_scan": tuple(float(v) for v in kis),
     }
-    gains = PIDesign(best_kp, ki, "MIGO", info=info)
+    gains = PIGains(best_kp, ki, source="MIGO")
     metrics = tuple(loop_metrics(p, gains) for p in plist)
     worst = int(np.argmax([m.Ms for m in metrics]))
     info.update(active_plant=worst, Ms_verified=metrics[worst].Ms)
-    return PIDesign(best_kp, ki, "MIGO", None, metrics, info)
+    return PIDesign(gains, "MIGO", None, metrics, info)
 
 
 
@@ -350,5 +351,5 @@ def tune_migo_schedule(
     out: dict[Hashable, PIDesign] = {}
     for key, p in plants.items():
         g = tune_migo([p], Ms_max, **kwargs)
-        out[key] = PIDesign(g.Kp, g.Ki, g.method, g.crossover, g.metrics, {**g.info, "key": key})
+        out[key] = PIDesign(g.gains, g.method, g.crossover, g.metrics, {**g.info, "key": key})
     return out

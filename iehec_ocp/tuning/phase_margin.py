@@ -13,6 +13,7 @@ import numpy as np
 
 from iehec_ocp.analysis.checks import as_siso, check_positive, equilibrate
 from iehec_ocp.analysis.frequency import evaluate, frequency_grid, loop_metrics
+from iehec_ocp.control.gains import PIGains
 from iehec_ocp.tuning.pi_design import PIDesign
 
 __all__ = ["pi_at_crossover", "tune_phase_margin"]
@@ -64,7 +65,7 @@ def _pm_design_check(
         return False, kp, ki
     if math.degrees(math.atan2(ki, kp * wc)) < min_integral_phase_deg - 1e-9:
         return False, kp, ki
-    L = equilibrate(control.series(control.tf([kp, ki], [1.0, 0.0]), plant))
+    L = equilibrate(control.series(PIGains(kp, ki).controller(), plant))
     poles = np.asarray(control.poles(control.feedback(L, 1)), dtype=complex)
     if poles.size and np.any(poles.real >= 0.0):
         return False, kp, ki
@@ -171,8 +172,8 @@ def tune_phase_margin(
         "min_gain_margin_db": mgm,
         "search_range": (float(cand[0]), float(cand[-1])),
     }
-    gains = PIDesign(kp, ki, "phase_margin", wc, info=info)
-    return PIDesign(kp, ki, "phase_margin", wc, (loop_metrics(plant, gains),), info)
+    gains = PIGains(kp, ki, source="phase_margin")
+    return PIDesign(gains, "phase_margin", wc, (loop_metrics(plant, gains),), info)
 
 
 def _design_at(plant: control.LTI, wc: float, pm: float) -> PIDesign:
@@ -185,8 +186,8 @@ def _design_at(plant: control.LTI, wc: float, pm: float) -> PIDesign:
             f"phase there is {phase:.1f} deg, it must lie in [{-180 + pm:.1f}, "
             f"{-90 + pm:.1f}] deg (mod 360); choose another crossover"
         )
-    gains = PIDesign(kp, ki, "phase_margin", wc, info={"phase_margin_deg": pm})
-    return PIDesign(kp, ki, "phase_margin", wc, (loop_metrics(plant, gains),), gains.info)
+    gains = PIGains(kp, ki, source="phase_margin")
+    return PIDesign(gains, "phase_margin", wc, (loop_metrics(plant, gains),), {"phase_margin_deg": pm})
 
 
 def _highest_admissible(plant: control.LTI, cand: np.ndarray, pm: float, mip: float,

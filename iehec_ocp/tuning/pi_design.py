@@ -6,23 +6,24 @@ The controller is the parallel-form PI
 
 in a unity negative feedback loop ``L = G C``.  Three methods are provided:
 
-1. :func:`~iehec_ocp.tuning.phase_margin.tune_phase_margin` - loop shaping at one crossover frequency (as
-   MATLAB ``pidtune``): ``|L(j wc)| = 1`` and ``angle L(j wc) = -180 + PM``.
-2. :func:`~iehec_ocp.tuning.migo.tune_migo` - Åström-Hägglund MIGO: maximise the integral gain
-   ``Ki`` subject to ``max|S| <= Ms_max`` for every plant of an operating
-   grid (one robust gain set), and :func:`~iehec_ocp.tuning.migo.tune_migo_schedule` for one gain
-   set per operating point.
-3. :func:`~iehec_ocp.analysis.foptd.fit_foptd` + :func:`~iehec_ocp.tuning.simc.tune_simc` -
-   first-order-plus-dead-time model of the step response and Skogestad's SIMC
-   rules.
+1. :func:`~iehec_ocp.tuning.phase_margin.tune_phase_margin` - loop shaping
+   at one crossover frequency (as MATLAB ``pidtune``): ``|L(j wc)| = 1`` and
+   ``angle L(j wc) = -180 + PM``.
+2. :func:`~iehec_ocp.tuning.migo.tune_migo` - Åström-Hägglund MIGO: maximise
+   the integral gain ``Ki`` subject to ``max|S| <= Ms_max`` for every plant of
+   an operating grid (one robust gain set), and
+   :func:`~iehec_ocp.tuning.migo.tune_migo_schedule` for one gain set per
+   operating point.
+3. :func:`~iehec_ocp.analysis.foptd.fit_foptd` +
+   :func:`~iehec_ocp.tuning.simc.tune_simc` - first-order-plus-dead-time
+   model of the step response and Skogestad's SIMC rules.
 
 This module holds the result type of all of them, :class:`PIDesign`: the
-gains with the :class:`~iehec_ocp.analysis.frequency.LoopMetrics` of each
-design plant.  The methods are in :mod:`iehec_ocp.tuning.phase_margin`,
-:mod:`iehec_ocp.tuning.migo` and :mod:`iehec_ocp.tuning.simc`.
+gains (:class:`~iehec_ocp.control.gains.PIGains`, the controller's type) with
+the :class:`~iehec_ocp.analysis.frequency.LoopMetrics` of each design plant.
 
 Units follow the plant: for the IEHEC crane (pump-speed reference [rad/s] to
-piston velocity [m/s]) ``Kp`` is in (rad/s)/(m/s) and ``Ki`` in (rad/s)/m.
+piston velocity [m/s]) ``kp`` is in (rad/s)/(m/s) and ``ki`` in (rad/s)/m.
 
 References
 ----------
@@ -33,31 +34,29 @@ tuning", *J. Process Control* 13 (2003) 291-309 (SIMC).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
 import control
-import numpy as np
 
 from iehec_ocp.analysis.checks import as_siso
 from iehec_ocp.analysis.frequency import LoopMetrics, loop_metrics
+from iehec_ocp.control.gains import PIGains
 
 __all__ = ["PIDesign", "plant_list"]
 
 
 @dataclass(frozen=True)
 class PIDesign:
-    """Gains of a parallel PI controller ``C(s) = Kp + Ki/s``.
+    """A tuned parallel PI controller ``C(s) = kp + ki/s``: the gains, how they were found, their loops.
 
     Attributes
     ----------
-    Kp : float
-        Proportional gain [plant input / plant output].
-    Ki : float
-        Integral gain [plant input / (plant output * s)].
+    gains : PIGains
+        The gains (:meth:`PIGains.controller` is ``C(s)``; feed-forward and
+        tracking time at their defaults).
     method : str
         Tuning method that produced the gains (``"phase_margin"``, ``"MIGO"``,
         ``"SIMC"``, ...).
@@ -70,48 +69,22 @@ class PIDesign:
         Excluded from comparison and hashing.
     """
 
-    Kp: float
-    Ki: float
+    gains: PIGains
     method: str = "manual"
     crossover: float | None = None
     metrics: tuple[LoopMetrics, ...] = ()
     info: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
-        for name in ("Kp", "Ki"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-                raise ValueError(f"{name} must be a real number, got {v!r}")
-            if not math.isfinite(float(v)):
-                raise ValueError(f"{name} must be finite, got {v!r}")
-            object.__setattr__(self, name, float(v))
+        if not isinstance(self.gains, PIGains):
+            raise ValueError(f"gains must be PIGains, got {type(self.gains).__name__}")
         object.__setattr__(self, "metrics", tuple(self.metrics))
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
-
-    @property
-    def Ti(self) -> float:
-        """Integral time ``Ti = Kp / Ki`` [s] (``inf`` for ``Ki = 0``)."""
-        if self.Ki == 0.0:
-            return math.inf
-        return self.Kp / self.Ki
 
     @property
     def Ms_worst(self) -> float:
         """Largest ``Ms`` over :attr:`metrics` (``nan`` if no metrics)."""
         return max((m.Ms for m in self.metrics), default=float("nan"))
-
-    def controller(self) -> control.TransferFunction:
-        """The controller as a transfer function.
-
-        Returns
-        -------
-        control.TransferFunction
-            ``(Kp s + Ki) / s``; a static gain ``Kp`` if ``Ki == 0`` (so that no
-            pole-zero pair at the origin is created).
-        """
-        if self.Ki == 0.0:
-            return control.tf([self.Kp], [1.0])
-        return control.tf([self.Kp, self.Ki], [1.0, 0.0])
 
     def evaluate_on(self, plants: Sequence[control.LTI] | control.LTI) -> PIDesign:
         """Return a copy whose :attr:`metrics` are computed for other plants.
@@ -126,15 +99,8 @@ class PIDesign:
         PIDesign
             Same gains, method and info; new metrics.
         """
-        plist = plant_list(plants)
-        return PIDesign(
-            self.Kp,
-            self.Ki,
-            self.method,
-            self.crossover,
-            tuple(loop_metrics(p, self) for p in plist),
-            self.info,
-        )
+        metrics = tuple(loop_metrics(p, self.gains) for p in plant_list(plants))
+        return PIDesign(self.gains, self.method, self.crossover, metrics, self.info)
 
 
 def plant_list(plants: Sequence[control.LTI] | control.LTI) -> list[control.LTI]:

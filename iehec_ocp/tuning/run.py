@@ -13,6 +13,7 @@ prediction, and the thesis cycle against the hand gains.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from dataclasses import dataclass, field
@@ -109,8 +110,8 @@ class TuningResult:
     def gains(self, base: PIGains | None = None) -> PIGains:
         """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`."""
         base = base or PIGains(0.0, 0.0)
-        return PIGains(self.design.Kp, self.design.Ki, base.feedforward, base.tracking_time,
-                       source=f"tuned: {self.design.method}")
+        return dataclasses.replace(self.design.gains, feedforward=base.feedforward, tracking_time=base.tracking_time,
+                                   source=f"tuned: {self.design.method}")
 
     def rows(self) -> list[dict]:
         """One row per grid point: margins, Ms, bandwidth, resonance, verification."""
@@ -125,8 +126,8 @@ class TuningResult:
                    "phase_margin_deg": m.phase_margin_deg, "Ms": m.Ms, "bandwidth_rad_s": m.bandwidth,
                    "stable": m.stable, "resonance_rad_s": wn}
             if pt in self.schedule:
-                row["Kp_scheduled"] = self.schedule[pt].Kp
-                row["Ki_scheduled"] = self.schedule[pt].Ki
+                row["Kp_scheduled"] = self.schedule[pt].gains.kp
+                row["Ki_scheduled"] = self.schedule[pt].gains.ki
             s = steps.get(pt.label)
             if s:
                 row.update({k: s[k] for k in ("overshoot", "overshoot_linear", "settling_time",
@@ -137,7 +138,7 @@ class TuningResult:
     def table(self) -> str:
         """Human-readable summary."""
         d = self.design
-        lines = [f"{self.spec.name}: method {d.method}, Kp = {d.Kp:.4g} (rad/s)/(m/s), Ki = {d.Ki:.4g} "
+        lines = [f"{self.spec.name}: method {d.method}, Kp = {d.gains.kp:.4g} (rad/s)/(m/s), Ki = {d.gains.ki:.4g} "
                  f"(rad/s)/m, worst Ms = {max(m.Ms for m in self.metrics):.3f} (limit {self.spec.Ms_max})"]
         lines.append(f"{'point':<26}{'GM [dB]':>9}{'PM [deg]':>10}{'Ms':>7}{'BW [rad/s]':>12}"
                      f"{'OS [%]':>8}{'OS lin':>8}{'IAE':>10}{'IAE lin':>10}")
@@ -213,7 +214,7 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
     history = []
 
     def worst_ms(kp, ki):
-        C = PIDesign(kp, ki).controller()
+        C = PIGains(kp, ki).controller()
         return max(loop_metrics(G, C).Ms for G in plants)
 
     def objective(z):
@@ -237,17 +238,17 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
             best.update(J=J, z=(kp, ki, ms))
         return J
 
-    z0 = np.log([max(start.Kp, 1.0), max(start.Ki, 1.0)])
+    z0 = np.log([max(start.gains.kp, 1.0), max(start.gains.ki, 1.0)])
     minimize(objective, z0, method="Nelder-Mead",
              options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 1e-5, "initial_simplex":
                       np.array([z0, z0 + [0.7, 0.0], z0 + [0.0, -0.7]])})
     if best["z"] is None:
         raise RuntimeError("cycle-IAE tuning found no gains with Ms <= Ms_max whose cycle simulates")
     kp, ki, ms = best["z"]
-    return PIDesign(kp, ki, method="cycle_iae", metrics=tuple(loop_metrics(G, PIDesign(kp, ki).controller())
-                                                              for G in plants),
+    gains = PIGains(kp, ki, source="cycle_iae")
+    return PIDesign(gains, method="cycle_iae", metrics=tuple(loop_metrics(G, gains.controller()) for G in plants),
                     info={"objective_iae_m": best["J"], "worst_Ms": ms, "evaluations": len(history),
-                          "cycle_duration_s": duration, "start": (start.Kp, start.Ki)})
+                          "cycle_duration_s": duration, "start": (start.gains.kp, start.gains.ki)})
 
 
 def _step_metrics(t, y, final) -> tuple[float, float, float]:
@@ -272,7 +273,7 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
     loop = close_velocity_loop(system, gains, topology=topo)
     sim = Simulator(loop, rtol=1e-6, atol=1e-6)
     out = []
-    C = design.controller()
+    C = design.gains.controller()
     for pt, G, op in zip(result_points, plants, ops, strict=True):
         role = topo.cylinder(pt.cylinder)
         ff = gains.feedforward * role.area_line1 / (topo.radian_volume * topo.eta_vol)
@@ -344,7 +345,7 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     if progress:
         print(f"  tuning ({spec.method})", flush=True)
     design = _tune(spec, plants, system, progress)
-    metrics = [loop_metrics(G, design.controller()) for G in plants]
+    metrics = [loop_metrics(G, design.gains.controller()) for G in plants]
     schedule = {}
     if spec.method in ("migo", "cycle_iae"):
         sched = tune_migo_schedule({pt: G for pt, G in zip(points, plants, strict=True)}, Ms_max=spec.Ms_max)

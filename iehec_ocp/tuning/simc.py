@@ -8,15 +8,16 @@ tuning", *J. Process Control* 13 (2003) 291-309.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import control
 
 from iehec_ocp.analysis.checks import check_positive
+from iehec_ocp.control.gains import PIGains
 from iehec_ocp.tuning.pi_design import PIDesign
 
 __all__ = ["tune_simc"]
+
 
 def tune_simc(
     K: float,
@@ -34,7 +35,9 @@ def tune_simc(
     Parameters
     ----------
     K : float
-        Process gain (nonzero; negative gives negative controller gains).
+        Process gain, > 0: the gains are :class:`~iehec_ocp.control.gains.PIGains`
+        of a direct-acting loop (flip the sign of a reverse-acting plant, as
+        :func:`~iehec_ocp.tuning.run.velocity_plant` does).
     T : float
         Time constant [s], > 0.
     theta : float
@@ -56,12 +59,7 @@ def tune_simc(
     S. Skogestad, "Simple analytic rules for model reduction and PID
     controller tuning", J. Process Control 13 (2003) 291-309.
     """
-    try:
-        K = float(K)
-    except (TypeError, ValueError):
-        raise ValueError(f"K must be a real number, got {K!r}") from None
-    if not math.isfinite(K) or K == 0.0:
-        raise ValueError(f"K must be finite and nonzero, got {K!r}")
+    K = check_positive("K", K)  # a reverse-acting plant (K < 0) would need negative gains
     T = check_positive("T", T)
     theta = check_positive("theta", theta, allow_zero=True)
     if tau_c is None:
@@ -72,7 +70,5 @@ def tune_simc(
     kc = T / (K * (tau_c + theta))
     ti = min(T, 4.0 * (tau_c + theta))
     info = {"K": K, "T": T, "theta": theta, "tau_c": tau_c, "Kc": kc, "Ti": ti}
-    gains = PIDesign(kc, kc / ti, "SIMC", info=info)
-    if plant is not None:
-        gains = gains.evaluate_on(plant)
-    return gains
+    design = PIDesign(PIGains(kc, kc / ti, source="SIMC"), "SIMC", info=info)
+    return design if plant is None else design.evaluate_on(plant)
