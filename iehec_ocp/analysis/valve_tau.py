@@ -128,36 +128,44 @@ def f_minus45_from_bode(
             f"interpolation must be 'log', 'linear' or 'first_order', got {interpolation!r}"
         )
     if isinstance(data, control.LTI):
-        sys = as_siso(data, "data")
-        w = frequency_grid(sys, points_per_decade=200, decades_beyond=3.0)
-        ph = np.unwrap(np.angle(evaluate(sys, w)))
-        i = _crossing_index(np.degrees(ph), target)
-        if i is None or i == 0:
-            raise ValueError(
-                f"the phase of the system does not cross {target} deg between "
-                f"{w[0] / (2 * np.pi):.4g} and {w[-1] / (2 * np.pi):.4g} Hz "
-                f"(it starts at {np.degrees(ph[0]):.2f} deg)"
-            )
-        ref = ph[i - 1]
-
-        def fun(x: float) -> float:
-            # phase continued from the bracket's lower end (no branch jumps)
-            z = complex(evaluate(sys, x)[0]) * np.exp(-1j * ref)
-            return float(np.degrees(np.angle(z) + ref) - target)
-
-        a, b = float(w[i - 1]), float(w[i])
-        fa, fb = fun(a), fun(b)
-        if fb >= 0.0:  # grid point is on the target up to rounding
-            wc = b
-        elif fa <= 0.0:
-            wc = a
-        else:
-            wc = brentq(fun, a, b, xtol=1e-14 * b, rtol=4 * np.finfo(float).eps)
-        return float(wc / (2.0 * np.pi))
-
+        return _f_minus45_system(as_siso(data, "data"), target)
     if phase_deg is None:
         raise ValueError("phase_deg is required when data is a frequency vector [Hz]")
-    f = np.asarray(data, dtype=float).reshape(-1)
+    return _f_minus45_table(data, phase_deg, target, interpolation)
+
+
+def _f_minus45_system(sys: control.LTI, target: float) -> float:
+    """First crossing of ``target`` deg by the phase of ``sys`` [Hz]: dense grid, then Brent's method."""
+    w = frequency_grid(sys, points_per_decade=200, decades_beyond=3.0)
+    ph = np.unwrap(np.angle(evaluate(sys, w)))
+    i = _crossing_index(np.degrees(ph), target)
+    if i is None or i == 0:
+        raise ValueError(
+            f"the phase of the system does not cross {target} deg between "
+            f"{w[0] / (2 * np.pi):.4g} and {w[-1] / (2 * np.pi):.4g} Hz "
+            f"(it starts at {np.degrees(ph[0]):.2f} deg)"
+        )
+    ref = ph[i - 1]
+
+    def fun(x: float) -> float:
+        # phase continued from the bracket's lower end (no branch jumps)
+        z = complex(evaluate(sys, x)[0]) * np.exp(-1j * ref)
+        return float(np.degrees(np.angle(z) + ref) - target)
+
+    a, b = float(w[i - 1]), float(w[i])
+    fa, fb = fun(a), fun(b)
+    if fb >= 0.0:  # grid point is on the target up to rounding
+        wc = b
+    elif fa <= 0.0:
+        wc = a
+    else:
+        wc = brentq(fun, a, b, xtol=1e-14 * b, rtol=4 * np.finfo(float).eps)
+    return float(wc / (2.0 * np.pi))
+
+
+def _f_minus45_table(freq_hz: np.ndarray, phase_deg: np.ndarray, target: float, interpolation: str) -> float:
+    """First crossing of ``target`` deg in tabulated Bode data [Hz], interpolated between the bracket."""
+    f = np.asarray(freq_hz, dtype=float).reshape(-1)
     p = np.asarray(phase_deg, dtype=float).reshape(-1)
     if f.size != p.size or f.size < 2:
         raise ValueError(
