@@ -69,7 +69,7 @@ class PIGains:
             pole-zero pair at the origin).  Feed-forward and anti-windup are not
             part of it (they act outside the linear feedback loop).
         """
-        import control  # noqa: F811 - python-control only where a transfer function is wanted (import time)
+        import control  # python-control only where a transfer function is wanted (import time)
 
         if self.ki == 0.0:
             return control.tf([self.kp], [1.0])
