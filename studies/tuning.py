@@ -7,6 +7,7 @@ import warnings
 from pathlib import Path
 
 from iehec_ocp.apps.report import Artifact
+from iehec_ocp.apps.tuning_figures import tuning_figures
 from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,13 +25,13 @@ def run(out: Path, quick: bool) -> list[Artifact]:
         spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4)
     res = run_tuning(spec, progress=False)
     files = res.write(out)
-    figs = res.figures(out)
+    figs = tuning_figures(res, out)
     d = res.design
     return [
         Artifact("figure", figs["bode_plants"][0], "Bode diagrams of the loop plants (shaft-speed reference to "
                  "piston velocity) at every grid point."),
         Artifact("figure", figs["nyquist_worst"][0], f"Nyquist diagram of the worst loop with the tuned gains "
-                 f"(Kp = {d.Kp:.0f}, Ki = {d.Ki:.0f}) and the Ms = {spec.Ms_max} circle."),
+                 f"(Kp = {d.gains.kp:.0f}, Ki = {d.gains.ki:.0f}) and the Ms = {spec.Ms_max} circle."),
         Artifact("figure", figs["steps"][0], "Velocity-reference steps: nonlinear model against the linear "
                  "prediction."),
         Artifact("table", files["csv"], f"Margins, Ms, bandwidth and step metrics per grid point; thesis-cycle "

@@ -5,21 +5,17 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from matplotlib import _pylab_helpers
-from matplotlib.figure import Figure
 from scipy.optimize import brentq
 
+from iehec_ocp.analysis.checks import as_siso, equilibrate
 from iehec_ocp.analysis.frequency import (
     LoopMetrics,
-    as_siso,
-    bode_figure,
     dominant_resonance,
     evaluate,
     frequency_grid,
     loop_metrics,
     max_complementary_sensitivity,
     max_sensitivity,
-    nyquist_figure,
 )
 
 TAU = 0.032
@@ -156,6 +152,42 @@ def test_loop_metrics_unstable_and_duck_typing() -> None:
     assert m1 == m2
 
 
+def pump_cylinder_si():
+    """Shaft speed reference [rad/s] -> piston velocity [m/s] of a pump and a cylinder with a zero.
+
+    States in SI units: shaft speed [rad/s], chamber pressure [Pa], piston velocity [m/s], a
+    output ``v + p Ac / (4 m)`` for a zero at ``-(4 + b/m) = -8`` rad/s (entries of A from 1e-5 to
+    1e10), and its (well scaled) transfer function.
+    """
+    tau, beta, V, Dp, Ac, m, b = 0.032, 1.2e9, 1e-3, 28e-6 / (2 * np.pi), np.pi / 4 * 0.1**2, 500.0, 2000.0
+    A = np.array([[-1 / tau, 0.0, 0.0], [beta / V * Dp, 0.0, -beta / V * Ac], [0.0, Ac / m, -b / m]])
+    k = beta / V * Dp * Ac / m / tau  # v / omega_ref = k / ((s + 1/tau)(s^2 + b/m s + beta Ac^2/(V m)))
+    # p = (m s + b) v / Ac, so v + p Ac / (4 m) = v (s + 8) / 4
+    G = control.ss(A, [[1 / tau], [0.0], [0.0]], [[0.0, Ac / (4 * m), 1.0]], 0.0)
+    H = control.tf([k / 4, 2 * k], np.polymul([1.0, 1 / tau], [1.0, b / m, beta / V * Ac**2 / m]).tolist())
+    return G, H
+
+
+def test_analysis_does_not_depend_on_state_coordinates() -> None:
+    """A plant in SI units: python-control's SLICOT routines need the balanced realisation.
+
+    Unbalanced, TB04AD turns it into the transfer function 0/1 (stability_margins then reports no
+    crossover) and TB05AD's frequency response loses digits.
+    """
+    G, H = pump_cylinder_si()
+    w = np.logspace(-1, 4, 200)
+    np.testing.assert_allclose(evaluate(G, w), evaluate(H, w), rtol=1e-12)
+    Ge = equilibrate(G)
+    assert isinstance(Ge, control.StateSpace) and np.abs(Ge.A).max() < 1e-3 * np.abs(G.A).max()
+    assert np.abs(control.zeros(Ge)) == pytest.approx([8.0], rel=1e-9)
+    C = control.tf([0.0, 139.0], [1.0, 0.0])
+    m_ss, m_tf = loop_metrics(G, C), loop_metrics(H, C)
+    assert np.isfinite(m_ss.phase_margin_deg) and np.isfinite(m_ss.gain_margin)
+    for key, value in m_tf.as_dict().items():
+        assert m_ss.as_dict()[key] == pytest.approx(value, rel=1e-7), key
+    assert equilibrate(H) is H
+
+
 def test_frequency_grid_contains_resonance_and_validates() -> None:
     num, den = hydraulic_tf(1.0, 10.0, 0.05)
     G = control.tf(num, den)
@@ -182,43 +214,3 @@ def test_as_siso_errors() -> None:
         as_siso(control.tf([1.0], [1.0, -0.5], 0.01))
     with pytest.raises(ValueError, match="omega"):
         max_sensitivity(control.tf([1.0], [1.0, 1.0]), omega=[1.0, 2.0])
-
-
-def _no_pyplot_figures() -> bool:
-    return _pylab_helpers.Gcf.get_num_fig_managers() == 0
-
-
-def test_bode_figure_headless(tmp_path) -> None:
-    num, den = hydraulic_tf(2e-4, 10.0, 0.1)
-    G = control.tf(num, den)
-    L = G * control.tf([50.0, 8e4], [1.0, 0.0])
-    fig = bode_figure({"plant G": G, "loop L": control.ss(L)}, title="test")
-    assert isinstance(fig, Figure)
-    ax_mag, ax_ph = fig.axes[:2]
-    assert ax_ph.get_xlabel() == "Frequency [Hz]"
-    assert ax_mag.get_ylabel() == "Magnitude [dB]"
-    assert ax_ph.get_ylabel() == "Phase [deg]"
-    labels = [t.get_text() for t in ax_mag.get_legend().get_texts()]
-    assert labels == ["plant G", "loop L"]
-    fig2 = bode_figure(G, hz=False, db=False)
-    assert fig2.axes[1].get_xlabel() == "Frequency [rad/s]"
-    assert fig2.axes[0].get_ylabel() == "Magnitude [-]"
-    fig.savefig(tmp_path / "bode.png")
-    assert (tmp_path / "bode.png").stat().st_size > 1000
-    assert _no_pyplot_figures()
-    with pytest.raises(ValueError, match="non-empty"):
-        bode_figure({})
-
-
-def test_nyquist_figure_headless(tmp_path) -> None:
-    num, den = hydraulic_tf(2e-4, 10.0, 0.1)
-    L = control.tf(num, den) * control.tf([50.0, 8e4], [1.0, 0.0])
-    fig = nyquist_figure(L, Ms_circle=[1.4, 2.0], xlim=(-3, 1), ylim=(-2, 2))
-    ax = fig.axes[0]
-    assert "Re" in ax.get_xlabel() and "Im" in ax.get_ylabel()
-    assert ax.get_xlim() == (-3, 1)
-    fig.savefig(tmp_path / "nyq.png")
-    assert _no_pyplot_figures()
-    nyquist_figure(L, Ms_circle=None)
-    with pytest.raises(ValueError, match="Ms_circle"):
-        nyquist_figure(L, Ms_circle=0.9)

@@ -138,13 +138,13 @@ def _cmd_linearize(args) -> int:
     import control
     import numpy as np
 
-    from iehec_ocp.analysis.frequency import bode_figure, loop_metrics, nyquist_figure
+    from iehec_ocp.analysis.frequency import loop_metrics
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
     from iehec_ocp.analysis.loop_states import held_states
+    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
     from iehec_ocp.apps.plotting import save_figure
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
-    from iehec_ocp.tuning.pi_design import PIDesign
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     system = load_model(args.model).system
@@ -177,8 +177,8 @@ def _cmd_linearize(args) -> int:
         from iehec_ocp.model.topology import iehec_topology
 
         sign = iehec_topology(system).cylinder(args.cylinder).sign
-        L = sign * G * PIDesign(g.kp, g.ki).controller()
-        m = loop_metrics(sign * G, PIDesign(g.kp, g.ki).controller())
+        L = sign * G * g.controller()
+        m = loop_metrics(sign * G, g)
         print(f"loop with {args.gains}: GM {m.gain_margin_db:.1f} dB, PM {m.phase_margin_deg:.1f} deg, "
               f"Ms {m.Ms:.3f}, bandwidth {m.bandwidth:.1f} rad/s, stable {m.stable}")
         files["nyquist"] = save_figure(nyquist_figure(L, Ms_circle=1.4, xlim=(-3, 2), ylim=(-3, 2),
@@ -191,6 +191,7 @@ def _cmd_linearize(args) -> int:
 def _cmd_tune(args) -> int:
     import warnings
 
+    from iehec_ocp.apps.tuning_figures import tuning_figures
     from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
@@ -199,7 +200,7 @@ def _cmd_tune(args) -> int:
     res = run_tuning(spec, verify=not args.no_verify, progress=True)
     out = Path(args.out)
     files = res.write(out)
-    figs = res.figures(out / "figures")
+    figs = tuning_figures(res, out / "figures")
     print(res.table())
     print(f"wrote gains {files['gains']}, table {files['csv']} and {2 * len(figs)} figure files")
     return 0
