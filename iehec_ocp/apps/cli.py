@@ -163,9 +163,12 @@ def _cmd_linearize(args) -> int:
         print(f"balanced truncation to {args.reduce} states ({red.method}): H-infinity error bound "
               f"{red.error_bound:.3g}")
         G = red.sys
-    hf = hydraulic_natural_frequency(system, op, args.cylinder)
-    print(f"hydraulic natural frequency of {args.cylinder}: {hf.wn_poles:.1f} rad/s from the poles, "
-          f"{hf.wn_analytic:.1f} rad/s analytic sqrt(beta (A_A^2/V_A + A_B^2/V_B) / m)")
+    try:
+        hf = hydraulic_natural_frequency(system, op, args.cylinder)
+        print(f"hydraulic natural frequency of {args.cylinder}: {hf.wn_poles:.1f} rad/s from the poles, "
+              f"{hf.wn_analytic:.1f} rad/s analytic sqrt(beta (A_A^2/V_A + A_B^2/V_B) / m)")
+    except ValueError as exc:  # the analytic formula needs a point mass (not the crane's booms)
+        print(f"hydraulic natural frequency: not computed ({exc})")
     out = Path(args.out)
     files = {}
     siso = G.nstates and len(inputs) == 1 and len(outputs) == 1
