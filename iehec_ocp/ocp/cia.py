@@ -48,9 +48,10 @@ Module layout
 -------------
 This module holds the public API (:class:`CiaResult`, :func:`cia_objective`,
 :func:`sum_up_rounding`, :func:`cia_branch_and_bound`) and the input
-validation.  The branch-and-bound internals (constraint model, feasibility
-look-ahead, incumbent heuristic, lower bound and tree search) live in
-:mod:`iehec_ocp.ocp.cia_search`.
+validation.  The branch-and-bound internals live in
+:mod:`iehec_ocp.ocp.cia_rules` (constraint model and feasibility look-ahead),
+:mod:`iehec_ocp.ocp.cia_bounds` (lower bound and incumbent heuristic) and
+:mod:`iehec_ocp.ocp.cia_search` (tree search).
 """
 
 from __future__ import annotations
@@ -61,17 +62,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from iehec_ocp.ocp.cia_search import (
-    OBJ_RTOL,
+from iehec_ocp.ocp.cia_bounds import greedy
+from iehec_ocp.ocp.cia_rules import (
     build_rules,
     count_switches,
     first_violation,
-    greedy,
     min_switch_table,
     raise_infeasible,
     root_min_switches,
-    search,
 )
+from iehec_ocp.ocp.cia_search import OBJ_RTOL, search
 
 __all__ = [
     "CiaResult",
