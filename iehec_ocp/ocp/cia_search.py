@@ -5,12 +5,22 @@ model of :mod:`iehec_ocp.ocp.cia_rules`, pruned by the bounds of
 :mod:`iehec_ocp.ocp.cia_bounds`.  It is an implementation detail of
 :func:`iehec_ocp.ocp.cia.cia_branch_and_bound` (see the conventions in
 :mod:`iehec_ocp.ocp.cia`); input validation happens there.
+
+Pieces: :class:`_Expander` (node expansion: the children of a node and
+their table keys), :class:`_Frame` (a node on the depth-first stack and the
+value it resolves to), :class:`_SearchState` (incumbent update and
+transposition table) and :func:`_depth_first` (the loop over the stack: the
+bound test and the integration of child results).  The loop is the hot path
+(it runs once per node), so it works on local variables, and a child result
+-- from a searched subtree, a leaf or a table hit -- is integrated by one
+block of code rather than by a function call.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from operator import add
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +36,268 @@ __all__ = [
 OBJ_RTOL = 1e-11  # B&B optimality: absolute tolerance OBJ_RTOL * max(dt)
 _KEY_RES = 1e9  # memo keys: deviations resolved to max(dt) / _KEY_RES
 _TIME_CHECK_EVERY = 1024  # nodes between two clock reads
+
+# A child is a tuple (dev, mode, theta, wait, sw, key): the deviation of the
+# slot it decides, its mode, and the state after that slot -- accumulated
+# deviation vector, remaining dwell, switches used and its table key (theta,
+# wait, sw and key are None for a leaf, i.e. a child in the last slot).
+_Child = tuple
+
+
+# --------------------------------------------------------------------------- #
+# node expansion
+# --------------------------------------------------------------------------- #
+class _Expander:
+    """Children of a search node: admissible moves with a feasible completion, best deficit first.
+
+    Holds the problem data as plain Python lists (faster to index than arrays
+    in the search loop) and builds the transposition-table key of each child's
+    state: what of it matters for the future -- the slot, the deviation vector
+    (resolved to ``max(dt) / _KEY_RES``) and, where the constraints make them
+    matter, the last mode, the remaining dwell and the remaining switch budget.
+    """
+
+    __slots__ = ("_consts",)
+
+    def __init__(self, w: NDArray[np.float64], d: NDArray[np.float64], r: Rules, tab: NDArray[np.float64]):
+        n, m = w.shape
+        maxsw = r.max_switches
+        forbidden = bool(r.forbidden.any())
+        self._consts = (
+            n,
+            range(m),
+            (w * d[:, None]).tolist(),
+            d.tolist(),
+            r.allowed.tolist(),
+            r.forbidden.tolist(),
+            r.start_wait.tolist(),
+            r.first_wait,
+            maxsw,
+            tab.tolist(),
+            r.dwell_active or maxsw is not None or forbidden or not bool(r.allowed.all()),  # check feasibility
+            r.dwell_active or maxsw is not None or forbidden,  # the last mode matters
+            r.dwell_active,  # the remaining dwell matters
+            (_KEY_RES / float(d.max())).__mul__,  # deviation -> key units
+        )
+
+    def expand(self, i: int, theta: tuple, last: int, wait: int, sw: int) -> list[_Child]:
+        """Children of the node before slot i in state (theta, last, wait, sw), best deficit first."""
+        (n, modes, wdt, dtl, allowed, forb, start_wait, first_wait, maxsw, tabl, check_feas, need_last, need_wait,
+         to_key) = self._consts
+        base = list(map(add, theta, wdt[i]))  # deviation after slot i if no mode were active
+        al = allowed[i]
+        # moves (-deficit, mode, wait, switches) after slot i; sorted: best deficit first, ties to the lowest mode
+        if last < 0:
+            moves = [(-base[b], b, first_wait, 0) for b in modes if al[b]]
+        else:
+            moves = []
+            if al[last]:
+                moves.append((-base[last], last, wait - 1 if wait > 0 else 0, sw))
+            if wait == 0 and (maxsw is None or sw < maxsw):
+                cw = start_wait[i]
+                fl = forb[last]
+                for b in modes:
+                    if b != last and al[b] and not fl[b]:
+                        moves.append((-base[b], b, cw, sw + 1))
+        if len(moves) > 1:
+            moves.sort()
+        h = dtl[i]
+        ni = i + 1
+        leaf = ni == n
+        left = n - ni
+        tnext = tabl[ni]
+        out = []
+        for _, b, cw, csw in moves:
+            if check_feas and not leaf:
+                need = tnext[b][cw]
+                if need == math.inf or (maxsw is not None and need + csw > maxsw):
+                    continue
+            nt = base.copy()
+            nt[b] -= h
+            dev = max(map(abs, nt))
+            if leaf:
+                out.append((dev, b, None, None, None, None))
+            else:
+                key = (
+                    ni,
+                    b if need_last else -1,
+                    min(cw, left) if need_wait else 0,
+                    0 if maxsw is None else min(maxsw - csw, left),  # a budget beyond the remaining slots is moot
+                    tuple(map(round, map(to_key, nt))),
+                )
+                out.append((dev, b, tuple(nt), cw, csw, key))
+        return out
+
+
+# --------------------------------------------------------------------------- #
+# search state
+# --------------------------------------------------------------------------- #
+class _Frame:
+    """A node on the depth-first stack.
+
+    ``children`` is None until the node is expanded; ``next`` indexes the next
+    child to visit.  ``best``/``move``: smallest exact future value of a
+    resolved child and its move ``(mode, child key)``; ``unres``: smallest lower
+    bound of the children that were cut off; ``cut``: only futures below it are
+    of interest to the parent.
+    """
+
+    __slots__ = ("i", "theta", "last", "wait", "sw", "mx", "key", "children", "next", "best", "move", "unres", "cut")
+
+    def __init__(self, i: int, theta: tuple, last: int, wait: int, sw: int, mx: float, key: tuple | None, cut: float):
+        self.i = i
+        self.theta = theta
+        self.last = last
+        self.wait = wait
+        self.sw = sw
+        self.mx = mx  # running maximum deviation along the path
+        self.key = key
+        self.children: list[_Child] | None = None
+        self.next = 0
+        self.best = math.inf
+        self.move: tuple[int, tuple | None] | None = None
+        self.unres = math.inf
+        self.cut = cut
+
+    def value(self, lb: float) -> tuple[float, bool]:
+        """Future value of the finished node: ``(exact value, True)`` or ``(lower bound, False)``.
+
+        `lb` is the path-independent bound of the node's slot.  Children not
+        visited (the node became irrelevant) are bounded by their deviation.
+        """
+        best, unres = self.best, self.unres
+        children = self.children
+        for c in children[self.next :]:
+            if c[0] < unres:
+                unres = c[0]
+        if best < math.inf and unres >= best:
+            return best, True
+        val = best if best < unres else unres
+        return (lb if lb > val else val), False
+
+
+class _SearchState:
+    """Incumbent, cut-off and transposition table of a search.
+
+    The table maps a state key to ``[value, exact?, best move (mode, child
+    key)]``: the exact future value of the state, or a proven lower bound on it.
+    """
+
+    __slots__ = ("n", "modes", "obj", "gcut", "improved", "tol", "root_lb", "table", "path")
+
+    def __init__(self, n: int, inc: NDArray[np.int_], inc_obj: float, thr: float, tol: float, root_lb: float):
+        self.n = n
+        self.modes = inc.copy()
+        self.obj = inc_obj
+        self.gcut = thr - tol  # only completions with objective < gcut are of interest
+        self.improved = False
+        self.tol = tol
+        self.root_lb = root_lb
+        self.table: dict[tuple, list] = {}
+        self.path = [0] * n  # modes of the slots before the node on top of the stack
+
+    def improve(self, obj: float, i: int, mode: int, key: tuple | None) -> bool:
+        """New incumbent: the path to slot i, `mode`, then the stored completion of `key`.
+
+        Returns True if it reaches the root lower bound (the search is done).
+        """
+        seq = self.path[:i] + [mode]
+        j = i + 1
+        while j < self.n:
+            mode, key = self.table[key][2]
+            seq.append(mode)
+            j += 1
+        self.modes = np.array(seq, dtype=np.int_)
+        self.obj = obj
+        self.gcut = obj - self.tol
+        self.improved = True
+        return obj <= self.root_lb + self.tol
+
+    def store(self, key: tuple | None, val: float, exact: bool, move: tuple | None) -> None:
+        """Record the future value of a finished node (exact, or a lower bound) under its state key.
+
+        An exact value replaces the entry; a bound replaces it only if it is higher.
+        """
+        if key is None:
+            return
+        entry = self.table.get(key)
+        if entry is None:
+            self.table[key] = [val, exact, move]
+        elif exact or val > entry[0]:
+            entry[0] = val
+            entry[1] = exact
+            entry[2] = move
+
+
+# --------------------------------------------------------------------------- #
+# tree search
+# --------------------------------------------------------------------------- #
+def _depth_first(
+    st: _SearchState, ex: _Expander, root: _Frame, lbs: list[float], deadline: float
+) -> tuple[bool, int]:
+    """Run the search from `root`; returns ``(finished, nodes)`` (False: time limit)."""
+    table_get = st.table.get
+    path = st.path
+    gcut = st.gcut
+    stack = [root]
+    nodes = 0
+    # a result (value v, exact?) of children[fr.next - 1] waits to be integrated into frame fr
+    pending, v, exact = False, 0.0, False
+    while stack:
+        fr = stack[-1]
+        i = fr.i
+        children = fr.children
+        if children is None:  # first visit: expand
+            nodes += 1
+            if nodes % _TIME_CHECK_EVERY == 0 and time.perf_counter() > deadline:
+                return False, nodes
+            children = fr.children = ex.expand(i, fr.theta, fr.last, fr.wait, fr.sw)
+        mx = fr.mx
+        nxt_lb = lbs[i + 1]
+        n_children = len(children)
+        while True:
+            if pending:  # integrate the result of the last child visited
+                pending = False
+                c = children[fr.next - 1]
+                t = c[0] if c[0] > v else v
+                if exact:
+                    if t < fr.best:
+                        fr.best = t
+                        fr.move = (c[1], c[5])
+                    obj = mx if mx > t else t
+                    if obj < gcut:  # new incumbent
+                        if st.improve(obj, i, c[1], c[5]):
+                            return True, nodes
+                        gcut = st.gcut
+                elif t < fr.unres:
+                    fr.unres = t
+            if fr.next >= n_children or mx >= gcut:
+                break
+            ecut = min(fr.cut, fr.best, gcut)
+            c = children[fr.next]
+            fr.next += 1
+            dev = c[0]
+            if dev >= ecut or nxt_lb >= ecut:  # bound: no completion below the cut-off
+                lb = dev if dev > nxt_lb else nxt_lb
+                if lb < fr.unres:
+                    fr.unres = lb
+            elif c[5] is None:  # leaf
+                pending, v, exact = True, dev, True
+            else:
+                entry = table_get(c[5])
+                if entry is None or (not entry[1] and entry[0] < ecut):  # search the child
+                    path[i] = c[1]
+                    stack.append(_Frame(i + 1, c[2], c[1], c[3], c[4], mx if mx > dev else dev, c[5], ecut))
+                    break
+                pending, v, exact = True, entry[0], entry[1]  # resolved by the table
+        if fr is not stack[-1]:  # a child was pushed
+            continue
+        # all children handled (or the node became irrelevant): finish the frame
+        v, exact = fr.value(lbs[i])
+        st.store(fr.key, v, exact, fr.move)
+        stack.pop()
+        pending = True
+    return True, nodes
 
 
 def search(
@@ -49,248 +321,40 @@ def search(
     subtree was cut off).  A state met again along another path is then
     resolved from the table instead of being searched again.
 
-    Returns ``(modes, objective, finished, nodes, improved)``.
+    Parameters
+    ----------
+    w : ndarray, shape (N, M)
+        Relaxed mode weights.
+    d : ndarray, shape (N,)
+        Slot lengths.
+    r : Rules
+        The constraints (the problem must be feasible).
+    tab : ndarray
+        :func:`iehec_ocp.ocp.cia_rules.min_switch_table` of `r`.
+    inc : ndarray of int, shape (N,)
+        Initial incumbent, a sequence that satisfies `r`.
+    inc_obj : float
+        CIA objective of `inc`.
+    upper_bound : float or None
+        Only sequences with an objective at most this value are searched for.
+    time_limit : float
+        Wall-clock limit (s) of the search.
+
+    Returns
+    -------
+    tuple
+        ``(modes, objective, finished, nodes, improved)``: the best sequence
+        and its objective, whether the search finished within the time limit,
+        the number of nodes expanded, and whether `modes` improves on `inc`.
     """
     n, m = w.shape
-    dmax = float(d.max())
-    tol = OBJ_RTOL * dmax
-    scale = _KEY_RES / dmax
+    tol = OBJ_RTOL * float(d.max())
     lbs = suffix_lower_bound(w, d)
-    root_lb = lbs[0]
-
-    best_modes = inc.copy()
-    best_obj = inc_obj
-    thr = best_obj if upper_bound is None else min(best_obj, upper_bound + 2.0 * tol)
-    gcut = thr - tol  # only completions with objective < gcut are of interest
-    if best_obj <= root_lb + tol:
-        return best_modes, best_obj, True, 0, False
-
-    wdt = (w * d[:, None]).tolist()
-    dtl = d.tolist()
-    allowed = r.allowed.tolist()
-    forb = r.forbidden.tolist()
-    start_wait = r.start_wait.tolist()
-    first_wait = r.first_wait
-    maxsw = r.max_switches
-    tabl = tab.tolist()
-    check_feas = (
-        r.dwell_active or maxsw is not None or bool(r.forbidden.any()) or not bool(r.allowed.all())
-    )
-    need_last = r.dwell_active or maxsw is not None or bool(r.forbidden.any())
-    need_wait = r.dwell_active
-    modes_range = range(m)
-    inf = math.inf
-
-    # table: state key -> [lower bound, exact?, best move (mode, child key)]
-    table: dict[tuple, list] = {}
-
-    def state_key(i: int, theta: tuple, last: int, wait: int, sw: int) -> tuple:
-        rem = 0
-        if maxsw is not None:
-            rem = min(maxsw - sw, n - i)  # a budget beyond the remaining slots is moot
-        return (
-            i,
-            last if need_last else -1,
-            min(wait, n - i) if need_wait else 0,
-            rem,
-            tuple([round(x * scale) for x in theta]),
-        )
-
-    def expand(i: int, theta: tuple, last: int, wait: int, sw: int) -> list[tuple]:
-        """Children ``(dev, mode, theta', key')`` of a node, best deficit first."""
-        row = wdt[i]
-        h = dtl[i]
-        base = [theta[j] + row[j] for j in modes_range]
-        al = allowed[i]
-        if last < 0:
-            moves = [(b, first_wait, 0) for b in modes_range if al[b]]
-        else:
-            moves = []
-            if al[last]:
-                moves.append((last, wait - 1 if wait > 0 else 0, sw))
-            if wait == 0 and (maxsw is None or sw < maxsw):
-                cw = start_wait[i]
-                fl = forb[last]
-                for b in modes_range:
-                    if b != last and al[b] and not fl[b]:
-                        moves.append((b, cw, sw + 1))
-        if len(moves) > 1:
-            moves.sort(key=lambda mv: (-base[mv[0]], mv[0]))
-        absb = [abs(x) for x in base]
-        leaf = i + 1 == n
-        out = []
-        for b, cw, csw in moves:
-            if check_feas and not leaf:
-                need = tabl[i + 1][b][cw]
-                if need == inf or (maxsw is not None and need + csw > maxsw):
-                    continue
-            dev = 0.0
-            for j in modes_range:
-                v = abs(base[j] - h) if j == b else absb[j]
-                if v > dev:
-                    dev = v
-            if leaf:
-                out.append((dev, b, None, None, None, None, None))
-            else:
-                nt = tuple([base[j] - h if j == b else base[j] for j in modes_range])
-                out.append((dev, b, nt, cw, csw, state_key(i + 1, nt, b, cw, csw), None))
-        return out
-
-    def completion(key: tuple | None, i: int, seq: list[int]) -> None:
-        """Append the stored optimal completion of state `key` at slot i to `seq`."""
-        while i < n:
-            entry = table[key]
-            b, key = entry[2]
-            seq.append(b)
-            i += 1
-
-    path = [0] * n
-    # frame: [i, theta, last, wait, sw, mx, key, children, next index, best, best move,
-    #         smallest lower bound of unresolved children, cut]
-    root = [
-        0,
-        (0.0,) * m,
-        r.initial_mode,
-        r.initial_wait,
-        0,
-        0.0,
-        None,
-        None,
-        0,
-        inf,
-        None,
-        inf,
-        gcut,
-    ]
-    stack: list[list] = [root]
-    nodes = 0
-    improved = False
-    finished = True
-    done = False
+    if inc_obj <= lbs[0] + tol:
+        return inc.copy(), inc_obj, True, 0, False
+    thr = inc_obj if upper_bound is None else min(inc_obj, upper_bound + 2.0 * tol)
+    st = _SearchState(n, inc, inc_obj, thr, tol, lbs[0])
+    root = _Frame(0, (0.0,) * m, r.initial_mode, r.initial_wait, 0, 0.0, None, st.gcut)
     deadline = time.perf_counter() + time_limit
-    child_result: tuple[float, bool] | None = None
-
-    while stack:
-        fr = stack[-1]
-        i = fr[0]
-        if fr[7] is None:  # first visit: expand
-            nodes += 1
-            if nodes % _TIME_CHECK_EVERY == 0 and time.perf_counter() > deadline:
-                finished = False
-                break
-            fr[7] = expand(i, fr[1], fr[2], fr[3], fr[4])
-        children = fr[7]
-        mx = fr[5]
-
-        if child_result is not None:  # integrate the result of the child just finished
-            v, exact = child_result
-            child_result = None
-            c = children[fr[8] - 1]
-            t = c[0] if c[0] > v else v
-            if exact:
-                if t < fr[9]:
-                    fr[9] = t
-                    fr[10] = (c[1], c[5])
-                obj = mx if mx > t else t
-                if obj < gcut:
-                    seq = path[:i] + [c[1]]
-                    completion(c[5], i + 1, seq)
-                    best_modes = np.array(seq, dtype=np.int_)
-                    best_obj = obj
-                    thr = obj
-                    gcut = thr - tol
-                    improved = True
-                    if thr <= root_lb + tol:
-                        done = True
-                        break
-            elif t < fr[11]:
-                fr[11] = t
-
-        nxt_lb = lbs[i + 1]
-        pushed = False
-        while fr[8] < len(children) and mx < gcut:
-            ecut = min(fr[12], fr[9], gcut)
-            c = children[fr[8]]
-            fr[8] += 1
-            dev = c[0]
-            if dev >= ecut or nxt_lb >= ecut:
-                lb = dev if dev > nxt_lb else nxt_lb
-                if lb < fr[11]:
-                    fr[11] = lb
-                continue
-            if c[5] is None:  # leaf child
-                t = dev
-                exact = True
-            else:
-                entry = table.get(c[5])
-                if entry is None or (not entry[1] and entry[0] < ecut):
-                    path[i] = c[1]
-                    stack.append(
-                        [
-                            i + 1,
-                            c[2],
-                            c[1],
-                            c[3],
-                            c[4],
-                            mx if mx > dev else dev,
-                            c[5],
-                            None,
-                            0,
-                            inf,
-                            None,
-                            inf,
-                            ecut,
-                        ]
-                    )
-                    pushed = True
-                    break
-                t = dev if dev > entry[0] else entry[0]
-                exact = entry[1]
-            if exact:
-                if t < fr[9]:
-                    fr[9] = t
-                    fr[10] = (c[1], c[5])
-                obj = mx if mx > t else t
-                if obj < gcut:
-                    seq = path[:i] + [c[1]]
-                    completion(c[5], i + 1, seq)
-                    best_modes = np.array(seq, dtype=np.int_)
-                    best_obj = obj
-                    thr = obj
-                    gcut = thr - tol
-                    improved = True
-                    if thr <= root_lb + tol:
-                        done = True
-                        break
-            elif t < fr[11]:
-                fr[11] = t
-        if done:
-            break
-        if pushed:
-            continue
-
-        # all children handled (or the node became irrelevant): finish the frame
-        best, unres = fr[9], fr[11]
-        if fr[8] < len(children):  # aborted: remaining children only bounded by their deviation
-            for c in children[fr[8] :]:
-                if c[0] < unres:
-                    unres = c[0]
-        if best < inf and unres >= best:
-            val, exact = best, True
-        else:
-            val, exact = (best if best < unres else unres), False
-            if lbs[i] > val:
-                val = lbs[i]
-        key = fr[6]
-        if key is not None:
-            entry = table.get(key)
-            if entry is None:
-                table[key] = [val, exact, fr[10]]
-            elif exact or val > entry[0]:
-                entry[0] = val
-                entry[1] = exact
-                entry[2] = fr[10]
-        stack.pop()
-        child_result = (val, exact)
-
-    return best_modes, best_obj, finished, nodes, improved
+    finished, nodes = _depth_first(st, _Expander(w, d, r, tab), root, lbs, deadline)
+    return st.modes, st.obj, finished, nodes, st.improved
