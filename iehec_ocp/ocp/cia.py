@@ -47,8 +47,8 @@ diagonal is ignored (staying in a mode is not a transition).
 Module layout
 -------------
 This module holds the public API (:class:`CiaResult`, :func:`cia_objective`,
-:func:`sum_up_rounding`, :func:`cia_branch_and_bound`) and the input
-validation.  The branch-and-bound internals live in
+:func:`sum_up_rounding`, :func:`cia_branch_and_bound`); the input validation
+is in :mod:`iehec_ocp.ocp.cia_inputs`.  The branch-and-bound internals live in
 :mod:`iehec_ocp.ocp.cia_rules` (constraint model and feasibility look-ahead),
 :mod:`iehec_ocp.ocp.cia_bounds` (lower bound and incumbent heuristic) and
 :mod:`iehec_ocp.ocp.cia_search` (tree search).
@@ -63,7 +63,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from iehec_ocp.ocp.cia_bounds import greedy
+from iehec_ocp.ocp.cia_inputs import BnbProblem, as_dt, as_weights, validate_bnb_problem
 from iehec_ocp.ocp.cia_rules import (
+    Rules,
     build_rules,
     count_switches,
     first_violation,
@@ -79,10 +81,6 @@ __all__ = [
     "cia_objective",
     "sum_up_rounding",
 ]
-
-_WEIGHT_TOL = 1e-9  # admissible excursion of weights outside [0, 1]
-_SOS1_TOL = 1e-6  # admissible |sum_j w[i, j] - 1|
-
 
 # --------------------------------------------------------------------------- #
 # result type
@@ -127,94 +125,6 @@ class CiaResult:
 
 
 # --------------------------------------------------------------------------- #
-# validation
-# --------------------------------------------------------------------------- #
-def _as_weights(weights: ArrayLike) -> NDArray[np.float64]:
-    try:
-        w = np.array(weights, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"weights must be a numeric array of shape (N, M): {exc}") from exc
-    if w.ndim != 2:
-        raise ValueError(
-            f"weights must be a 2-D array of shape (N slots, M modes), got shape {w.shape}"
-        )
-    if w.shape[0] == 0 or w.shape[1] == 0:
-        raise ValueError(f"weights needs at least one slot and one mode, got shape {w.shape}")
-    if not np.all(np.isfinite(w)):
-        i, j = np.argwhere(~np.isfinite(w))[0]
-        raise ValueError(f"weights must be finite; weights[{i}, {j}] = {float(w[i, j])!r}")
-    bad = (w < -_WEIGHT_TOL) | (w > 1.0 + _WEIGHT_TOL)
-    if np.any(bad):
-        i, j = np.argwhere(bad)[0]
-        raise ValueError(
-            f"weights must lie in [0, 1] (tolerance {_WEIGHT_TOL:g}); "
-            f"weights[{i}, {j}] = {float(w[i, j])!r}"
-        )
-    rows = w.sum(axis=1)
-    bad_rows = np.abs(rows - 1.0) > _SOS1_TOL
-    if np.any(bad_rows):
-        i = int(np.flatnonzero(bad_rows)[0])
-        raise ValueError(
-            f"each row of weights must sum to 1 (SOS1, tolerance {_SOS1_TOL:g}); "
-            f"row {i} sums to {float(rows[i])!r}"
-        )
-    return w
-
-
-def _as_dt(dt: ArrayLike, n: int) -> NDArray[np.float64]:
-    try:
-        d = np.array(dt, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"dt must be a positive scalar or an array of shape ({n},): {exc}"
-        ) from exc
-    if d.ndim == 0:
-        d = np.full(n, float(d))
-    elif d.shape != (n,):
-        raise ValueError(
-            f"dt must be a scalar or have shape ({n},) (one length per slot), got shape {d.shape}"
-        )
-    if not np.all(np.isfinite(d)):
-        i = int(np.flatnonzero(~np.isfinite(d))[0])
-        raise ValueError(f"dt must be finite; dt[{i}] = {float(d[i])!r}")
-    if np.any(d <= 0.0):
-        i = int(np.flatnonzero(d <= 0.0)[0])
-        raise ValueError(f"dt must be strictly positive; dt[{i}] = {float(d[i])!r}")
-    return d
-
-
-def _as_nonneg_float(value: object, name: str, *, allow_inf: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
-    if math.isnan(v) or v < 0.0 or (math.isinf(v) and not allow_inf):
-        kind = "a non-negative number" if allow_inf else "a finite non-negative number"
-        raise ValueError(f"{name} must be {kind}, got {value!r}")
-    return v
-
-
-def _as_int(value: object, name: str, lo: int, hi: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    v = int(value)
-    if v < lo or (hi is not None and v > hi):
-        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name} must be {rng}, got {v}")
-    return v
-
-
-def _as_bool_matrix(value: ArrayLike, name: str, shape: tuple[int, int]) -> NDArray[np.bool_]:
-    a = np.asarray(value)
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
-    if a.dtype != np.bool_:
-        if not np.issubdtype(a.dtype, np.number) or not np.all((a == 0) | (a == 1)):
-            raise ValueError(f"{name} must be a boolean array (or 0/1), got dtype {a.dtype}")
-        a = a.astype(bool)
-    return a.copy()
-
-
-# --------------------------------------------------------------------------- #
 # objective and sum-up rounding
 # --------------------------------------------------------------------------- #
 def cia_objective(weights: ArrayLike, onehot: ArrayLike, dt: ArrayLike) -> float:
@@ -240,8 +150,8 @@ def cia_objective(weights: ArrayLike, onehot: ArrayLike, dt: ArrayLike) -> float
         On invalid weights or dt, or if `onehot` does not have the shape of
         `weights` or is not finite.
     """
-    w = _as_weights(weights)
-    d = _as_dt(dt, w.shape[0])
+    w = as_weights(weights)
+    d = as_dt(dt, w.shape[0])
     try:
         b = np.asarray(onehot, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -285,8 +195,8 @@ def sum_up_rounding(weights: ArrayLike, dt: ArrayLike) -> NDArray[np.int_]:
     sharpened to ``(1/2 + 1/3 + ... + 1/M) * max(dt)`` by Kirches, Lenders &
     Manns (Math. Program. 2020).
     """
-    w = _as_weights(weights)
-    d = _as_dt(dt, w.shape[0])
+    w = as_weights(weights)
+    d = as_dt(dt, w.shape[0])
     n, m = w.shape
     modes = np.empty(n, dtype=np.int_)
     acc = np.zeros(m)
@@ -307,43 +217,75 @@ def _onehot(modes: NDArray[np.int_], m: int) -> NDArray[np.float64]:
     return b
 
 
+def _compile_rules(p: BnbProblem) -> tuple[Rules, NDArray[np.float64]]:
+    """Constraint model and feasibility look-ahead; raises the ValueError of an infeasible problem."""
+    m = p.w.shape[1]
+    kw = p.rule_options()
+    rules = build_rules(p.d, m, **kw)
+    tab = min_switch_table(rules)
+    need = root_min_switches(rules, tab)
+    if not math.isfinite(need) or (p.max_switches is not None and need > p.max_switches):
+        raise_infeasible(
+            rules,
+            need,
+            {
+                "no_dwell": build_rules(p.d, m, use_dwell=False, **kw),
+                "no_forbidden": build_rules(p.d, m, use_forbidden=False, **kw),
+            },
+        )
+    return rules, tab
+
+
+def _initial_incumbent(p: BnbProblem, rules: Rules, tab: NDArray[np.float64]) -> tuple[NDArray[np.int_], float, str]:
+    """``(modes, objective, method)``: sum-up rounding if admissible, else the better greedy variant."""
+    w, d = p.w, p.d
+    m = w.shape[1]
+    sur = sum_up_rounding(w, d)
+    if first_violation(sur, rules) is None:
+        return sur, cia_objective(w, _onehot(sur, m), d), "sum-up-rounding"
+    inc, inc_obj = sur, math.inf
+    for pace in (False, True) if p.max_switches is not None else (False,):
+        cand = greedy(w, d, rules, tab, pace=pace)
+        obj = cia_objective(w, _onehot(cand, m), d)
+        if obj < inc_obj:
+            inc, inc_obj = cand, obj
+    return inc, inc_obj, "greedy"
+
+
+def _result(p: BnbProblem, modes: NDArray[np.int_], finished: bool, nodes: int, method: str) -> CiaResult:
+    """The read-only result of a search that returned `modes`."""
+    onehot = _onehot(modes, p.w.shape[1])
+    objective = cia_objective(p.w, onehot, p.d)
+    tol = OBJ_RTOL * float(p.d.max())
+    optimal = finished and (p.upper_bound is None or objective <= p.upper_bound + tol)
+    modes.setflags(write=False)
+    onehot.setflags(write=False)
+    return CiaResult(
+        modes=modes,
+        onehot=onehot,
+        objective=objective,
+        n_switches=count_switches(modes, p.initial_mode),
+        optimal=bool(optimal),
+        nodes=nodes,
+        method=method,
+    )
+
+
 def cia_branch_and_bound(
-    weights: ArrayLike,
-    dt: ArrayLike,
-    *,
-    min_dwell: float | None = None,
-    max_switches: int | None = None,
-    initial_mode: int | None = None,
-    initial_dwell: float = math.inf,
-    time_limit: float = 10.0,
-    upper_bound: float | None = None,
-    first_run_dwell: bool = True,
-    forbidden: ArrayLike | None = None,
+    weights: ArrayLike, dt: ArrayLike, *, min_dwell: float | None = None, max_switches: int | None = None,
+    initial_mode: int | None = None, initial_dwell: float = math.inf, time_limit: float = 10.0,
+    upper_bound: float | None = None, first_run_dwell: bool = True, forbidden: ArrayLike | None = None,
     allowed: ArrayLike | None = None,
 ) -> CiaResult:
     """Solve the CIA problem exactly by depth-first branch and bound.
 
-    Slots are branched in time order; children are visited best-first by
+    Slots are branched in time order and children visited best-first by
     accumulated deficit (the sum-up-rounding rule), so the first dive is
-    (constraint-respecting) sum-up rounding.  A node is pruned when
-
-    * its running maximum deviation -- a valid lower bound, because the
-      maximum is monotone along the path -- combined with a path-independent
-      bound on the remaining slots (uniform grids only, see Notes) reaches the
-      incumbent;
-    * it has no feasible completion (exact look-ahead: a backward dynamic
-      programme gives the fewest switches needed from every
-      (slot, mode, remaining dwell) state);
-    * its state was met before along another path.  The best achievable
-      maximum deviation over the remaining slots depends only on the state
-      (slot, accumulated deviation vector, and -- where the constraints make
-      them matter -- last mode, remaining dwell, remaining switch budget), not
-      on the path; a transposition table stores it exactly (with the best
-      move), or a proven lower bound when the subtree was cut off, so the
-      state is resolved without a second search.
-
-    The initial incumbent is sum-up rounding when it satisfies the
-    constraints, otherwise the greedy dwell-respecting variant.
+    (constraint-respecting) sum-up rounding.  Nodes are pruned by a lower
+    bound, by an exact feasibility look-ahead and by a transposition table of
+    the states met before (see :mod:`iehec_ocp.ocp.cia_search`).  The initial
+    incumbent is sum-up rounding when it satisfies the constraints, otherwise
+    the greedy dwell-respecting variant.
 
     Parameters
     ----------
@@ -403,12 +345,10 @@ def cia_branch_and_bound(
     path-independent bound nor many table hits are available, and long
     horizons may need the time limit.
 
-    Path-independent bound (uniform grid ``dt = h``): after slot k the
-    deviation is ``C(k) - n h`` with integer counts ``n`` summing to k + 1, so
-    the best rounding of ``C(k) / h`` that preserves the sum bounds the
-    objective from below for every sequence; its maximum over the remaining
-    slots is added to the running maximum.  When the incumbent reaches the
-    root value of that bound, the search stops immediately.
+    On a uniform grid the lower bound of a node adds a path-independent bound
+    on the remaining slots (:func:`iehec_ocp.ocp.cia_bounds.suffix_lower_bound`)
+    to its running maximum deviation; when the incumbent reaches the root value
+    of that bound, the search stops immediately.
 
     Examples
     --------
@@ -418,82 +358,13 @@ def cia_branch_and_bound(
     >>> res.objective, res.optimal
     (0.05, True)
     """
-    w = _as_weights(weights)
-    n, m = w.shape
-    d = _as_dt(dt, n)
-    if min_dwell is not None:
-        min_dwell = _as_nonneg_float(min_dwell, "min_dwell", allow_inf=True)
-    if max_switches is not None:
-        max_switches = _as_int(max_switches, "max_switches", 0)
-    if initial_mode is not None:
-        initial_mode = _as_int(initial_mode, "initial_mode", 0, m - 1)
-    initial_dwell = _as_nonneg_float(initial_dwell, "initial_dwell", allow_inf=True)
-    time_limit = _as_nonneg_float(time_limit, "time_limit", allow_inf=True)
-    if time_limit <= 0.0:
-        raise ValueError(f"time_limit must be positive, got {time_limit!r}")
-    if upper_bound is not None:
-        upper_bound = _as_nonneg_float(upper_bound, "upper_bound", allow_inf=True)
-    if not isinstance(first_run_dwell, (bool, np.bool_)):
-        raise ValueError(f"first_run_dwell must be a bool, got {first_run_dwell!r}")
-    forb = None if forbidden is None else _as_bool_matrix(forbidden, "forbidden", (m, m))
-    allw = None if allowed is None else _as_bool_matrix(allowed, "allowed", (n, m))
-    if allw is not None and not np.all(allw.any(axis=1)):
-        i = int(np.flatnonzero(~allw.any(axis=1))[0])
-        raise ValueError(f"infeasible CIA problem: the allowed mask admits no mode in slot {i}")
-
-    kw = dict(
-        min_dwell=min_dwell,
-        first_run_dwell=bool(first_run_dwell),
-        initial_mode=initial_mode,
-        initial_dwell=initial_dwell,
-        max_switches=max_switches,
-        forbidden=forb,
-        allowed=allw,
+    p = validate_bnb_problem(
+        weights, dt, min_dwell=min_dwell, max_switches=max_switches, initial_mode=initial_mode,
+        initial_dwell=initial_dwell, time_limit=time_limit, upper_bound=upper_bound,
+        first_run_dwell=first_run_dwell, forbidden=forbidden, allowed=allowed,
     )
-    rules = build_rules(d, m, **kw)
-    tab = min_switch_table(rules)
-    need = root_min_switches(rules, tab)
-    if not math.isfinite(need) or (max_switches is not None and need > max_switches):
-        raise_infeasible(
-            rules,
-            need,
-            {
-                "no_dwell": build_rules(d, m, use_dwell=False, **kw),
-                "no_forbidden": build_rules(d, m, use_forbidden=False, **kw),
-            },
-        )
-
-    # ---- initial incumbent ------------------------------------------------
-    sur = sum_up_rounding(w, d)
-    if first_violation(sur, rules) is None:
-        inc, method = sur, "sum-up-rounding"
-        inc_obj = cia_objective(w, _onehot(sur, m), d)
-    else:
-        inc, method, inc_obj = sur, "greedy", math.inf
-        for pace in (False, True) if max_switches is not None else (False,):
-            cand = greedy(w, d, rules, tab, pace=pace)
-            obj = cia_objective(w, _onehot(cand, m), d)
-            if obj < inc_obj:
-                inc, inc_obj = cand, obj
-
-    modes, _obj, finished, nodes, improved = search(
-        w, d, rules, tab, inc, inc_obj, upper_bound, time_limit
-    )
-    if improved:
-        method = "branch-and-bound"
+    rules, tab = _compile_rules(p)
+    inc, inc_obj, method = _initial_incumbent(p, rules, tab)
+    modes, _obj, finished, nodes, improved = search(p.w, p.d, rules, tab, inc, inc_obj, p.upper_bound, p.time_limit)
     assert first_violation(modes, rules) is None
-    onehot = _onehot(modes, m)
-    objective = cia_objective(w, onehot, d)
-    tol = OBJ_RTOL * float(d.max())
-    optimal = finished and (upper_bound is None or objective <= upper_bound + tol)
-    modes.setflags(write=False)
-    onehot.setflags(write=False)
-    return CiaResult(
-        modes=modes,
-        onehot=onehot,
-        objective=objective,
-        n_switches=count_switches(modes, initial_mode),
-        optimal=bool(optimal),
-        nodes=nodes,
-        method=method,
-    )
+    return _result(p, modes, finished, nodes, "branch-and-bound" if improved else method)

@@ -6,6 +6,25 @@ model of :mod:`iehec_ocp.ocp.cia_rules`, pruned by the bounds of
 :func:`iehec_ocp.ocp.cia.cia_branch_and_bound` (see the conventions in
 :mod:`iehec_ocp.ocp.cia`); input validation happens there.
 
+Slots are branched in time order; children are visited best-first by
+accumulated deficit (the sum-up-rounding rule), so the first dive is
+(constraint-respecting) sum-up rounding.  A node is pruned when
+
+* its running maximum deviation -- a valid lower bound, because the maximum
+  is monotone along the path -- combined with a path-independent bound on the
+  remaining slots (:func:`iehec_ocp.ocp.cia_bounds.suffix_lower_bound`,
+  uniform grids only) reaches the incumbent;
+* it has no feasible completion (exact look-ahead: a backward dynamic
+  programme gives the fewest switches needed from every (slot, mode,
+  remaining dwell) state, :func:`iehec_ocp.ocp.cia_rules.min_switch_table`);
+* its state was met before along another path.  The best achievable maximum
+  deviation over the remaining slots depends only on the state (slot,
+  accumulated deviation vector, and -- where the constraints make them
+  matter -- last mode, remaining dwell, remaining switch budget), not on the
+  path; a transposition table stores it exactly (with the best move), or a
+  proven lower bound when the subtree was cut off, so the state is resolved
+  without a second search.
+
 Pieces: :class:`_Expander` (node expansion: the children of a node and
 their table keys), :class:`_Frame` (a node on the depth-first stack and the
 value it resolves to), :class:`_SearchState` (incumbent update and
