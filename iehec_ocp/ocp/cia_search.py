@@ -1,326 +1,328 @@
-"""Search internals of the CIA branch and bound: constraint model, look-ahead, bounds and tree search.
+"""Tree search of the CIA branch and bound: depth-first search with a transposition table.
 
-The combinatorial constraints are compiled to a finite state machine
-(:class:`_Rules`), a backward dynamic programme gives the exact feasibility
-look-ahead (fewest switches needed from every state), :func:`greedy` builds a
-constraint-respecting incumbent, and :func:`search` runs the depth-first
-branch and bound with a transposition table.  These are implementation
-details of :func:`iehec_ocp.ocp.cia.cia_branch_and_bound` (see the
-conventions in :mod:`iehec_ocp.ocp.cia`); input validation happens there.
+:func:`search` runs the exact depth-first branch and bound on the constraint
+model of :mod:`iehec_ocp.ocp.cia_rules`, pruned by the bounds of
+:mod:`iehec_ocp.ocp.cia_bounds`.  It is an implementation detail of
+:func:`iehec_ocp.ocp.cia.cia_branch_and_bound` (see the conventions in
+:mod:`iehec_ocp.ocp.cia`); input validation happens there.
+
+Slots are branched in time order; children are visited best-first by
+accumulated deficit (the sum-up-rounding rule), so the first dive is
+(constraint-respecting) sum-up rounding.  A node is pruned when
+
+* its running maximum deviation -- a valid lower bound, because the maximum
+  is monotone along the path -- combined with a path-independent bound on the
+  remaining slots (:func:`iehec_ocp.ocp.cia_bounds.suffix_lower_bound`,
+  uniform grids only) reaches the incumbent;
+* it has no feasible completion (exact look-ahead: a backward dynamic
+  programme gives the fewest switches needed from every (slot, mode,
+  remaining dwell) state, :func:`iehec_ocp.ocp.cia_rules.min_switch_table`);
+* its state was met before along another path.  The best achievable maximum
+  deviation over the remaining slots depends only on the state (slot,
+  accumulated deviation vector, and -- where the constraints make them
+  matter -- last mode, remaining dwell, remaining switch budget), not on the
+  path; a transposition table stores it exactly (with the best move), or a
+  proven lower bound when the subtree was cut off, so the state is resolved
+  without a second search.
+
+Pieces: :class:`_Expander` (node expansion: the children of a node and
+their table keys), :class:`_Frame` (a node on the depth-first stack and the
+value it resolves to), :class:`_SearchState` (incumbent update and
+transposition table) and :func:`_depth_first` (the loop over the stack: the
+bound test and the integration of child results).  The loop is the hot path
+(it runs once per node), so it works on local variables, and a child result
+-- from a searched subtree, a leaf or a table hit -- is integrated by one
+block of code rather than by a function call.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from operator import add
 
 import numpy as np
 from numpy.typing import NDArray
 
+from iehec_ocp.ocp.cia_bounds import suffix_lower_bound
+from iehec_ocp.ocp.cia_rules import Rules
+
 __all__ = [
     "OBJ_RTOL",
-    "build_rules",
-    "count_switches",
-    "first_violation",
-    "greedy",
-    "min_switch_table",
-    "raise_infeasible",
-    "root_min_switches",
     "search",
 ]
 
-_DWELL_RTOL = 1e-9  # dwell comparisons: absolute tolerance _DWELL_RTOL * max(dt)
 OBJ_RTOL = 1e-11  # B&B optimality: absolute tolerance OBJ_RTOL * max(dt)
 _KEY_RES = 1e9  # memo keys: deviations resolved to max(dt) / _KEY_RES
 _TIME_CHECK_EVERY = 1024  # nodes between two clock reads
 
+# A child is a tuple (dev, mode, theta, wait, sw, key): the deviation of the
+# slot it decides, its mode, and the state after that slot -- accumulated
+# deviation vector, remaining dwell, switches used and its table key (theta,
+# wait, sw and key are None for a leaf, i.e. a child in the last slot).
+_Child = tuple
+
 
 # --------------------------------------------------------------------------- #
-# constraint model
+# node expansion
 # --------------------------------------------------------------------------- #
-@dataclass(frozen=True, eq=False)
-class _Rules:
-    """Combinatorial constraints compiled to a finite state machine.
+class _Expander:
+    """Children of a search node: admissible moves with a feasible completion, best deficit first.
 
-    State before deciding slot ``i``: ``(last, wait, sw)`` -- the mode of slot
-    ``i - 1`` (or of the initial run; ``-1`` at slot 0 without an initial mode),
-    the number of further slots the current run must still be kept before it
-    may be left (``wait == 0``: switching in slot ``i`` is allowed), and the
-    number of switches used so far.
+    Holds the problem data as plain Python lists (faster to index than arrays
+    in the search loop) and builds the transposition-table key of each child's
+    state: what of it matters for the future -- the slot, the deviation vector
+    (resolved to ``max(dt) / _KEY_RES``) and, where the constraints make them
+    matter, the last mode, the remaining dwell and the remaining switch budget.
     """
 
-    n: int
-    m: int
-    allowed: NDArray[np.bool_]  # (N, M)
-    forbidden: NDArray[np.bool_]  # (M, M), zero diagonal
-    start_wait: NDArray[np.int_]  # (N,): wait at slot s+1 for a run started at slot s
-    first_wait: int  # wait at slot 1 for the run starting at slot 0 (no initial mode)
-    initial_mode: int  # -1 if none
-    initial_wait: int  # wait at slot 0 for the initial run
-    max_switches: int | None
-    dwell_active: bool
-    dwell_desc: str
+    __slots__ = ("_consts",)
 
-    @property
-    def wmax(self) -> int:
-        return int(max(int(self.start_wait.max(initial=0)), self.first_wait, self.initial_wait))
+    def __init__(self, w: NDArray[np.float64], d: NDArray[np.float64], r: Rules, tab: NDArray[np.float64]):
+        n, m = w.shape
+        maxsw = r.max_switches
+        forbidden = bool(r.forbidden.any())
+        self._consts = (
+            n,
+            range(m),
+            (w * d[:, None]).tolist(),
+            d.tolist(),
+            r.allowed.tolist(),
+            r.forbidden.tolist(),
+            r.start_wait.tolist(),
+            r.first_wait,
+            maxsw,
+            tab.tolist(),
+            r.dwell_active or maxsw is not None or forbidden or not bool(r.allowed.all()),  # check feasibility
+            r.dwell_active or maxsw is not None or forbidden,  # the last mode matters
+            r.dwell_active,  # the remaining dwell matters
+            (_KEY_RES / float(d.max())).__mul__,  # deviation -> key units
+        )
 
-
-def build_rules(
-    dt: NDArray[np.float64],
-    m: int,
-    *,
-    min_dwell: float | None,
-    first_run_dwell: bool,
-    initial_mode: int | None,
-    initial_dwell: float,
-    max_switches: int | None,
-    forbidden: NDArray[np.bool_] | None,
-    allowed: NDArray[np.bool_] | None,
-    use_dwell: bool = True,
-    use_forbidden: bool = True,
-) -> _Rules:
-    n = dt.shape[0]
-    cum = np.concatenate(([0.0], np.cumsum(dt)))
-    s = np.arange(n)
-    dwell_active = use_dwell and min_dwell is not None and min_dwell > 0.0
-    if not dwell_active:
-        start_wait = np.zeros(n, dtype=np.int_)
-        first_wait = 0
-        initial_wait = 0
-    else:
-        assert min_dwell is not None
-        thr = min_dwell - _DWELL_RTOL * float(dt.max())
-        # ready[s]: first slot in which a run started in slot s may be left
-        ready = np.searchsorted(cum, cum[:-1] + thr, side="left")
-        ready = np.minimum(np.maximum(ready, s + 1), n)
-        start_wait = (ready - (s + 1)).astype(np.int_)
-        first_wait = int(start_wait[0]) if first_run_dwell else 0
-        if initial_mode is not None and first_run_dwell and initial_dwell < thr:
-            initial_wait = int(min(np.searchsorted(cum, thr - initial_dwell, side="left"), n))
+    def expand(self, i: int, theta: tuple, last: int, wait: int, sw: int) -> list[_Child]:
+        """Children of the node before slot i in state (theta, last, wait, sw), best deficit first."""
+        (n, modes, wdt, dtl, allowed, forb, start_wait, first_wait, maxsw, tabl, check_feas, need_last, need_wait,
+         to_key) = self._consts
+        base = list(map(add, theta, wdt[i]))  # deviation after slot i if no mode were active
+        al = allowed[i]
+        # moves (-deficit, mode, wait, switches) after slot i; sorted: best deficit first, ties to the lowest mode
+        if last < 0:
+            moves = [(-base[b], b, first_wait, 0) for b in modes if al[b]]
         else:
-            initial_wait = 0
-    forb = np.zeros((m, m), dtype=bool)
-    if use_forbidden and forbidden is not None:
-        forb[:] = forbidden
-        np.fill_diagonal(forb, False)
-    allw = np.ones((n, m), dtype=bool) if allowed is None else allowed
-    if min_dwell is None:
-        desc = "no min_dwell"
-    else:
-        desc = f"min_dwell={min_dwell:g} s"
-    return _Rules(
-        n=n,
-        m=m,
-        allowed=allw,
-        forbidden=forb,
-        start_wait=start_wait,
-        first_wait=first_wait,
-        initial_mode=-1 if initial_mode is None else initial_mode,
-        initial_wait=initial_wait,
-        max_switches=max_switches,
-        dwell_active=dwell_active,
-        dwell_desc=desc,
-    )
+            moves = []
+            if al[last]:
+                moves.append((-base[last], last, wait - 1 if wait > 0 else 0, sw))
+            if wait == 0 and (maxsw is None or sw < maxsw):
+                cw = start_wait[i]
+                fl = forb[last]
+                for b in modes:
+                    if b != last and al[b] and not fl[b]:
+                        moves.append((-base[b], b, cw, sw + 1))
+        if len(moves) > 1:
+            moves.sort()
+        h = dtl[i]
+        ni = i + 1
+        leaf = ni == n
+        left = n - ni
+        tnext = tabl[ni]
+        out = []
+        for _, b, cw, csw in moves:
+            if check_feas and not leaf:
+                need = tnext[b][cw]
+                if need == math.inf or (maxsw is not None and need + csw > maxsw):
+                    continue
+            nt = base.copy()
+            nt[b] -= h
+            dev = max(map(abs, nt))
+            if leaf:
+                out.append((dev, b, None, None, None, None))
+            else:
+                key = (
+                    ni,
+                    b if need_last else -1,
+                    min(cw, left) if need_wait else 0,
+                    0 if maxsw is None else min(maxsw - csw, left),  # a budget beyond the remaining slots is moot
+                    tuple(map(round, map(to_key, nt))),
+                )
+                out.append((dev, b, tuple(nt), cw, csw, key))
+        return out
 
 
-def min_switch_table(r: _Rules) -> NDArray[np.float64]:
-    """``tab[i, a, w]``: fewest switches to complete slots i..N-1 from state (a, w).
+# --------------------------------------------------------------------------- #
+# search state
+# --------------------------------------------------------------------------- #
+class _Frame:
+    """A node on the depth-first stack.
 
-    ``inf`` where no completion exists.  Backward dynamic programme; it is
-    the exact feasibility look-ahead of the search.
+    ``children`` is None until the node is expanded; ``next`` indexes the next
+    child to visit.  ``best``/``move``: smallest exact future value of a
+    resolved child and its move ``(mode, child key)``; ``unres``: smallest lower
+    bound of the children that were cut off; ``cut``: only futures below it are
+    of interest to the parent.
     """
-    n, m, wm = r.n, r.m, r.wmax
-    tab = np.full((n + 1, m, wm + 1), np.inf)
-    tab[n] = 0.0
-    stay_idx = np.maximum(np.arange(wm + 1) - 1, 0)
-    for i in range(n - 1, -1, -1):
-        nxt = tab[i + 1]
-        cw = int(r.start_wait[i])
-        for a in range(m):
-            row = nxt[a, stay_idx] if r.allowed[i, a] else np.full(wm + 1, np.inf)
-            best = np.inf
-            for b in range(m):
-                if b != a and r.allowed[i, b] and not r.forbidden[a, b]:
-                    best = min(best, 1.0 + nxt[b, cw])
-            row[0] = min(row[0], best)
-            tab[i, a] = row
-    return tab
+
+    __slots__ = ("i", "theta", "last", "wait", "sw", "mx", "key", "children", "next", "best", "move", "unres", "cut")
+
+    def __init__(self, i: int, theta: tuple, last: int, wait: int, sw: int, mx: float, key: tuple | None, cut: float):
+        self.i = i
+        self.theta = theta
+        self.last = last
+        self.wait = wait
+        self.sw = sw
+        self.mx = mx  # running maximum deviation along the path
+        self.key = key
+        self.children: list[_Child] | None = None
+        self.next = 0
+        self.best = math.inf
+        self.move: tuple[int, tuple | None] | None = None
+        self.unres = math.inf
+        self.cut = cut
+
+    def value(self, lb: float) -> tuple[float, bool]:
+        """Future value of the finished node: ``(exact value, True)`` or ``(lower bound, False)``.
+
+        `lb` is the path-independent bound of the node's slot.  Children not
+        visited (the node became irrelevant) are bounded by their deviation.
+        """
+        best, unres = self.best, self.unres
+        children = self.children
+        for c in children[self.next :]:
+            if c[0] < unres:
+                unres = c[0]
+        if best < math.inf and unres >= best:
+            return best, True
+        val = best if best < unres else unres
+        return (lb if lb > val else val), False
 
 
-def root_min_switches(r: _Rules, tab: NDArray[np.float64]) -> float:
-    if r.initial_mode >= 0:
-        return float(tab[0, r.initial_mode, r.initial_wait])
-    cands = [tab[1, b, r.first_wait] for b in range(r.m) if r.allowed[0, b]]
-    return float(min(cands)) if cands else math.inf
+class _SearchState:
+    """Incumbent, cut-off and transposition table of a search.
+
+    The table maps a state key to ``[value, exact?, best move (mode, child
+    key)]``: the exact future value of the state, or a proven lower bound on it.
+    """
+
+    __slots__ = ("n", "modes", "obj", "gcut", "improved", "tol", "root_lb", "table", "path")
+
+    def __init__(self, n: int, inc: NDArray[np.int_], inc_obj: float, thr: float, tol: float, root_lb: float):
+        self.n = n
+        self.modes = inc.copy()
+        self.obj = inc_obj
+        self.gcut = thr - tol  # only completions with objective < gcut are of interest
+        self.improved = False
+        self.tol = tol
+        self.root_lb = root_lb
+        self.table: dict[tuple, list] = {}
+        self.path = [0] * n  # modes of the slots before the node on top of the stack
+
+    def improve(self, obj: float, i: int, mode: int, key: tuple | None) -> bool:
+        """New incumbent: the path to slot i, `mode`, then the stored completion of `key`.
+
+        Returns True if it reaches the root lower bound (the search is done).
+        """
+        seq = self.path[:i] + [mode]
+        j = i + 1
+        while j < self.n:
+            mode, key = self.table[key][2]
+            seq.append(mode)
+            j += 1
+        self.modes = np.array(seq, dtype=np.int_)
+        self.obj = obj
+        self.gcut = obj - self.tol
+        self.improved = True
+        return obj <= self.root_lb + self.tol
+
+    def store(self, key: tuple | None, val: float, exact: bool, move: tuple | None) -> None:
+        """Record the future value of a finished node (exact, or a lower bound) under its state key.
+
+        An exact value replaces the entry; a bound replaces it only if it is higher.
+        """
+        if key is None:
+            return
+        entry = self.table.get(key)
+        if entry is None:
+            self.table[key] = [val, exact, move]
+        elif exact or val > entry[0]:
+            entry[0] = val
+            entry[1] = exact
+            entry[2] = move
 
 
-def raise_infeasible(
-    r: _Rules,
-    need: float,
-    rebuild: dict[str, _Rules],
-) -> None:
-    """Raise a ValueError that names the constraint that makes the problem infeasible."""
-    init = f" starting from initial_mode={r.initial_mode}" if r.initial_mode >= 0 else ""
-    if math.isfinite(need):
-        raise ValueError(
-            f"infeasible CIA problem: max_switches={r.max_switches} is too small; "
-            f"at least {int(need)} mode change(s) are required{init} "
-            f"(with {r.dwell_desc}, the allowed-mode mask and forbidden transitions)"
-        )
-
-    def ok(rr: _Rules) -> bool:
-        return math.isfinite(root_min_switches(rr, min_switch_table(rr)))
-
-    no_dwell, no_forb = ok(rebuild["no_dwell"]), ok(rebuild["no_forbidden"])
-    hint = ""
-    if r.initial_mode >= 0 and r.initial_wait > 0:
-        hint = " (first_run_dwell=False would exempt the initial run)"
-    if no_dwell and not no_forb:
-        what = (
-            f"{r.dwell_desc} cannot be satisfied{init}: the allowed-mode mask forces a run "
-            f"to be left before it has lasted min_dwell{hint}"
-        )
-    elif no_forb and not no_dwell:
-        what = (
-            f"the forbidden transitions leave no admissible mode sequence{init}: the "
-            "allowed-mode mask forces a forbidden mode change"
-        )
-    elif no_forb and no_dwell:
-        what = f"{r.dwell_desc} cannot be satisfied together with the forbidden transitions{init}"
-    else:
-        what = f"the allowed-mode mask leaves no admissible mode sequence{init}"
-    raise ValueError(f"infeasible CIA problem: {what}")
-
-
-def _step(r: _Rules, i: int, last: int, wait: int, sw: int) -> list[tuple[int, int, int]]:
-    """Locally admissible moves ``(mode, next_wait, next_sw)`` in slot i."""
-    allowed = r.allowed[i]
-    if last < 0:
-        return [(b, r.first_wait, 0) for b in range(r.m) if allowed[b]]
-    moves = []
-    if allowed[last]:
-        moves.append((last, wait - 1 if wait > 0 else 0, sw))
-    if wait == 0 and (r.max_switches is None or sw < r.max_switches):
-        cw = int(r.start_wait[i])
-        for b in range(r.m):
-            if b != last and allowed[b] and not r.forbidden[last, b]:
-                moves.append((b, cw, sw + 1))
-    return moves
-
-
-def first_violation(modes: NDArray[np.int_], r: _Rules) -> str | None:
-    """Why `modes` violates the rules (``None`` if it satisfies them)."""
-    last, wait, sw = r.initial_mode, r.initial_wait, 0
-    for i, b in enumerate(modes.tolist()):
-        for mode, nw, nsw in _step(r, i, last, wait, sw):
-            if mode == b:
-                last, wait, sw = mode, nw, nsw
+# --------------------------------------------------------------------------- #
+# tree search
+# --------------------------------------------------------------------------- #
+def _depth_first(
+    st: _SearchState, ex: _Expander, root: _Frame, lbs: list[float], deadline: float
+) -> tuple[bool, int]:
+    """Run the search from `root`; returns ``(finished, nodes)`` (False: time limit)."""
+    table_get = st.table.get
+    path = st.path
+    gcut = st.gcut
+    stack = [root]
+    nodes = 0
+    # a result (value v, exact?) of children[fr.next - 1] waits to be integrated into frame fr
+    pending, v, exact = False, 0.0, False
+    while stack:
+        fr = stack[-1]
+        i = fr.i
+        children = fr.children
+        if children is None:  # first visit: expand
+            nodes += 1
+            if nodes % _TIME_CHECK_EVERY == 0 and time.perf_counter() > deadline:
+                return False, nodes
+            children = fr.children = ex.expand(i, fr.theta, fr.last, fr.wait, fr.sw)
+        mx = fr.mx
+        nxt_lb = lbs[i + 1]
+        n_children = len(children)
+        while True:
+            if pending:  # integrate the result of the last child visited
+                pending = False
+                c = children[fr.next - 1]
+                t = c[0] if c[0] > v else v
+                if exact:
+                    if t < fr.best:
+                        fr.best = t
+                        fr.move = (c[1], c[5])
+                    obj = mx if mx > t else t
+                    if obj < gcut:  # new incumbent
+                        if st.improve(obj, i, c[1], c[5]):
+                            return True, nodes
+                        gcut = st.gcut
+                elif t < fr.unres:
+                    fr.unres = t
+            if fr.next >= n_children or mx >= gcut:
                 break
-        else:
-            if not r.allowed[i, b]:
-                return f"mode {b} is not allowed in slot {i}"
-            if wait > 0:
-                return f"run of mode {last} left in slot {i} before {r.dwell_desc}"
-            if r.forbidden[last, b]:
-                return f"forbidden transition {last} -> {b} in slot {i}"
-            return f"more than max_switches={r.max_switches} switches (slot {i})"
-    return None
-
-
-def count_switches(modes: NDArray[np.int_], initial_mode: int | None) -> int:
-    n_sw = int(np.count_nonzero(modes[1:] != modes[:-1]))
-    if initial_mode is not None and modes.size and modes[0] != initial_mode:
-        n_sw += 1
-    return n_sw
-
-
-# --------------------------------------------------------------------------- #
-# lower bound
-# --------------------------------------------------------------------------- #
-def _suffix_lower_bound(w: NDArray[np.float64], dt: NDArray[np.float64]) -> list[float]:
-    """``lb[i]``: lower bound on ``max_{k >= i, j} |deviation after slot k|``.
-
-    For a uniform grid ``dt = h`` the deviation after slot k is
-    ``C_j(k) - n_j h`` with ``C_j(k) = h sum_{l <= k} w[l, j]`` and integers
-    ``n_j >= 0`` summing to ``k + 1`` (one-hot) -- independent of the path.  The
-    smallest achievable infinity norm of ``x - n`` with ``x = C(k) / h`` and
-    ``sum n = k + 1`` rounds the ``D = k + 1 - sum floor(x)`` largest fractional
-    parts up and the others down.  For a non-uniform grid no bound is used
-    (zeros).  ``lb[N] = 0``.
-    """
-    n, m = w.shape
-    lb = np.zeros(n + 1)
-    h = float(dt.max())
-    if float(np.ptp(dt)) > 1e-12 * h:
-        return lb.tolist()
-    x = np.cumsum(w, axis=0)
-    fl = np.floor(x)
-    f = x - fl
-    d = (np.arange(1, n + 1) - fl.sum(axis=1)).round().astype(int)
-    fs = -np.sort(-f, axis=1)  # descending fractional parts
-    per_slot = np.empty(n)
-    for k in range(n):
-        dk = d[k]
-        if 0 <= dk <= m:
-            up = (1.0 - fs[k, :dk]).max(initial=0.0)
-            down = fs[k, dk:].max(initial=0.0)
-            per_slot[k] = max(up, down)
-        else:  # rows not exactly SOS1: fall back to per-mode distance to the grid
-            per_slot[k] = np.minimum(f[k], 1.0 - f[k]).max()
-    lb[:n] = np.maximum.accumulate(per_slot[::-1])[::-1] * h
-    return lb.tolist()
-
-
-# --------------------------------------------------------------------------- #
-# branch and bound
-# --------------------------------------------------------------------------- #
-def greedy(
-    w: NDArray[np.float64],
-    dt: NDArray[np.float64],
-    r: _Rules,
-    tab: NDArray[np.float64],
-    *,
-    pace: bool = False,
-) -> NDArray[np.int_]:
-    """Constraint-respecting SUR: largest deficit among moves with a feasible completion.
-
-    With ``pace=True`` (and a switch limit) a switch in slot i is only taken
-    while the switches used stay within ``ceil(max_switches * t_{i+1} / T)``,
-    i.e. the budget is spread over the horizon instead of being spent early
-    (moves forced by the constraints are always taken).
-    """
-    n, m = w.shape
-    theta = np.zeros(m)
-    last, wait, sw = r.initial_mode, r.initial_wait, 0
-    modes = np.empty(n, dtype=np.int_)
-    frac = np.cumsum(dt) / float(np.sum(dt))
-    for i in range(n):
-        theta += w[i] * dt[i]
-        feasible = []
-        for b, nw, nsw in _step(r, i, last, wait, sw):
-            need = tab[i + 1, b, nw]
-            if not math.isfinite(need):
-                continue
-            if r.max_switches is not None and need + nsw > r.max_switches:
-                continue
-            feasible.append((b, nw, nsw))
-        assert feasible, "root feasibility implies a feasible move"
-        if pace and r.max_switches is not None:
-            budget = math.ceil(r.max_switches * float(frac[i]) - 1e-12)
-            paced = [mv for mv in feasible if mv[2] == sw or mv[2] <= budget]
-            feasible = paced or feasible
-        last, wait, sw = max(feasible, key=lambda mv: (theta[mv[0]], -mv[0]))
-        modes[i] = last
-        theta[last] -= dt[i]
-    return modes
+            ecut = min(fr.cut, fr.best, gcut)
+            c = children[fr.next]
+            fr.next += 1
+            dev = c[0]
+            if dev >= ecut or nxt_lb >= ecut:  # bound: no completion below the cut-off
+                lb = dev if dev > nxt_lb else nxt_lb
+                if lb < fr.unres:
+                    fr.unres = lb
+            elif c[5] is None:  # leaf
+                pending, v, exact = True, dev, True
+            else:
+                entry = table_get(c[5])
+                if entry is None or (not entry[1] and entry[0] < ecut):  # search the child
+                    path[i] = c[1]
+                    stack.append(_Frame(i + 1, c[2], c[1], c[3], c[4], mx if mx > dev else dev, c[5], ecut))
+                    break
+                pending, v, exact = True, entry[0], entry[1]  # resolved by the table
+        if fr is not stack[-1]:  # a child was pushed
+            continue
+        # all children handled (or the node became irrelevant): finish the frame
+        v, exact = fr.value(lbs[i])
+        st.store(fr.key, v, exact, fr.move)
+        stack.pop()
+        pending = True
+    return True, nodes
 
 
 def search(
     w: NDArray[np.float64],
     d: NDArray[np.float64],
-    r: _Rules,
+    r: Rules,
     tab: NDArray[np.float64],
     inc: NDArray[np.int_],
     inc_obj: float,
@@ -338,248 +340,40 @@ def search(
     subtree was cut off).  A state met again along another path is then
     resolved from the table instead of being searched again.
 
-    Returns ``(modes, objective, finished, nodes, improved)``.
+    Parameters
+    ----------
+    w : ndarray, shape (N, M)
+        Relaxed mode weights.
+    d : ndarray, shape (N,)
+        Slot lengths.
+    r : Rules
+        The constraints (the problem must be feasible).
+    tab : ndarray
+        :func:`iehec_ocp.ocp.cia_rules.min_switch_table` of `r`.
+    inc : ndarray of int, shape (N,)
+        Initial incumbent, a sequence that satisfies `r`.
+    inc_obj : float
+        CIA objective of `inc`.
+    upper_bound : float or None
+        Only sequences with an objective at most this value are searched for.
+    time_limit : float
+        Wall-clock limit (s) of the search.
+
+    Returns
+    -------
+    tuple
+        ``(modes, objective, finished, nodes, improved)``: the best sequence
+        and its objective, whether the search finished within the time limit,
+        the number of nodes expanded, and whether `modes` improves on `inc`.
     """
     n, m = w.shape
-    dmax = float(d.max())
-    tol = OBJ_RTOL * dmax
-    scale = _KEY_RES / dmax
-    lbs = _suffix_lower_bound(w, d)
-    root_lb = lbs[0]
-
-    best_modes = inc.copy()
-    best_obj = inc_obj
-    thr = best_obj if upper_bound is None else min(best_obj, upper_bound + 2.0 * tol)
-    gcut = thr - tol  # only completions with objective < gcut are of interest
-    if best_obj <= root_lb + tol:
-        return best_modes, best_obj, True, 0, False
-
-    wdt = (w * d[:, None]).tolist()
-    dtl = d.tolist()
-    allowed = r.allowed.tolist()
-    forb = r.forbidden.tolist()
-    start_wait = r.start_wait.tolist()
-    first_wait = r.first_wait
-    maxsw = r.max_switches
-    tabl = tab.tolist()
-    check_feas = (
-        r.dwell_active or maxsw is not None or bool(r.forbidden.any()) or not bool(r.allowed.all())
-    )
-    need_last = r.dwell_active or maxsw is not None or bool(r.forbidden.any())
-    need_wait = r.dwell_active
-    modes_range = range(m)
-    inf = math.inf
-
-    # table: state key -> [lower bound, exact?, best move (mode, child key)]
-    table: dict[tuple, list] = {}
-
-    def state_key(i: int, theta: tuple, last: int, wait: int, sw: int) -> tuple:
-        rem = 0
-        if maxsw is not None:
-            rem = min(maxsw - sw, n - i)  # a budget beyond the remaining slots is moot
-        return (
-            i,
-            last if need_last else -1,
-            min(wait, n - i) if need_wait else 0,
-            rem,
-            tuple([round(x * scale) for x in theta]),
-        )
-
-    def expand(i: int, theta: tuple, last: int, wait: int, sw: int) -> list[tuple]:
-        """Children ``(dev, mode, theta', key')`` of a node, best deficit first."""
-        row = wdt[i]
-        h = dtl[i]
-        base = [theta[j] + row[j] for j in modes_range]
-        al = allowed[i]
-        if last < 0:
-            moves = [(b, first_wait, 0) for b in modes_range if al[b]]
-        else:
-            moves = []
-            if al[last]:
-                moves.append((last, wait - 1 if wait > 0 else 0, sw))
-            if wait == 0 and (maxsw is None or sw < maxsw):
-                cw = start_wait[i]
-                fl = forb[last]
-                for b in modes_range:
-                    if b != last and al[b] and not fl[b]:
-                        moves.append((b, cw, sw + 1))
-        if len(moves) > 1:
-            moves.sort(key=lambda mv: (-base[mv[0]], mv[0]))
-        absb = [abs(x) for x in base]
-        leaf = i + 1 == n
-        out = []
-        for b, cw, csw in moves:
-            if check_feas and not leaf:
-                need = tabl[i + 1][b][cw]
-                if need == inf or (maxsw is not None and need + csw > maxsw):
-                    continue
-            dev = 0.0
-            for j in modes_range:
-                v = abs(base[j] - h) if j == b else absb[j]
-                if v > dev:
-                    dev = v
-            if leaf:
-                out.append((dev, b, None, None, None, None, None))
-            else:
-                nt = tuple([base[j] - h if j == b else base[j] for j in modes_range])
-                out.append((dev, b, nt, cw, csw, state_key(i + 1, nt, b, cw, csw), None))
-        return out
-
-    def completion(key: tuple | None, i: int, seq: list[int]) -> None:
-        """Append the stored optimal completion of state `key` at slot i to `seq`."""
-        while i < n:
-            entry = table[key]
-            b, key = entry[2]
-            seq.append(b)
-            i += 1
-
-    path = [0] * n
-    # frame: [i, theta, last, wait, sw, mx, key, children, next index, best, best move,
-    #         smallest lower bound of unresolved children, cut]
-    root = [
-        0,
-        (0.0,) * m,
-        r.initial_mode,
-        r.initial_wait,
-        0,
-        0.0,
-        None,
-        None,
-        0,
-        inf,
-        None,
-        inf,
-        gcut,
-    ]
-    stack: list[list] = [root]
-    nodes = 0
-    improved = False
-    finished = True
-    done = False
+    tol = OBJ_RTOL * float(d.max())
+    lbs = suffix_lower_bound(w, d)
+    if inc_obj <= lbs[0] + tol:
+        return inc.copy(), inc_obj, True, 0, False
+    thr = inc_obj if upper_bound is None else min(inc_obj, upper_bound + 2.0 * tol)
+    st = _SearchState(n, inc, inc_obj, thr, tol, lbs[0])
+    root = _Frame(0, (0.0,) * m, r.initial_mode, r.initial_wait, 0, 0.0, None, st.gcut)
     deadline = time.perf_counter() + time_limit
-    child_result: tuple[float, bool] | None = None
-
-    while stack:
-        fr = stack[-1]
-        i = fr[0]
-        if fr[7] is None:  # first visit: expand
-            nodes += 1
-            if nodes % _TIME_CHECK_EVERY == 0 and time.perf_counter() > deadline:
-                finished = False
-                break
-            fr[7] = expand(i, fr[1], fr[2], fr[3], fr[4])
-        children = fr[7]
-        mx = fr[5]
-
-        if child_result is not None:  # integrate the result of the child just finished
-            v, exact = child_result
-            child_result = None
-            c = children[fr[8] - 1]
-            t = c[0] if c[0] > v else v
-            if exact:
-                if t < fr[9]:
-                    fr[9] = t
-                    fr[10] = (c[1], c[5])
-                obj = mx if mx > t else t
-                if obj < gcut:
-                    seq = path[:i] + [c[1]]
-                    completion(c[5], i + 1, seq)
-                    best_modes = np.array(seq, dtype=np.int_)
-                    best_obj = obj
-                    thr = obj
-                    gcut = thr - tol
-                    improved = True
-                    if thr <= root_lb + tol:
-                        done = True
-                        break
-            elif t < fr[11]:
-                fr[11] = t
-
-        nxt_lb = lbs[i + 1]
-        pushed = False
-        while fr[8] < len(children) and mx < gcut:
-            ecut = min(fr[12], fr[9], gcut)
-            c = children[fr[8]]
-            fr[8] += 1
-            dev = c[0]
-            if dev >= ecut or nxt_lb >= ecut:
-                lb = dev if dev > nxt_lb else nxt_lb
-                if lb < fr[11]:
-                    fr[11] = lb
-                continue
-            if c[5] is None:  # leaf child
-                t = dev
-                exact = True
-            else:
-                entry = table.get(c[5])
-                if entry is None or (not entry[1] and entry[0] < ecut):
-                    path[i] = c[1]
-                    stack.append(
-                        [
-                            i + 1,
-                            c[2],
-                            c[1],
-                            c[3],
-                            c[4],
-                            mx if mx > dev else dev,
-                            c[5],
-                            None,
-                            0,
-                            inf,
-                            None,
-                            inf,
-                            ecut,
-                        ]
-                    )
-                    pushed = True
-                    break
-                t = dev if dev > entry[0] else entry[0]
-                exact = entry[1]
-            if exact:
-                if t < fr[9]:
-                    fr[9] = t
-                    fr[10] = (c[1], c[5])
-                obj = mx if mx > t else t
-                if obj < gcut:
-                    seq = path[:i] + [c[1]]
-                    completion(c[5], i + 1, seq)
-                    best_modes = np.array(seq, dtype=np.int_)
-                    best_obj = obj
-                    thr = obj
-                    gcut = thr - tol
-                    improved = True
-                    if thr <= root_lb + tol:
-                        done = True
-                        break
-            elif t < fr[11]:
-                fr[11] = t
-        if done:
-            break
-        if pushed:
-            continue
-
-        # all children handled (or the node became irrelevant): finish the frame
-        best, unres = fr[9], fr[11]
-        if fr[8] < len(children):  # aborted: remaining children only bounded by their deviation
-            for c in children[fr[8] :]:
-                if c[0] < unres:
-                    unres = c[0]
-        if best < inf and unres >= best:
-            val, exact = best, True
-        else:
-            val, exact = (best if best < unres else unres), False
-            if lbs[i] > val:
-                val = lbs[i]
-        key = fr[6]
-        if key is not None:
-            entry = table.get(key)
-            if entry is None:
-                table[key] = [val, exact, fr[10]]
-            elif exact or val > entry[0]:
-                entry[0] = val
-                entry[1] = exact
-                entry[2] = fr[10]
-        stack.pop()
-        child_result = (val, exact)
-
-    return best_modes, best_obj, finished, nodes, improved
+    finished, nodes = _depth_first(st, _Expander(w, d, r, tab), root, lbs, deadline)
+    return st.modes, st.obj, finished, nodes, st.improved
