@@ -29,7 +29,7 @@ from iehec_ocp.model.netlist import TANK, Circuit, NetlistError
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.units import split_key
 
-__all__ = ["ModelFileError", "ModelFile", "load_model", "LOAD_TYPES", "register_load"]
+__all__ = ["ModelFileError", "ModelFile", "load_model", "LOAD_TYPES", "register_load", "FLUID_PARAMS"]
 
 #: Mechanical load types by the ``[load] type`` key.
 LOAD_TYPES: dict[str, type[MechanicalLoad]] = {"mass": MassLoad, "crane": CraneLoad}
@@ -43,6 +43,8 @@ _FLUID = (
     ParamSpec("p_cav_bar", "absolute-pressure scale of the cavitation floor", "positive", "Pa"),
     ParamSpec("dp_lin_bar", "laminar transition of orifice flows", "positive", "Pa"),
 )
+#: The ``[fluid]`` keys of a model file (descriptions and SI units, e.g. for exporters).
+FLUID_PARAMS: tuple[ParamSpec, ...] = _FLUID
 
 
 def register_load(cls: type[MechanicalLoad]) -> type[MechanicalLoad]:
