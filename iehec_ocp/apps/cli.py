@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+from iehec_ocp.apps.fmu.cli import add_fmu_parsers
+
 __all__ = ["main", "build_parser"]
 
 DEFAULT_GAINS = "design/thesis_pi.toml"
@@ -338,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     from iehec_ocp.apps.optimize_cli import add_optimize_parser
 
     add_optimize_parser(sub)
+    add_fmu_parsers(sub)
     return p
 
 
