@@ -130,7 +130,8 @@ class _Reader:
         source, comment = self.value_source(table, spec.key)
         desc = spec.description
         if not source and spec.optional:
-            desc += f" (default {spec.default:g} {spec.si_unit}, not set in the model file)".replace(" )", ")")
+            unit = f" {spec.si_unit}" if spec.si_unit and spec.si_unit != "-" else ""
+            desc += f" (default {spec.default:g}{unit}, not set in the model file)"
         self.out[name] = VariableInfo(desc, source, comment, file_display_unit(spec.key) if source else "",
                                       spec.si_unit)
 

@@ -68,7 +68,7 @@ def _measured_plant(plant: SystemModel) -> SystemModel:
 
 
 def velocity_pi_law(plant: SystemModel, gains: PIGains, *, name: str = "iehec_velocity_pi",
-                    params: np.ndarray | None = None) -> VelocityPiLaw:
+                    params: np.ndarray | None = None, source: str = "") -> VelocityPiLaw:
     """The velocity PI of ``plant`` as a CasADi function of what a controller measures.
 
     Parameters
@@ -81,6 +81,8 @@ def velocity_pi_law(plant: SystemModel, gains: PIGains, *, name: str = "iehec_ve
         C prefix; the function is ``<name>_law``.
     params : array_like, optional
         Parameter vector the circuit's numbers are evaluated at (default ``p0``).
+    source : str
+        Where the plant comes from, for messages.
 
     Raises
     ------
@@ -90,7 +92,7 @@ def velocity_pi_law(plant: SystemModel, gains: PIGains, *, name: str = "iehec_ve
     try:
         topo = iehec_topology(plant, params=params)
     except ValueError as exc:
-        raise FmuExportError(f"the velocity PI needs an IEHEC circuit: {exc}") from None
+        raise FmuExportError(f"{source or plant.name}: the velocity PI needs an IEHEC circuit ({exc})") from None
     proxy = _measured_plant(plant)
     loop = close_velocity_loop(proxy, gains)
     cylinders = tuple(c.name for c in topo.cylinders)
@@ -146,7 +148,7 @@ def export_velocity_pi_c(plant: SystemModel, gains: PIGains, out_dir: str | Path
     """
     if not name.isidentifier():
         raise FmuExportError(f"--name {name!r}: must be a C identifier")
-    law = velocity_pi_law(plant, gains, name=name)
+    law = velocity_pi_law(plant, gains, name=name, source=source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cg = ca.CodeGenerator(f"{name}_law.c", {"with_header": True, "with_export": False})
@@ -179,7 +181,7 @@ def build_example(code: ControllerCode, *, flags: tuple[str, ...] = ("-O2", "-st
                   compiler: list[str] | None = None) -> Path:
     """Compile the example ``main`` of :func:`export_velocity_pi_c` (``-Wall -Werror``); return the executable."""
     cc = compiler or find_compiler()
-    exe = code.directory / "example"
+    exe = code.directory.resolve() / "example"
     cmd = [*cc, *flags, "-o", str(exe), "example_main.c", f"{code.name}.c", f"{code.name}_law.c", "-lm"]
     proc = subprocess.run(cmd, cwd=code.directory, capture_output=True, text=True)
     if proc.returncode:
