@@ -10,7 +10,7 @@ import casadi as ca
 
 from iehec_ocp.components.restrictors import flow_coefficient, orifice_flow, throttling_loss
 from iehec_ocp.model.component import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
-from iehec_ocp.model.smooth import smooth_clamp01, softplus
+from iehec_ocp.model.smooth import FULL_OPENING_EPS, smooth_clamp01, smooth_opening
 
 __all__ = ["ProportionalValve43", "ConstantPressurePump", "edge_opening", "EDGES",
            "OPENING_EPS", "COMPENSATOR_EPS"]
@@ -35,15 +35,19 @@ EDGES: dict[str, tuple[str, str, int]] = {
 }
 
 
-def edge_opening(signed_u, overlap, u_max, eps=OPENING_EPS):
+def edge_opening(signed_u, overlap, u_max, eps=OPENING_EPS, eps_full=FULL_OPENING_EPS):
     """Opening of one metering edge, in volts of equivalent signal.
 
-    ``u_max softplus((s U - u_0) / (u_max - u_0))`` with ``s = +-1`` the sign
-    that opens the edge (passed in as ``signed_u = s U``) and ``u_0`` the
-    spool overlap: closed within the overlap, linear beyond it and equal to
-    ``u_max`` at full signal (to ``eps u_max exp(-1/eps)``, i.e. exactly in
-    double precision for the default ``eps``).  The opening multiplies the
-    flow coefficient of Eq. 2.13 in the flow law Eq. 3.4.
+    ``u_max smooth_opening(z, eps, eps_full)`` with
+    ``z = (s U - u_0) / (u_max - u_0)``, ``s = +-1`` the sign that opens the
+    edge (passed in as ``signed_u = s U``) and ``u_0`` the spool overlap
+    (:func:`~iehec_ocp.model.smooth.smooth_opening`): closed within the
+    overlap, linear beyond it, equal to ``u_max`` at full signal (to
+    ``eps u_max exp(-1/eps)``, i.e. exactly in double precision for the default
+    ``eps``) and clamped there: a spool signal beyond ``u_max`` opens the edge
+    no further (at most ``3e-4`` more).  Never negative, so the edge's loss
+    ``Q dp`` is non-negative for any signal.  The opening multiplies the flow
+    coefficient of Eq. 2.13 in the flow law Eq. 3.4.
 
     Parameters
     ----------
@@ -54,9 +58,12 @@ def edge_opening(signed_u, overlap, u_max, eps=OPENING_EPS):
     u_max : expression
         Signal at full opening [V].
     eps : float
-        Smoothing width in units of the metering span.
+        Smoothing width of the opening corner, in units of the metering span.
+    eps_full : float
+        Smoothing width of the clamp at full opening (``eps_full <= eps`` keeps
+        the opening increasing up to full signal).
     """
-    return u_max * softplus((signed_u - overlap) / (u_max - overlap), eps)
+    return u_max * smooth_opening((signed_u - overlap) / (u_max - overlap), eps, eps_full)
 
 
 class ProportionalValve43(Component):
@@ -104,8 +111,11 @@ class ProportionalValve43(Component):
         return {"u_max": p["u_max"], "q_nom": p["q_nom"]}
 
     def inputs(self):
-        return (InputSpec("U_in", "V", "valve command (+ opens P-A and B-T, - opens P-B and A-T)",
-                          -10.0, 10.0),)
+        return (InputSpec("U_in", "V", "valve command (+ opens P-A and B-T, - opens P-B and A-T)"),)
+
+    def input_ranges(self, p):
+        """The command ``U_in`` in ``[-u_max, u_max]``."""
+        return {"U_in": (-p["u_max"], p["u_max"])}
 
     def equations(self, ctx: Context) -> Equations:
         p, u_spool = ctx.p, ctx.x["U"]

@@ -9,7 +9,7 @@ import casadi as ca
 
 from iehec_ocp.components.restrictors import orifice_flow, throttling_loss
 from iehec_ocp.model.component import Component, Context, Equations, InputSpec, ParamSpec, StateSpec
-from iehec_ocp.model.smooth import signed_sqrt, smooth_clamp01, smooth_ramp, smooth_union
+from iehec_ocp.model.smooth import signed_sqrt, smooth_clamp01, smooth_opening, smooth_ramp, smooth_union
 
 __all__ = ["OnOffValve", "CheckValve", "PilotCheckValve", "ReliefValve", "check_opening"]
 
@@ -39,9 +39,18 @@ class OnOffValve(Component):
     """Fast on/off 2/2 poppet valve (Rexroth, thesis section 3.3).
 
     Spool signal ``U`` follows the command with first-order dynamics Eq. 3.3,
-    ``dU/dt = (U_in - U) / tau``; flow Eq. 3.4, ``Q = C_v U sqrt(dp)`` in both
+    ``dU/dt = (U_in - U) / tau``; flow Eq. 3.4, ``Q = C_v y sqrt(dp)`` in both
     directions, ``C_v = Q_N / (U_max sqrt(dp_N))`` for one poppet (Eq. 2.13
     with the nominal drop across the single poppet, spec section 1).
+
+    The opening ``y`` is the signal clamped to ``[0, U_max]``
+    (:func:`~iehec_ocp.model.smooth.smooth_opening`: exactly ``max(U, 0)`` at
+    the closed end, so a closed valve does not leak, smooth beyond full
+    opening; on ``[0, U_max]`` the law is Eq. 3.4 unchanged): a poppet cannot
+    open less than closed nor more than fully, so the throttling loss ``Q dp``
+    is non-negative for any signal (a negative command would otherwise make a
+    negative conductance that creates energy).  Commands outside
+    ``[0, U_max]`` are refused by the input validation (:meth:`input_ranges`).
     """
 
     kind = "onoff_valve"
@@ -63,14 +72,18 @@ class OnOffValve(Component):
                 "flow_coefficient": p["q_nom"] / (p["u_max"] * ca.sqrt(p["dp_nom"]))}
 
     def inputs(self):
-        return (InputSpec("U_in", "V", "valve command signal (0 = closed, u_max = open)",
-                          0.0, 10.0),)
+        return (InputSpec("U_in", "V", "valve command signal (0 = closed, u_max = open)", 0.0),)
+
+    def input_ranges(self, p):
+        """The command ``U_in`` in ``[0, u_max]``."""
+        return {"U_in": (0.0, p["u_max"])}
 
     def equations(self, ctx: Context) -> Equations:
         p, x = ctx.p, ctx.x
         cv = p["q_nom"] / (p["u_max"] * ca.sqrt(p["dp_nom"]))  # Eq. 2.13 (one poppet)
         dp = ctx.pressure["a"] - ctx.pressure["b"]
-        q = orifice_flow(cv * x["U"], dp, ctx.fluid["dp_lin"])  # Eq. 3.4
+        opening = p["u_max"] * smooth_opening(x["U"] / p["u_max"])  # U clamped to [0, u_max]
+        q = orifice_flow(cv * opening, dp, ctx.fluid["dp_lin"])  # Eq. 3.4
         return Equations(
             flows={"a": q, "b": -q},
             derivatives={"U": (ctx.u["U_in"] - x["U"]) / p["tau"]},  # Eq. 3.3

@@ -18,6 +18,8 @@ __all__ = [
     "softplus",
     "smooth_ramp",
     "smooth_clamp01",
+    "smooth_opening",
+    "FULL_OPENING_EPS",
     "smooth_sign",
     "smooth_abs",
     "smooth_saturate",
@@ -87,6 +89,41 @@ def smooth_clamp01(z, eps=0.02):
     open).  ``eps`` is the smoothing width in units of the full opening span.
     """
     return softplus(z, eps) - softplus(z - 1.0, eps)
+
+
+#: Smoothing width of the clamp at full opening in :func:`smooth_opening`, in
+#: units of the opening span.
+FULL_OPENING_EPS = 1e-5
+
+#: Distance of that clamp's corner beyond full opening, in units of its width:
+#: ``exp(-30)`` leaves the opening at full signal exact in double precision.
+_FULL_OPENING_SHIFT = 30.0
+
+
+def smooth_opening(z, eps=0.0, eps_full=FULL_OPENING_EPS):
+    """Opening fraction of a valve for a normalised signal ``z`` (0 closed, 1 fully open), never negative.
+
+    ``low(z) - softplus(z - 1 - 30 eps_full, eps_full)`` with ``low(z) =
+    softplus(z, eps)`` (a rounded closing corner of width ``eps``) or, for
+    ``eps = 0``, exactly ``max(z, 0)`` (a closed valve is closed: no leakage
+    at ``z = 0``, and the slope there is 1, as the unclamped law's).  The clamp
+    at full opening lies 30 widths beyond ``z = 1``, so the opening is ``z``
+    to ``exp(-30)`` up to full signal and at most ``1 + 30 eps_full`` beyond
+    it: a signal past full opening opens the valve no further.  Never
+    negative, so a valve's ``Q dp`` loss is non-negative for any signal.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Signal over the signal at full opening (``U / u_max``, or past a dead band).
+    eps : float
+        Width of the closing corner, in units of the opening span (0: exact).
+    eps_full : float
+        Width of the clamp at full opening (``<= eps`` when ``eps > 0``, so
+        that the opening increases up to full signal).
+    """
+    low = softplus(z, eps) if eps > 0 else ca.if_else(z < 0, 0.0, z)
+    return low - softplus(z - 1.0 - _FULL_OPENING_SHIFT * eps_full, eps_full)
 
 
 def smooth_sign(z, eps):
