@@ -77,9 +77,9 @@ class Cylinder(Component):
     )
 
     def quantities(self, p):
-        """Piston and annulus areas (Eq. 2.15) and the stroke."""
+        """Piston and annulus areas (Eq. 2.15), the stroke and the end-stop spring."""
         a_a, a_b = cylinder_areas(p["bore"], p["rod"])
-        return {"area_A": a_a, "area_B": a_b, "stroke": p["stroke"]}
+        return {"area_A": a_a, "area_B": a_b, "stroke": p["stroke"], "endstop_stiffness": p["endstop_stiffness"]}
 
     def equations(self, ctx: Context) -> Equations:
         p = ctx.p

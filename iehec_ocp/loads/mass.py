@@ -64,6 +64,10 @@ class MassLoad(MechanicalLoad):
         """``<slot>.F_gravity`` = ``gravity_sign m g``."""
         return f"{slot}.F_gravity"
 
+    def force_input(self, slot):
+        """``<slot>.F_ext``, the external force along the rod."""
+        return f"{slot}.F_ext"
+
     def slot_states(self, slot):
         return f"{slot}.x", f"{slot}.v"
 

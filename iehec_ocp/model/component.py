@@ -201,6 +201,26 @@ class Component:
         """Return the component's equations; see :class:`Equations`."""
         raise NotImplementedError
 
+    def input_ranges(self, p: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+        """The physical range of each input, as expressions of the parameters ``p``.
+
+        The input validation (:mod:`iehec_ocp.io.validation`) refuses commands
+        outside it.  The default is the ``lower`` / ``upper`` of each
+        :class:`InputSpec`; components whose range depends on a parameter
+        (a valve's ``u_max``) override it.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            Local input name -> ``(lower, upper)`` (``-inf`` / ``inf`` when unbounded).
+        """
+        return {i.name: (i.lower, i.upper) for i in self.inputs()}
+
     def quantities(self, p: dict[str, Any]) -> dict[str, Any]:
         """Numbers consumers need, as expressions of the parameters ``p`` (areas, ratings...).
 

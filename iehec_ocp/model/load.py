@@ -112,6 +112,10 @@ class MechanicalLoad:
         """Local output name (without ``load.``) of the gravity force on a slot's rod [N], if any."""
         return None
 
+    def force_input(self, slot: str) -> str | None:
+        """Input name of an external force along a slot's rod [N] (+ pushes it out), if any."""
+        return None
+
     def slot_states(self, slot: str) -> tuple[str, str]:
         """Names of the (position-like, velocity-like) states that carry a slot's motion."""
         raise NotImplementedError

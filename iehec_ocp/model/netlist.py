@@ -132,6 +132,7 @@ class _Assembly:
         self.xdot: dict[str, ca.SX] = {}
         self.outputs: dict[str, ca.SX] = {}
         self.quantities: dict[str, ca.SX] = {}
+        self.input_ranges: dict[str, tuple[ca.SX, ca.SX]] = {}
 
     # -- symbols -----------------------------------------------------------------
     def param(self, full: str, value: float, unit: str = "") -> ca.SX:
@@ -215,6 +216,8 @@ class _Assembly:
             self.add(comp, comp.equations(ctx))
             for k, v in comp.quantities(self.comp_p[comp.name]).items():
                 self.quantities[f"{comp.name}.{k}"] = ca.SX(v)
+            for k, (lo, hi) in comp.input_ranges(self.comp_p[comp.name]).items():
+                self.input_ranges[f"{comp.name}.{k}"] = (ca.SX(lo), ca.SX(hi))
 
     def add(self, comp: Component, eq: Equations) -> None:
         """Add one component's contributions (flows leave the node at each port, Eq. 2.9)."""
@@ -316,9 +319,9 @@ class _Assembly:
                 sx, sv = c.load.slot_states(s)
                 payload, gravity = c.load.payload_parameter(s), c.load.gravity_output(s)
                 slots.append(SlotInfo(s, sx, sv, f"load.{payload}" if payload else None,
-                                      f"load.{gravity}" if gravity else None))
+                                      f"load.{gravity}" if gravity else None, c.load.force_input(s)))
             load = LoadInfo(c.load.kind, tuple(slots), float(c.load.recommended_rtol), c.load)
-        return describe_circuit(infos, list(c.nodes), self.quantities, load, p)
+        return describe_circuit(infos, list(c.nodes), self.quantities, load, p, input_ranges=self.input_ranges)
 
     def system(self) -> SystemModel:
         self.declare()

@@ -61,6 +61,9 @@ class SlotInfo:
         ``load.<slot>.mass``, the crane's ``load.payload_mass``).
     gravity_force : str or None
         Output name of the gravity force on the rod [N] (+ pushes it out).
+    force_input : str or None
+        Input name of an external force along the rod [N] (+ pushes it out),
+        e.g. a mass load's ``<slot>.F_ext``.
     """
 
     name: str
@@ -68,6 +71,7 @@ class SlotInfo:
     velocity_state: str
     payload: str | None = None
     gravity_force: str | None = None
+    force_input: str | None = None
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,8 @@ class CylinderInfo:
     position, velocity : str
         Signal names of the stroke position [m] and velocity [m/s] (a state
         of a mass load, an output of the crane; :meth:`SystemModel.signal`).
+    endstop_stiffness : Number or None
+        Spring rate of the end stops [N/m] (None: the cylinder declares none).
     """
 
     name: str
@@ -133,3 +139,4 @@ class CylinderInfo:
     stroke: Number
     position: str
     velocity: str
+    endstop_stiffness: Number = None

@@ -20,7 +20,8 @@ __all__ = ["describe_circuit"]
 # inference from the netlist
 # ---------------------------------------------------------------------------
 def describe_circuit(components: Sequence[ComponentInfo], nodes: Sequence[str], quantities: Mapping[str, Any],
-                     load: LoadInfo | None, p: Any) -> Topology:
+                     load: LoadInfo | None, p: Any, *,
+                     input_ranges: Mapping[str, tuple[Any, Any]] | None = None) -> Topology:
     """Infer the roles of a netlist's parts (see the module docstring).
 
     Parameters
@@ -34,6 +35,9 @@ def describe_circuit(components: Sequence[ComponentInfo], nodes: Sequence[str], 
     load : LoadInfo or None
     p : casadi.SX
         Parameter vector.
+    input_ranges : mapping, optional
+        Component input name -> (lower, upper), expressions of ``p`` (what each
+        component declares in ``Component.input_ranges``).
     """
     comps = tuple(components)
     cylinders = tuple(_cylinder_info(c, quantities) for c in comps if c.kind == "cylinder")
@@ -41,12 +45,14 @@ def describe_circuit(components: Sequence[ComponentInfo], nodes: Sequence[str], 
     iehec, problem = _iehec(comps, cylinders, quantities, load)
     return Topology(components=comps, nodes=tuple(nodes), cylinders=cylinders, load=load, hydraulics=hydraulics,
                     iehec=iehec, proportional=_proportional(comps, cylinders, quantities),
-                    drive=_drive(comps, quantities), p=p, iehec_problem=problem)
+                    drive=_drive(comps, quantities), p=p, iehec_problem=problem,
+                    input_ranges=dict(input_ranges or {}))
 
 
 def _cylinder_info(c: ComponentInfo, q: Mapping[str, Any]) -> CylinderInfo:
     return CylinderInfo(c.name, c.slots.get("body", c.name), c.ports["A"], c.ports["B"], q[f"{c.name}.area_A"],
-                        q[f"{c.name}.area_B"], q[f"{c.name}.stroke"], f"{c.name}.x", f"{c.name}.v")
+                        q[f"{c.name}.area_B"], q[f"{c.name}.stroke"], f"{c.name}.x", f"{c.name}.v",
+                        q.get(f"{c.name}.endstop_stiffness"))
 
 
 def _iehec(comps, cylinders, q, load) -> tuple[IehecTopology | None, str]:

@@ -249,6 +249,10 @@ class Topology:
         The parameter vector every number is an expression of.
     numeric : bool
         True for a topology evaluated at a parameter vector (:meth:`at`).
+    input_ranges : Mapping
+        Component input name (e.g. ``"sv_1A_1.U_in"``) -> its physical range
+        ``(lower, upper)`` (``-inf`` / ``inf`` when unbounded), e.g. ``(0, u_max)``
+        for an on/off valve command.
     """
 
     components: tuple[ComponentInfo, ...]
@@ -262,6 +266,7 @@ class Topology:
     p: Any = field(repr=False)
     numeric: bool = False
     iehec_problem: str = ""
+    input_ranges: Mapping[str, tuple[Number, Number]] = field(default_factory=dict)
 
     # -- lookup ----------------------------------------------------------------
     def of_kind(self, kind: str) -> tuple[ComponentInfo, ...]:
