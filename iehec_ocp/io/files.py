@@ -102,8 +102,9 @@ def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dic
     path : path-like
         The file.
     error : callable
-        Builds the exception from a message (``"cannot read the file (...)"`` or
-        ``"not valid TOML: ..."``); the caller adds the file name in its own error format.
+        Builds the exception from a message (``"cannot read the file (...)"``, ``"not a text
+        file: ..."`` or ``"not valid TOML: ..."``); the caller adds the file name in its own
+        error format.
 
     Returns
     -------
@@ -111,9 +112,11 @@ def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dic
         The parsed document.
     """
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise error(f"cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"not a text file: byte {exc.start} is not UTF-8 (a TOML file is UTF-8 text)") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -1,9 +1,12 @@
 """Piecewise-constant input schedules and their CSV files.
 
-A schedule file is a CSV with a column ``t`` [s] and one column per named
-input of the model (SI units, see the README for the names).  Each row's
-values hold from its ``t`` until the next row's ``t``; inputs without a
-column keep the model's nominal value.
+A schedule file is a CSV (UTF-8, a byte-order mark is ignored) with a column
+``t`` [s] and one column per named input of the model (SI units, see the
+README for the names).  Each row's values hold from its ``t`` until the next
+row's ``t``; inputs without a column keep the model's nominal value.  Lines
+starting with ``#`` and empty lines are skipped; errors name the file's line
+as ``row N`` (the header is row 1).  What needs the model (known columns,
+command ranges) is checked by :mod:`iehec_ocp.io.validation`.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import csv
 import io
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,19 +40,29 @@ class Schedule:
         Increasing start times of the rows [s]; the first is the start.
     values : mapping
         Input name -> array of the same length as ``times`` (SI).
+    lines : sequence of int, optional
+        The file line of each row (set by :meth:`from_csv`, for messages).
     """
 
     times: np.ndarray
     values: Mapping[str, np.ndarray]
+    lines: tuple[int, ...] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         t = np.asarray(self.times, dtype=float).ravel()
+        if self.lines is not None and len(self.lines) != t.size:
+            object.__setattr__(self, "lines", None)
         if t.size == 0:
             raise ScheduleError("a schedule needs at least one row")
+        if not np.all(np.isfinite(t)):
+            k = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise ScheduleError("not a finite time", key=f"{self.row_name(k)}, column 't'", value=float(t[k]),
+                                allowed="finite times [s], strictly increasing")
         if np.any(np.diff(t) <= 0):
             k = int(np.argmax(np.diff(t) <= 0))
-            raise ScheduleError(f"times must increase strictly: t[{k + 1}] = {t[k + 1]} "
-                                f"follows t[{k}] = {t[k]}")
+            raise ScheduleError(f"times must increase strictly: t = {t[k + 1]:g} follows t = {t[k]:g}",
+                                key=f"{self.row_name(k + 1)}, column 't'", value=float(t[k + 1]),
+                                allowed=f"a time > {t[k]:g} s")
         vals = {}
         for name, v in self.values.items():
             arr = np.asarray(v, dtype=float).ravel()
@@ -58,10 +71,16 @@ class Schedule:
             if arr.size != t.size:
                 raise ScheduleError(f"input {name!r} has {arr.size} values for {t.size} times")
             if not np.all(np.isfinite(arr)):
-                raise ScheduleError(f"input {name!r} has a non-finite value")
+                k = int(np.flatnonzero(~np.isfinite(arr))[0])
+                raise ScheduleError("not a finite number", key=f"{self.row_name(k)}, column {name!r}",
+                                    value=float(arr[k]), allowed="a finite number (SI units)")
             vals[name] = arr
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "values", vals)
+
+    def row_name(self, k: int) -> str:
+        """How messages name row ``k`` (0-based): ``"row 5"`` (the file line) or ``"row #1"`` (built in code)."""
+        return f"row {self.lines[k]}" if self.lines is not None else f"row #{k + 1}"
 
     # ------------------------------------------------------------------
     @classmethod
@@ -114,36 +133,59 @@ class Schedule:
     def from_csv(cls, path: str | os.PathLike) -> Schedule:
         """Read a schedule file; errors name the file, row and column."""
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ScheduleError(f"cannot read the file ({exc.strerror})", path=path) from None
-        rows = [r for r in csv.reader(io.StringIO(text)) if r and not r[0].startswith("#")]
+        rows, lines = _read_rows(path)
         if not rows:
-            raise ScheduleError("empty schedule file", path=path)
+            raise ScheduleError("empty schedule file", path=path, allowed="a header t,<input>,... and rows")
         header = [h.strip() for h in rows[0]]
         if not header or header[0] != "t":
-            raise ScheduleError(f"the first column must be 't' (time in s), got {header[:1]}", path=path)
-        if len(set(header)) != len(header):
-            raise ScheduleError(f"duplicate column names in {header}", path=path)
+            raise ScheduleError("the first column must be 't' (time in s)", path=path, key="row 1, column 1",
+                                value=header[0] if header else "", allowed="'t'")
+        empty = [j + 1 for j, h in enumerate(header) if not h]
+        if empty:
+            raise ScheduleError("a column without a name", path=path, key=f"row 1, column {empty[0]}",
+                                allowed="an input name")
+        dup = sorted({h for h in header if header.count(h) > 1})
+        if dup:
+            raise ScheduleError("duplicate column name", path=path, key=f"row 1, column {dup[0]!r}",
+                                allowed="each column once")
         data = []
-        for i, r in enumerate(rows[1:], start=2):
+        for line, r in zip(lines[1:], rows[1:], strict=True):
             if len(r) != len(header):
                 raise ScheduleError(f"{len(r)} values where the header has {len(header)}", path=path,
-                                    key=f"row {i}")
+                                    key=f"row {line}", allowed=f"{len(header)} comma-separated numbers")
             try:
                 data.append([float(v) for v in r])
             except ValueError:
-                bad = next(v for v in r if not _is_float(v))
-                col = header[r.index(bad)]
-                raise ScheduleError("not a number", path=path, key=f"row {i}, column {col!r}", value=bad) from None
+                j = next(j for j, v in enumerate(r) if not _is_float(v))
+                raise ScheduleError("not a number", path=path, key=f"row {line}, column {header[j]!r}",
+                                    value=r[j], allowed="a number (SI units)") from None
         if not data:
-            raise ScheduleError("no rows after the header", path=path)
+            raise ScheduleError("no rows after the header", path=path, allowed="at least one row of numbers")
         arr = np.array(data)
         try:
-            return cls(arr[:, 0], {h: arr[:, j] for j, h in enumerate(header) if j})
+            return cls(arr[:, 0], {h: arr[:, j] for j, h in enumerate(header) if j}, lines=tuple(lines[1:]))
         except ScheduleError as exc:
             raise exc.located(path) from None
+
+
+def _read_rows(path: Path) -> tuple[list[list[str]], list[int]]:
+    """The non-comment, non-empty rows of a CSV file and the line number of each."""
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise ScheduleError(f"cannot read the file ({exc.strerror})", path=path) from None
+    except UnicodeDecodeError as exc:
+        raise ScheduleError(f"not a text file (byte {exc.start} is not UTF-8)", path=path,
+                            allowed="a CSV text file (UTF-8)") from None
+    if "\0" in text:
+        raise ScheduleError("not a text file (it contains NUL bytes)", path=path, allowed="a CSV text file (UTF-8)")
+    reader = csv.reader(io.StringIO(text))
+    rows, lines = [], []
+    for r in reader:
+        if r and any(v.strip() for v in r) and not r[0].lstrip().startswith("#"):
+            rows.append(r)
+            lines.append(reader.line_num)
+    return rows, lines
 
 
 def _is_float(v: str) -> bool:
