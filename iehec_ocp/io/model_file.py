@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -21,6 +22,7 @@ import tomli_w
 from iehec_ocp.components import COMPONENT_TYPES
 from iehec_ocp.io.errors import NO_VALUE, InputFileError, did_you_mean
 from iehec_ocp.io.files import read_toml, write_atomic
+from iehec_ocp.io.validation import RangeWarning, check_parameters
 from iehec_ocp.loads.crane.load import CraneLoad
 from iehec_ocp.loads.mass import MassLoad
 from iehec_ocp.model.component import ParamSpec
@@ -138,8 +140,37 @@ class ModelFile:
 
     @cached_property
     def system(self) -> SystemModel:
-        """The assembled :class:`SystemModel` (built once)."""
-        return self.circuit.build()
+        """The assembled :class:`SystemModel` (built once).
+
+        Checked against the model's valid range on the way
+        (:func:`~iehec_ocp.io.validation.check_parameters`): a load whose weight neither the circuit
+        at its relief setting nor the end stop within its compliance can hold raises
+        :class:`ModelFileError`; one the circuit cannot hold below its relief setting gives a
+        :class:`~iehec_ocp.io.validation.RangeWarning`.
+        """
+        system = self.circuit.build()
+        for f in check_parameters(system):
+            key, value = self._file_key(f.key, f.value)
+            if f.severity == "error":
+                raise ModelFileError(self.path, key, f.reason, value=value, allowed=f.allowed)
+            warnings.warn(str(ModelFileError(self.path, key, f.reason, value=value, allowed=f.allowed)),
+                          RangeWarning, stacklevel=3)
+        return system
+
+    def _file_key(self, name: str, value):
+        """``"[load.lift] mass"`` and the file's value for a parameter name such as ``load.lift.mass``."""
+        head, _, rest = name.partition(".")
+        table, where = None, ""
+        if head == "load" and isinstance(self.data.get("load"), dict):
+            slot, _, key = rest.rpartition(".")
+            table = self.data["load"].get(slot) if slot else self.data["load"]
+            where = f"[load.{slot}]" if slot else "[load]"
+        elif isinstance(self.data.get("components", {}).get(head), dict):
+            table, key, where = self.data["components"][head], rest, f"[components.{head}]"
+        for k, v in (table or {}).items():
+            if split_key(k)[0] == key and not isinstance(v, dict):
+                return f"{where} {k}", v
+        return name, value
 
     @property
     def name(self) -> str:
@@ -183,6 +214,9 @@ def _read_top(path: Path, data: dict) -> dict:
         if key not in _TOP_KEYS:
             raise ModelFileError(path, f"[{key}]", f"unknown table{_suggest(key, _TOP_KEYS)}",
                                  allowed=", ".join(sorted(_TOP_KEYS)))
+        if not isinstance(data[key], dict):
+            raise ModelFileError(path, key, "must be a table", value=data[key],
+                                 allowed=f"a [{key}] table" + (" of [nodes.<name>] tables" if key == "nodes" else ""))
     for key in ("model", "fluid", "nodes", "components"):
         if key not in data:
             raise ModelFileError(path, f"[{key}]", "missing table")
@@ -191,8 +225,12 @@ def _read_top(path: Path, data: dict) -> dict:
         if key not in _MODEL_KEYS:
             raise ModelFileError(path, f"[model] {key}", f"unknown key{_suggest(key, _MODEL_KEYS)}",
                                  value=model[key], allowed=", ".join(sorted(_MODEL_KEYS)))
+        if not isinstance(model[key], str):
+            raise ModelFileError(path, f"[model] {key}", "must be a string", value=model[key], allowed="a string")
     if "name" not in model:
-        raise ModelFileError(path, "[model] name", "missing key")
+        raise ModelFileError(path, "[model] name", "missing key", allowed="a string")
+    if not model["name"].strip():
+        raise ModelFileError(path, "[model] name", "empty", value=model["name"], allowed="a non-empty string")
     return model
 
 
@@ -214,7 +252,7 @@ def _read_nodes(path: Path, table: dict) -> dict[str, float]:
 def _read_load(path: Path, lt: dict) -> tuple[MechanicalLoad, dict[str, float]]:
     """``[load]``: the mechanical load and its SI values (``"slot.param"`` for slot tables)."""
     kind = lt.get("type")
-    if kind not in LOAD_TYPES:
+    if not isinstance(kind, str) or kind not in LOAD_TYPES:
         raise ModelFileError(path, "[load] type", f"unknown load type{_suggest(str(kind), LOAD_TYPES)}",
                              value=kind, allowed=", ".join(sorted(LOAD_TYPES)))
     slots = [k for k, v in lt.items() if isinstance(v, dict)]
@@ -240,7 +278,7 @@ def _read_components(path: Path, table: dict, valid_nodes: list[str], load: Mech
         if not isinstance(comp_t, dict):
             raise ModelFileError(path, where, "must be a table", value=comp_t)
         kind = comp_t.get("type")
-        if kind not in COMPONENT_TYPES:
+        if not isinstance(kind, str) or kind not in COMPONENT_TYPES:
             raise ModelFileError(path, f"{where} type", f"unknown component type"
                                  f"{_suggest(str(kind), COMPONENT_TYPES)}", value=kind,
                                  allowed=", ".join(sorted(COMPONENT_TYPES)))
@@ -284,6 +322,21 @@ def _read_ports(path: Path, where: str, table: dict, cls, valid_nodes: list[str]
     return ports
 
 
+#: Lowest initial gauge pressure a model file may give [bar] (absolute pressure cannot be negative).
+MIN_INITIAL_PRESSURE_BAR = -1.0
+
+
+def _initial_pressure(path: Path, key: str, value) -> float:
+    """One initial gauge pressure [bar] -> Pa, checked: a finite number >= -1 bar."""
+    allowed = f"a number of bar (gauge) >= {MIN_INITIAL_PRESSURE_BAR:g}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ModelFileError(path, key, "must be a number", value=value, allowed=allowed)
+    if not math.isfinite(value) or value < MIN_INITIAL_PRESSURE_BAR:
+        raise ModelFileError(path, key, "below vacuum (gauge pressure, tank = 0 bar)" if math.isfinite(value)
+                             else "must be finite", value=value, allowed=allowed)
+    return float(value) * 1e5
+
+
 def _read_initial(path: Path, initial: dict, nodes: dict[str, float]) -> dict[str, float]:
     """``[initial]``: initial gauge pressure of every node [Pa]."""
     allowed_init = {"pressure_bar", "pressures_bar"}
@@ -291,13 +344,17 @@ def _read_initial(path: Path, initial: dict, nodes: dict[str, float]) -> dict[st
         if key not in allowed_init:
             raise ModelFileError(path, f"[initial] {key}", f"unknown key{_suggest(key, allowed_init)}",
                                  value=initial[key], allowed=", ".join(sorted(allowed_init)))
-    p_default = float(initial.get("pressure_bar", 0.0)) * 1e5
+    p_default = _initial_pressure(path, "[initial] pressure_bar", initial.get("pressure_bar", 0.0))
     init_p = {n: p_default for n in nodes}
-    for n, v in initial.get("pressures_bar", {}).items():
+    table = initial.get("pressures_bar", {})
+    if not isinstance(table, dict):
+        raise ModelFileError(path, "[initial] pressures_bar", "must be a table", value=table,
+                             allowed="a table node = pressure [bar], e.g. pressures_bar = { line1 = 20.0 }")
+    for n, v in table.items():
         if n not in nodes:
             raise ModelFileError(path, f"[initial.pressures_bar] {n}", f"not a node{_suggest(n, nodes)}",
                                  value=v, allowed=", ".join(nodes))
-        init_p[n] = float(v) * 1e5
+        init_p[n] = _initial_pressure(path, f"[initial.pressures_bar] {n}", v)
     return init_p
 
 
@@ -308,6 +365,8 @@ def _parse(path: Path, data: dict) -> ModelFile:
     load, load_values = _read_load(path, data["load"]) if "load" in data else (None, {})
     components, values = _read_components(path, data["components"], sorted(set(nodes) | {TANK}), load)
     _check_components(path, components, values)
+    if load is not None:
+        _check_positions(path, components, values, load, load_values)
     init_p = _read_initial(path, data.get("initial", {}), nodes)
 
     circuit = Circuit(
@@ -320,6 +379,23 @@ def _parse(path: Path, data: dict) -> ModelFile:
     except NetlistError as exc:
         raise ModelFileError(path, "netlist", str(exc)) from None
     return ModelFile(path=path, data=data, circuit=circuit)
+
+
+def _check_positions(path, components, values, load: MechanicalLoad, load_values: dict[str, float]) -> None:
+    """Initial stroke positions (a mass load's ``x0_mm``) inside the stroke of the cylinder on the slot."""
+    spec = next((s for s in load.slot_params if split_key(s.key)[0] == "x0"), None)
+    if spec is None:
+        return
+    scale = split_key(spec.key)[1]
+    for c in components:
+        for port in c.mechanical_slots:
+            slot = c.ports[port]
+            x0 = load_values.get(f"{slot}.x0")
+            stroke = values[c.name].get("stroke")
+            if x0 is None or stroke is None or 0.0 <= x0 <= stroke:
+                continue
+            raise ModelFileError(path, f"[load.{slot}] {spec.key}", f"outside the stroke of cylinder {c.name}",
+                                 value=x0 / scale, allowed=f"in [0, {stroke / scale:g}] (stroke_mm of {c.name})")
 
 
 def _check_load(path, load: MechanicalLoad, values: dict[str, float]) -> None:
@@ -352,6 +428,18 @@ def _check_components(path, components, values) -> None:
                 raise ModelFileError(path, f"[components.{c.name}]",
                                      f"crack_bar = {v['crack'] / 1e5:g} must be below "
                                      f"dp_nom_bar = {v['dp_nom'] / 1e5:g} (fully open point)")
+    for c in by_kind.get("prop_valve_4_3", []):
+        v = values[c.name]
+        if v["overlap"] >= v["u_max"]:
+            raise ModelFileError(path, f"[components.{c.name}] overlap", "the spool overlap (dead band) must be "
+                                 "below the signal at full opening", value=v["overlap"],
+                                 allowed=f"0 <= overlap < u_max = {v['u_max']:g} V")
+    for c in by_kind.get("constant_pressure_pump", []):
+        v = values[c.name]
+        if v["dp_band"] >= v["p_set"]:
+            raise ModelFileError(path, f"[components.{c.name}] dp_band_bar", "the regulation band must be below "
+                                 "the compensator setting", value=v["dp_band"] / 1e5,
+                                 allowed=f"0 < dp_band_bar < p_set_bar = {v['p_set'] / 1e5:g}")
     # relief settings: a relief valve on a node fed by a boost pump (the charge
     # line) must open below every other relief valve; an accumulator there must
     # be precharged below that setting.

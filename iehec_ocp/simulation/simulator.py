@@ -21,7 +21,9 @@ import numpy as np
 
 from iehec_ocp.io.files import atomic_path, write_atomic
 from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.io.validation import validate_run
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.simulation.strokes import StrokeMonitor
 
 __all__ = ["SimulationResult", "Simulator", "simulate", "SimulationError", "evaluate_outputs",
            "recommended_tolerance"]
@@ -39,7 +41,7 @@ def recommended_tolerance(system: SystemModel) -> float:
 
 
 class SimulationError(RuntimeError):
-    """The integrator failed; the message says when and in which state."""
+    """The integrator failed, or a piston left its stroke; the message says when and in which state."""
 
 
 @dataclass
@@ -193,6 +195,7 @@ class Simulator:
         quad = ca.substitute(system.quadrature, system.x, xs) * dt
         self._dae = {"x": z, "p": pu, "ode": ode, "quad": quad}
         self._integrators: dict[int, ca.Function] = {}
+        self._strokes = StrokeMonitor(system)
 
     def _integrator(self, n_out: int) -> ca.Function:
         if n_out not in self._integrators:
@@ -208,7 +211,7 @@ class Simulator:
         return self._integrators[n_out]
 
     def run(self, schedule: Schedule | None, duration: float, *, x0=None, params=None,
-            progress: bool = False) -> SimulationResult:
+            progress: bool = False, validate: bool = True) -> SimulationResult:
         """Integrate from ``schedule.times[0]`` for ``duration`` seconds.
 
         Parameters
@@ -223,10 +226,23 @@ class Simulator:
             Parameter vector, or a name -> value mapping of overrides.
         progress : bool
             Show a progress bar.
+        validate : bool
+            Check the inputs first (:func:`~iehec_ocp.io.validation.validate_run`: known
+            columns, command ranges, forces, parameters and initial state in the model's
+            valid range).  Whatever it says, every segment's samples are checked for pistons
+            leaving their strokes.
 
         Returns
         -------
         SimulationResult
+
+        Raises
+        ------
+        InputFileError
+            For inputs out of range (a ``ScheduleError`` for the schedule).
+        SimulationError
+            When the integrator fails or a piston leaves its stroke by more than the end
+            stop's modelled compliance (naming the cylinder, the time and the forces).
         """
         s = self.system
         if schedule is None:
@@ -236,6 +252,9 @@ class Simulator:
         p = s.params_with(params) if params is None or isinstance(params, dict) \
             else np.asarray(params, float)
         x = np.asarray(s.x0 if x0 is None else x0, float).copy()
+        if validate:
+            validate_run(s, schedule, p, x)
+        self._strokes.start(p, x)
         t0 = float(schedule.times[0])
         t_end = t0 + duration
         rows = schedule.input_matrix(s.input_names, s.u0)
@@ -262,6 +281,9 @@ class Simulator:
                 except RuntimeError as exc:
                     raise SimulationError(self._diagnose(ta, h, x, u, p, exc)) from None
                 X = np.asarray(r["xf"]).T * self._nom
+                problem = self._strokes.violation(ta + h * np.arange(1, n_out + 1) / n_out, X, u[None, :], p)
+                if problem:
+                    raise SimulationError(problem)
                 Q = np.asarray(r["qf"]).T + q_acc
                 nsteps += int(integ.stats().get("nsteps", 0))
                 ts.append(ta + h * np.arange(1, n_out + 1) / n_out)
