@@ -1,19 +1,46 @@
 """Command-line interface: ``iehec-ocp <command> ...``.
 
-Every user error (bad model file, schedule, option) is printed as one clear
-message on stderr with exit status 2, never as a traceback.
+Every user error (bad model file, schedule, option, a value out of its
+physical range) is printed as one clear message on stderr with exit status 2,
+never as a traceback, and before anything is written; a run that fails after
+its inputs were accepted (the integrator gives up, a piston leaves its stroke)
+is one line with exit status 1 (see :func:`main`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["main", "build_parser"]
 
 DEFAULT_GAINS = "design/thesis_pi.toml"
+
+
+def _number(allowed: str, lo: float | None = None, hi: float | None = None, *, closed: bool = False,
+            integer: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number (an integer) in ``(lo, hi)`` (``[lo, hi]`` if ``closed``).
+
+    A bad value is an argparse error (exit status 2, the option, the value and ``allowed``).
+    """
+    def parse(text: str) -> float:
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}; "
+                                             f"allowed: {allowed}") from None
+        above = lo is None or (value >= lo if closed else value > lo)
+        below = hi is None or (value <= hi if closed else value < hi)
+        if not (math.isfinite(value) and above and below):
+            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: {allowed}")
+        return value
+
+    parse.__name__ = "number"  # argparse names the type in its messages
+    return parse
 
 
 def _build_run(args):
@@ -35,6 +62,7 @@ def _build_run(args):
         system = plant
         if any(n.endswith(".v_ref") for n in schedule.values):
             system = close_velocity_loop(plant, load_gains(args.gains))
+        _validate_schedule(args, plant, system, schedule)
         return model, system, schedule, duration, None
     if topology.iehec is not None:
         loop = close_velocity_loop(plant, load_gains(args.gains))
@@ -63,6 +91,18 @@ def _build_run(args):
     return model, system, cycle.schedule, args.duration or cycle.duration, cycle
 
 
+def _validate_schedule(args, plant, system, schedule) -> None:
+    """The schedule file against the system it drives, before anything is written (names the file)."""
+    from iehec_ocp.io.validation import validate_run
+
+    iehec = plant.topology.iehec
+    v_refs = tuple(f"{c.name}.v_ref" for c in iehec.cylinders) if iehec is not None else ()
+    hint = (f"the velocity PI sets {iehec.pump}.omega_ref when the schedule has <cylinder>.v_ref columns; give "
+            f"either {iehec.pump}.omega_ref (open loop) or {', '.join(v_refs)}, not both") if iehec is not None else ""
+    validate_run(system, schedule, path=args.schedule, params_path=args.model,
+                 extra_inputs=v_refs if system is plant else (), closed_hint=hint)
+
+
 def _cmd_simulate(args) -> int:
     from iehec_ocp.apps.plotting import thesis_figures
     from iehec_ocp.simulation.energy import energy_account
@@ -83,7 +123,7 @@ def _cmd_simulate(args) -> int:
               f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if closed else ""))
     sim = Simulator(system, rtol=rtol, atol=rtol, dt_out=args.dt_out, jit=args.jit)
     t0 = time.perf_counter()
-    result = sim.run(schedule, duration, progress=not args.quiet)
+    result = sim.run(schedule, duration, progress=not args.quiet, validate=not args.schedule)
     wall = time.perf_counter() - t0
     result.to_csv(out / "results.csv")
     result.to_npz(out / "results.npz")
@@ -237,6 +277,10 @@ def _cmd_sweep(args) -> int:
     print(f"{len(res.rows)} cases, {len(res.failed)} failed; {msg}")
     for r in res.failed:
         print(f"  case {r['case_id']} failed: {r['error']}")
+    if res.failed:
+        print(f"iehec-ocp sweep: error: {len(res.failed)} of {len(res.rows)} cases failed (see {path})",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -260,14 +304,15 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--schedule", metavar="FILE",
                    help="CSV schedule: column t [s] + one column per input (SI); with "
                         "<cyl>.v_ref columns the velocity PI is closed around the plant")
-    s.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
+    s.add_argument("--duration", type=_number("a number of seconds > 0", 0.0), metavar="S",
+                   help="simulated time [s]")
     s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     s.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
                    help=f"PI gains file (default: {DEFAULT_GAINS})")
-    s.add_argument("--rtol", type=float, default=None,
+    s.add_argument("--rtol", type=_number("a number in (0, 0.1)", 0.0, 0.1), default=None,
                    help="integrator tolerance (relative; absolute on scaled states); default 1e-4, "
                         "1e-6 for crane models")
-    s.add_argument("--dt-out", type=float, default=1e-3, metavar="S",
+    s.add_argument("--dt-out", type=_number("a number of seconds > 0", 0.0), default=1e-3, metavar="S",
                    help="output sample spacing [s] (default 1 ms)")
     s.add_argument("--jit", action="store_true",
                    help="compile the model to C first (about 1.4 s once, then ~2x faster runs)")
@@ -297,12 +342,15 @@ def build_parser() -> argparse.ArgumentParser:
                     "PI gains, and write Bode and Nyquist figures.")
     lz.add_argument("model", help="model file")
     lz.add_argument("--cylinder", default="lift")
-    lz.add_argument("--speed", type=float, default=0.05, help="piston speed [m/s] (+ extends)")
-    lz.add_argument("--position", type=float, default=0.25, help="piston position [m]")
+    lz.add_argument("--speed", type=_number("a finite number of m/s", None), default=0.05,
+                    help="piston speed [m/s] (+ extends)")
+    lz.add_argument("--position", type=_number("a number of metres >= 0 (inside the stroke)", 0.0, closed=True),
+                    default=0.25, help="piston position [m]")
     lz.add_argument("--input", action="append", help="input name (default iehec.omega_ref); repeatable")
     lz.add_argument("--output", action="append", help="output or state name (default <cyl>.v); repeatable")
     lz.add_argument("--full", action="store_true", help="keep every state (no quasi-static positions)")
-    lz.add_argument("--reduce", type=int, metavar="N", help="balanced truncation to N states")
+    lz.add_argument("--reduce", type=_number("an integer >= 1", 1, closed=True, integer=True), metavar="N",
+                    help="balanced truncation to N states")
     lz.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
     lz.add_argument("--out", default="out/linearize", metavar="DIR")
     lz.set_defaults(func=_cmd_linearize)
@@ -331,7 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "'iehec-ocp[dask]'); one row per case, failed cases with their error.")
     sw.add_argument("spec", help="sweep spec, e.g. studies/sweep_payload.toml")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="'local' or a dask scheduler address tcp://host:port")
-    sw.add_argument("--workers", type=int, help="number of local worker processes")
+    sw.add_argument("--workers", type=_number("an integer >= 1", 1, closed=True, integer=True),
+                    help="number of local worker processes")
     sw.add_argument("--out", default="out/sweep", metavar="DIR")
     sw.set_defaults(func=_cmd_sweep)
 
@@ -342,18 +391,37 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``iehec-ocp`` console script."""
+    """Entry point of the ``iehec-ocp`` console script.
+
+    Exit status: 0 done; 2 a bad input (file, option, value out of range: nothing was run);
+    1 the inputs were accepted but the run failed (the integrator gave up, or a piston left its
+    stroke: the model left its valid range) or, for ``sweep`` and ``report``, some cases failed.
+    Every error is one line on stderr; a :class:`~iehec_ocp.io.validation.RangeWarning` too.
+    """
+    import warnings
+
     from iehec_ocp.io.errors import InputFileError
+    from iehec_ocp.io.validation import RangeWarning
     from iehec_ocp.simulation.simulator import SimulationError
 
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (InputFileError, SimulationError, ValueError, KeyError, FileNotFoundError,
-            ImportError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"iehec-ocp {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+    prefix = f"iehec-ocp {args.command}"
+
+    def one_line(message, category, *rest, **kw):
+        print(f"{prefix}: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", RangeWarning)
+        warnings.showwarning = one_line
+        try:
+            return args.func(args)
+        except SimulationError as exc:
+            print(f"{prefix}: error: {exc}", file=sys.stderr)
+            return 1
+        except (InputFileError, ValueError, KeyError, FileNotFoundError, ImportError) as exc:
+            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            print(f"{prefix}: error: {msg}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
