@@ -112,6 +112,8 @@ def _check_outputs(raw: Any, case: Mapping[str, Any]) -> dict[str, float]:
             raise TypeError(
                 f"output {key!r} must be a real number, got {type(value).__name__} {value!r}"
             ) from None
+        if not math.isfinite(outputs[key]):
+            raise ValueError(f"output {key!r} = {outputs[key]!r} is not finite (a NaN or inf result is a failed case)")
     return outputs
 
 
@@ -191,8 +193,9 @@ def run_sweep(
     Returns
     -------
     SweepResult
-        Rows in case order (see :func:`expand_cases`).  A case whose function raises, or
-        whose future fails (e.g. a worker died), is a row with ``status="failed"``,
+        Rows in case order (see :func:`expand_cases`).  A case whose function raises or
+        returns a NaN or infinite output, or whose future fails (e.g. a worker died), is a
+        row with ``status="failed"``,
         ``error="ExceptionType: message"`` and NaN outputs; the other cases still run.
         For deterministic case functions the rows are identical whichever executor ran
         them, except ``wall_time_s``.

@@ -15,6 +15,7 @@ from typing import Any
 
 from pydantic import Field
 
+from iehec_ocp.apps.sweep.signature import argument_problem
 from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import SpecModel, load_spec
 
@@ -243,8 +244,10 @@ class SweepSpec:
             ``description``), an optional ``[base]`` table, an optional ``[grid]`` table of
             lists and optional ``[[cases]]`` tables.
         check_function : bool, optional
-            Also import ``[sweep] function`` now (default), so that a bad path fails here
-            rather than in every case.
+            Also import ``[sweep] function`` now (default) and check the arguments against its
+            signature (:func:`~iehec_ocp.apps.sweep.signature.argument_problem`: names, the
+            arguments without a default, simple annotated types), so that a bad path or a
+            misspelt argument fails here rather than in every case.
 
         Returns
         -------
@@ -255,7 +258,8 @@ class SweepSpec:
         SweepSpecError
             Naming the file, the key, the bad value and what is allowed, for an unreadable
             file, a TOML syntax error, an unknown key (with a did-you-mean suggestion), a
-            missing or ill-typed entry, an empty grid or a bad function path.
+            missing or ill-typed entry, an empty grid, a bad function path, or arguments that
+            do not fit the function's signature.
 
         Examples
         --------
@@ -283,7 +287,11 @@ class SweepSpec:
         except SweepSpecError as exc:
             raise exc.located(source) from None  # the file's name instead of "<SweepSpec>"
         if check_function:
-            resolve_function(spec.function, source=source)
+            func = resolve_function(spec.function, source=source)
+            problem = argument_problem(func, spec.base, spec.grid, spec.cases, expand_cases(spec))
+            if problem is not None:
+                raise SweepSpecError(problem.reason, path=source, key=problem.key, value=problem.value,
+                                     allowed=problem.allowed)
         return spec
 
 
