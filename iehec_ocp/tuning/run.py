@@ -36,7 +36,7 @@ from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
 from iehec_ocp.tuning.pi_design import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
-from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
+from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, check_spec_model, load_tuning_spec
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
            "verify_steps", "cycle_iae", "METHODS"]
@@ -335,6 +335,7 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
         Print one line per grid point.
     """
     system = load_model(spec.model).system
+    check_spec_model(spec, system)
     points = spec.grid()
     plants, ops = [], []
     for k, pt in enumerate(points, start=1):

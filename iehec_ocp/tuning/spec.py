@@ -14,10 +14,12 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from iehec_ocp.io.errors import InputFileError
+from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import RelativePath, SpecModel, load_spec
+from iehec_ocp.io.validation import check_parameters
+from iehec_ocp.model.system import SystemModel
 
-__all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec"]
+__all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec", "check_spec_model"]
 
 #: Tuning methods of a spec file.
 METHODS = ("migo", "phase_margin", "simc", "cycle_iae")
@@ -123,3 +125,30 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
         masses=tuple(g.masses), hand_gains=t.hand_gains, output=t.output, step=v.step,
         step_duration=v.step_duration, cycle_duration=v.cycle_duration, max_evaluations=t.max_evaluations,
         source=path)
+
+
+def check_spec_model(spec: TuningSpec, system: SystemModel) -> None:
+    """Check the grid against the model before any trim: its cylinders exist, its masses are in the valid range.
+
+    Raises
+    ------
+    TuningSpecError
+        Naming the spec file, ``[grid] cylinders #k`` or ``[grid] masses #k``, the value and what is
+        allowed (the model's cylinders; a load the model is valid for, see
+        :func:`~iehec_ocp.io.validation.check_parameters`).
+    """
+    topo = system.topology
+    names = [c.name for c in topo.cylinders] if topo is not None else []
+    for i, c in enumerate(spec.cylinders):
+        if c not in names:
+            raise TuningSpecError(f"not a cylinder of {spec.model}{did_you_mean(c, names)}", path=spec.source,
+                                  key=f"[grid] cylinders #{i + 1}", value=c, allowed=", ".join(names))
+    slots = {c.name: c.slot for c in topo.cylinders}
+    payloads = {topo.load.slot(slots[c]).payload for c in spec.cylinders} if topo.load is not None else set()
+    payloads = sorted(n for n in payloads if n in system.param_index)
+    for i, m in enumerate(spec.masses):
+        errors = [f for f in check_parameters(system, system.params_with({n: m for n in payloads}))
+                  if f.severity == "error"]
+        if errors:
+            raise TuningSpecError(errors[0].reason, path=spec.source, key=f"[grid] masses #{i + 1}", value=m,
+                                  allowed=errors[0].allowed)
