@@ -172,6 +172,20 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _check_operating_point(args, system) -> None:
+    """``--cylinder`` names a cylinder of the model and ``--position`` lies inside its stroke."""
+    from iehec_ocp.io.errors import did_you_mean
+
+    cylinders = {c.name: c for c in system.topology.at(system.p0).cylinders}
+    if args.cylinder not in cylinders:
+        raise ValueError(f"--cylinder {args.cylinder!r}: not a cylinder of {args.model}"
+                         f"{did_you_mean(args.cylinder, cylinders)}; allowed: {', '.join(cylinders)}")
+    stroke = cylinders[args.cylinder].stroke
+    if not 0.0 <= args.position <= stroke:
+        raise ValueError(f"--position {args.position:g}: outside the stroke of {args.cylinder}; "
+                         f"allowed: [0, {stroke:g}] m")
+
+
 def _cmd_linearize(args) -> int:
     import warnings
 
@@ -188,6 +202,7 @@ def _cmd_linearize(args) -> int:
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     system = load_model(args.model).system
+    _check_operating_point(args, system)
     op = trim(system, cylinder=args.cylinder, speed=args.speed, position=args.position)
     print(op.table())
     inputs = args.input or ["iehec.omega_ref"]

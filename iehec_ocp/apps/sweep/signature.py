@@ -107,15 +107,17 @@ def argument_problem(func: Callable[..., Any], base: Mapping[str, Any], grid: Ma
     except Exception:  # unresolvable annotations: names are still checked
         hints = {}
     title = f"{getattr(func, '__name__', 'the case function')}({', '.join(named)})"
-    for key, name, value in _values(base, grid, cases):
+    names = [(f"[base] {k}", k, v) for k, v in base.items()] + [(f"[grid] {k}", k, list(v)) for k, v in grid.items()] \
+        + [(f"[[cases]] #{i + 1} {k}", k, v) for i, case in enumerate(cases) for k, v in case.items()]
+    for key, name, value in names:
         if name not in named and not var_kw:
-            return ArgumentProblem(key.rsplit(" #", 1)[0] if key.startswith("[grid]") else key, value,
-                                   f"not an argument of the case function{did_you_mean(name, named)}",
+            return ArgumentProblem(key, value, f"not an argument of the case function{did_you_mean(name, named)}",
                                    f"the arguments of {title}")
+    for key, name, value in _values(base, grid, cases):
         ann = hints.get(name, named[name].annotation if name in named else inspect.Parameter.empty)
         if not _fits(value, ann):
             return ArgumentProblem(key, value, f"wrong type for argument {name!r}",
-                                   f"{_type_words(ann)} ({name}: {_type_words(ann)} in {title})")
+                                   f"{_type_words(ann)}, the type of {name!r} in {title}")
     required = [n for n, p in named.items() if p.default is inspect.Parameter.empty]
     for i, case in enumerate(expanded):
         missing = [n for n in required if n not in case]
