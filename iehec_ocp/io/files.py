@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tomllib
 import uuid
 from collections.abc import Callable, Iterator
@@ -120,4 +121,14 @@ def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dic
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"not valid TOML: {exc}") from None
+        raise error(f"not valid TOML: {exc}{_quote_line(text, str(exc))}") from None
+
+
+def _quote_line(text: str, message: str) -> str:
+    """``": line 18 reads 'rho = 880.0'"`` for a TOML error message naming a line, else ``""``."""
+    m = re.search(r"at line (\d+)", message)
+    lines = text.splitlines()
+    if m is None or not 1 <= int(m.group(1)) <= len(lines):
+        return ""
+    line = lines[int(m.group(1)) - 1].strip()
+    return f"; the line reads {line[:80]!r}" if line else ""
