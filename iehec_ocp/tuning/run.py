@@ -36,7 +36,14 @@ from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
 from iehec_ocp.tuning.pi_design import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
-from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, check_spec_model, load_tuning_spec
+from iehec_ocp.tuning.spec import (
+    METHODS,
+    GridPoint,
+    TuningSpec,
+    TuningSpecError,
+    check_spec_model,
+    load_tuning_spec,
+)
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
            "verify_steps", "cycle_iae", "METHODS"]
@@ -334,6 +341,9 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     progress : bool
         Print one line per grid point.
     """
+    if not Path(spec.model).is_file():
+        raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),
+                              allowed="a model file, relative to the spec file")
     system = load_model(spec.model).system
     check_spec_model(spec, system)
     points = spec.grid()
