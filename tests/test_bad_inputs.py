@@ -385,7 +385,7 @@ def test_piston_leaving_its_stroke_is_one_line_exit_1(tmp_path, capsys, monkeypa
     assert code == 1, err
     (line,) = err.splitlines()
     assert line.startswith("iehec-ocp simulate: error: tilt left its stroke at t = 0.05")
-    for fragment in ("beyond the extended end of its 780 mm stroke", "compliance of 5.03 mm", "end stop",
+    for fragment in ("beyond the extended end of its 780 mm stroke", "compliance of 5.22 mm", "end stop",
                      "tilt.F_ext 1e+06 N"):
         assert fragment in line, line
     assert not (tmp_path / "out" / "results.csv").exists()

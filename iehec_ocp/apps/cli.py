@@ -299,12 +299,8 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``iehec-ocp``."""
-    p = argparse.ArgumentParser(
-        prog="iehec-ocp",
-        description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
-    sub = p.add_subparsers(dest="command", required=True)
+def _add_simulate_parser(sub) -> None:
+    """The ``simulate`` sub-command's options."""
     s = sub.add_parser(
         "simulate", help="simulate a model file on a work cycle or a schedule file",
         description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "
@@ -334,6 +330,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
     s.add_argument("--quiet", action="store_true", help="no progress bar or tables")
     s.set_defaults(func=_cmd_simulate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``iehec-ocp``."""
+    p = argparse.ArgumentParser(
+        prog="iehec-ocp",
+        description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_simulate_parser(sub)
 
     c = sub.add_parser(
         "compare", help="IEHEC vs conventional valve-controlled circuit on the comparison cycle",

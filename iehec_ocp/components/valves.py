@@ -165,7 +165,10 @@ class ReliefValve(Component):
 
     Static characteristic (default): closed below the cracking pressure,
     then a linear pressure-flow characteristic through ``q_nom`` at
-    ``dp_over`` above cracking, ``Q = q_nom softplus(p - p_crack) / dp_over``.
+    ``dp_over`` above cracking, ``Q = q_nom (softplus(dp - p_crack) -
+    softplus(-p_crack)) / dp_over`` (the second term, ``exp(-50 p_crack /
+    dp_over)`` small, makes the flow vanish at ``dp = 0`` and take the sign of
+    ``dp``, so the loss ``Q dp`` is non-negative by construction).
 
     With ``dynamic = true`` the poppet of Fig. 3.5 is simulated: poppet
     position ``x`` and velocity ``v`` obey the force balance Eq. 3.11 with
@@ -217,7 +220,8 @@ class ReliefValve(Component):
         p = ctx.p
         dp = ctx.pressure["a"] - ctx.pressure["b"]
         if not self.dynamic:
-            q = p["q_nom"] * smooth_ramp(dp - p["crack"], 0.02 * p["dp_over"]) / p["dp_over"]
+            width = 0.02 * p["dp_over"]
+            q = p["q_nom"] * (smooth_ramp(dp - p["crack"], width) - smooth_ramp(-p["crack"], width)) / p["dp_over"]
             return Equations(
                 flows={"a": q, "b": -q},
                 outputs={"Q": q, "dp": dp},

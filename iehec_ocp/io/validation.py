@@ -98,18 +98,22 @@ class CylinderLimits:
         The cylinder and its load slot.
     stroke : float
         Stroke [m].
+    rated_compliance : float
+        The end stop's penetration under the largest force the circuit can press the piston with
+        (its relief setting on the piston area), doubled for impacts [m]:
+        ``max(MIN_COMPLIANCE, IMPACT_FACTOR p_relief A_A / k)``.  What the end stop may hold of a
+        static load within it is the load's share of the valid range.
     compliance : float
-        How far past either end of the stroke the end stop is modelled to yield [m]:
-        ``max(MIN_COMPLIANCE, IMPACT_FACTOR p_relief A_A / k)``, the penetration under the largest
-        force the circuit can press the piston with (its relief setting on the piston area),
-        doubled for impacts.  Beyond it a real cylinder's stop (a metal shoulder) would hold: the
-        model is not valid there.
+        How far past either end of the stroke the end stop is modelled to yield in a run [m]:
+        as ``rated_compliance`` with the load's gravity force added to the circuit's,
+        ``max(MIN_COMPLIANCE, IMPACT_FACTOR (p_relief A_A + |gravity|) / k)``.  Beyond it a real
+        cylinder's stop (a metal shoulder) would hold: the model is not valid there.
     relief_in, relief_out : float
         Largest static force pushing the rod in / pulling it out that the circuit holds below its
         relief setting [N]: ``p_relief A_A`` and ``p_relief A_B`` (0 without a relief valve).
     hold_in, hold_out : float
         Largest static force pushing the rod in / pulling it out the model is valid for [N]: the
-        circuit at its relief setting plus the end stop within its compliance.
+        circuit at its relief setting plus the end stop within its rated compliance.
     gravity : float
         The load's gravity force on the rod at the initial state [N] (+ pulls it out; 0 if none).
     force_input : str or None
@@ -121,6 +125,7 @@ class CylinderLimits:
     name: str
     slot: str
     stroke: float
+    rated_compliance: float
     compliance: float
     relief_in: float
     relief_out: float
@@ -159,7 +164,7 @@ class CylinderLimits:
             return Finding("error", key, value,
                            f"{what} is beyond the model's valid range: the circuit holds {relief:.4g} N {at_relief} "
                            f"and the end stop {hold - relief:.4g} N within its modelled compliance of "
-                           f"{self.compliance * 1e3:.3g} mm", allowed)
+                           f"{self.rated_compliance * 1e3:.3g} mm", allowed)
         if load > relief:
             return Finding("warning", key, value,
                            f"{what} is more than the circuit holds {at_relief}, {relief:.4g} N: the load cannot be "
@@ -220,11 +225,12 @@ def cylinder_limits(system: SystemModel, p: np.ndarray | None = None,
     for c, g in zip(num.cylinders, gravity, strict=True):
         k = c.endstop_stiffness
         k = float(k) if k is not None and float(k) > 0 else math.inf
-        compliance = max(MIN_COMPLIANCE, IMPACT_FACTOR * relief * c.area_A / k)
-        stop = k * compliance if math.isfinite(k) else math.inf
         r_in, r_out = relief * c.area_A, relief * c.area_B
+        rated = max(MIN_COMPLIANCE, IMPACT_FACTOR * r_in / k)
+        compliance = max(MIN_COMPLIANCE, IMPACT_FACTOR * (r_in + abs(float(g))) / k)
+        stop = k * rated if math.isfinite(k) else math.inf
         slot = slots.get(c.slot)
-        out.append(CylinderLimits(c.name, c.slot, float(c.stroke), compliance, r_in, r_out, r_in + stop,
+        out.append(CylinderLimits(c.name, c.slot, float(c.stroke), rated, compliance, r_in, r_out, r_in + stop,
                                   r_out + stop, float(g), slot.force_input if slot is not None else None,
                                   relief / 1e5 if relief else math.nan))
     return tuple(out)
