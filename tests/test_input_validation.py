@@ -211,3 +211,14 @@ def test_valid_parameter_sets_give_finite_results_and_closing_balances(scale):
     for n in system.state_names:
         if n.endswith(".p"):
             assert r.state(n).min() > -p_atm - 0.3e5, n  # not below vacuum (the smooth cavitation floor's scale)
+
+
+def test_output_files_have_the_ordinary_permissions(plant, tmp_path):
+    """Issue 15 item 9: results.csv and energy.csv were 0600 beside 0644 files; all now as a plain new file."""
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    r = Simulator(plant).run(None, 0.01)
+    files = [r.to_csv(tmp_path / "results.csv"), r.to_npz(tmp_path / "results.npz"),
+             energy_account(r).to_csv(tmp_path / "energy.csv")]
+    for f in files:
+        assert (f.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777), f
