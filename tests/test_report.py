@@ -62,7 +62,8 @@ def test_sweep_command_reports_failed_cases(tmp_path):
                     '[grid]\nmass = [-1.0, 300.0]\n')
     proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "sweep", str(spec), "--workers", "2",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr  # issue 15: a sweep with a failed case exits 1, with the count
+    assert "iehec-ocp sweep: error: 1 of 2 cases failed" in proc.stderr and "Traceback" not in proc.stderr
     rows = (tmp_path / "o" / "m.csv").read_text().splitlines()
     assert len(rows) == 3
     failed = [r for r in rows[1:] if "failed" in r]
