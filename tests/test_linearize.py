@@ -113,8 +113,11 @@ def test_jacobians_match_finite_differences(plant, op):
     for j in range(plant.nx):
         dx = np.zeros(plant.nx)
         dx[j] = eps * nom[j]
-        A_fd[:, j] = (f(op.x + dx, op.u) - f(op.x - dx, op.u)) / (2 * dx[j])
-        C_fd[:, j] = (h(op.x + dx, op.u) - h(op.x - dx, op.u)) / (2 * dx[j])
+        # a closed valve's signal sits at the corner of its opening clamp (exactly max(U, 0), issue 15):
+        # differentiate on the side the valve opens to
+        lo = op.x if plant.state_names[j].endswith(".U") and op.x[j] == 0.0 else op.x - dx
+        A_fd[:, j] = (f(op.x + dx, op.u) - f(lo, op.u)) / (op.x + dx - lo)[j]
+        C_fd[:, j] = (h(op.x + dx, op.u) - h(lo, op.u)) / (op.x + dx - lo)[j]
     B_fd = np.zeros((plant.nx, len(iu)))
     D_fd = np.zeros((len(iy), len(iu)))
     for k, i in enumerate(iu):
