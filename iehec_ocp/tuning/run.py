@@ -41,7 +41,14 @@ from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
 from iehec_ocp.tuning.phase_margin import tune_phase_margin
 from iehec_ocp.tuning.pi_design import PIDesign
 from iehec_ocp.tuning.simc import tune_simc
-from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
+from iehec_ocp.tuning.spec import (
+    METHODS,
+    GridPoint,
+    TuningSpec,
+    TuningSpecError,
+    check_spec_model,
+    load_tuning_spec,
+)
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
            "verify_steps", "cycle_iae", "METHODS"]
@@ -312,7 +319,11 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     progress : bool
         Print one line per grid point.
     """
+    if not Path(spec.model).is_file():
+        raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),
+                              allowed="a model file, relative to the spec file")
     system = load_model(spec.model).system
+    check_spec_model(spec, system)
     points = spec.grid()
     plants, ops = [], []
     for k, pt in enumerate(points, start=1):
