@@ -99,6 +99,29 @@ class SystemModel:
         return self.h.map(2048, "serial")
 
     @cached_property
+    def _output_functions(self) -> dict[tuple[tuple[str, ...], int], ca.Function]:
+        return {}
+
+    def output_function(self, names: Sequence[str], columns: int = 1) -> ca.Function:
+        """``(x, u, p) -> y[names]``: some outputs only, as a ``casadi.Function`` (cached).
+
+        Evaluating a few outputs this way costs a fraction of :attr:`h` (which computes all of
+        them).  With ``columns > 1`` the function is mapped over that many samples at once
+        (``x`` and ``u`` with ``columns`` columns, ``p`` shared).
+        """
+        key = (tuple(names), int(columns))
+        fns = self._output_functions
+        if key not in fns:
+            if columns > 1:
+                base = self.output_function(key[0])
+                fns[key] = base.map(f"{base.name()}_map", "serial", key[1], [2], [])
+            else:
+                idx = [self.output(n) for n in key[0]]
+                fns[key] = ca.Function("h_some", [self.x, self.u, self.p],
+                                       [self.y[idx] if idx else ca.SX(0, 1)], ["x", "u", "p"], ["y"])
+        return fns[key]
+
+    @cached_property
     def jac_x(self) -> ca.Function:
         """Sparse state Jacobian ``df/dx (x, u, p)``."""
         return ca.Function("jac_x", [self.x, self.u, self.p],
