@@ -31,6 +31,8 @@ _API = {
     "SimulationResult": "simulation.simulator",
     "SimulationError": "simulation.simulator",
     "recommended_tolerance": "simulation.simulator",
+    "default_tolerances": "simulation.simulator",
+    "memoized_runs": "simulation.memo",
     "iehec_topology": "model.topology",
     "close_velocity_loop": "control.velocity_pi",
     "PIGains": "control.gains",

@@ -4,158 +4,52 @@ constant inputs, with exact energy / volume quadratures.
 Integration: CVODES (BDF, Newton with the exact sparse Jacobian CasADi
 generates) over each interval where the inputs are constant; the solver is
 re-initialised at every input switch (a discontinuity), states are scaled by
-their nominal magnitudes so that one absolute tolerance fits all, and the
-energy rates of the model (``electric.*``, ``loss.*`` ...) are integrated as
-CVODES quadratures.
+their nominal magnitudes (so the absolute tolerance of each state is ``atol``
+times its nominal magnitude), and the energy rates of the model
+(``electric.*``, ``loss.*`` ...) are integrated as CVODES quadratures.
+
+The integrators are called through CasADi function buffers on NumPy memory:
+the results land in preallocated arrays, with no ``casadi.DM`` conversion
+(which costs more than the integration itself on short runs).  With
+``jit=True`` the model's functions come compiled from the per-user compile
+cache (:mod:`iehec_ocp.simulation.compile_cache`).
 """
 
 from __future__ import annotations
 
-import os
-import zipfile
-from dataclasses import dataclass, field
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.io.files import atomic_path, write_atomic
 from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.load import MechanicalLoad
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.simulation.memo import RunMemo, active_memo
+from iehec_ocp.simulation.results import SimulationResult, evaluate_outputs
 
 __all__ = ["SimulationResult", "Simulator", "simulate", "SimulationError", "evaluate_outputs",
-           "recommended_tolerance"]
+           "recommended_tolerance", "default_tolerances"]
+
+
+def default_tolerances(system: SystemModel) -> tuple[float, float]:
+    """``(rtol, atol)`` that keep the bundled scenarios converged (see the README's benchmarks).
+
+    ``atol`` applies to the scaled states, so a state's absolute tolerance is ``atol`` times its
+    nominal magnitude (``system.state_nominal``: 100 bar for pressures, 0.1 m for positions ...).
+    The values are the model's load's ``recommended_rtol`` and ``recommended_atol``.
+    """
+    load = system.topology.load if system.topology is not None else None
+    if load is None:
+        return MechanicalLoad.recommended_rtol, MechanicalLoad.recommended_atol
+    return load.recommended_rtol, load.recommended_atol
 
 
 def recommended_tolerance(system: SystemModel) -> float:
-    """Integrator tolerance measured to be reliable for a model (see the README's benchmarks).
-
-    1e-4 for mass loads (0.09 mm, 0.06 % energy against rtol 1e-9 on the thesis
-    cycle; 1e-3 is not reliable); 1e-6 for the crane, whose heavy, lightly
-    damped boom modes make looser runs stick or run away.
-    """
-    load = system.topology.load if system.topology is not None else None
-    return load.recommended_rtol if load is not None else 1e-4
+    """The default relative tolerance of a model (the first of :func:`default_tolerances`)."""
+    return default_tolerances(system)[0]
 
 
 class SimulationError(RuntimeError):
     """The integrator failed; the message says when and in which state."""
-
-
-@dataclass
-class SimulationResult:
-    """Time histories of a simulation.
-
-    Attributes
-    ----------
-    t : ndarray (n,)
-        Sample times [s].
-    x : ndarray (n, nx)
-        States.
-    u : ndarray (n, nu)
-        Inputs in force on the interval that ends at each sample (the
-        first sample: the first interval's).
-    y : ndarray (n, ny)
-        Outputs.
-    q : ndarray (n, nq)
-        Cumulative integrals from ``t[0]`` of the quadrature outputs
-        (energies [J], volumes [m^3]).
-    """
-
-    system: SystemModel
-    t: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    q: np.ndarray
-    params: np.ndarray
-    stats: dict = field(default_factory=dict)
-    _y: np.ndarray | None = field(default=None, repr=False)
-
-    @property
-    def y(self) -> np.ndarray:
-        """Outputs (n, ny), evaluated from the states on first access."""
-        if self._y is None:
-            self._y = evaluate_outputs(self.system, self.x, self.u, self.params)
-        return self._y
-
-    # -- named access --------------------------------------------------------
-    def state(self, name: str) -> np.ndarray:
-        """History of one state."""
-        return self.x[:, self.system.state(name)]
-
-    def input(self, name: str) -> np.ndarray:
-        """History of one input."""
-        return self.u[:, self.system.input(name)]
-
-    def output(self, name: str) -> np.ndarray:
-        """History of one output."""
-        return self.y[:, self.system.output(name)]
-
-    def integral(self, name: str) -> np.ndarray:
-        """Cumulative integral of a quadrature output (e.g. ``electric.iehec`` -> J)."""
-        try:
-            k = self.system.quadrature_names.index(name)
-        except ValueError:
-            raise KeyError(f"{name!r} is not integrated; integrated outputs are "
-                           f"{list(self.system.quadrature_names)}") from None
-        return self.q[:, k]
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        """State, output or input history by name (in that order of lookup)."""
-        s = self.system
-        if name in s.state_index:
-            return self.state(name)
-        if name in s.output_index:
-            return self.output(name)
-        if name in s.input_index:
-            return self.input(name)
-        s.output(name)  # raises KeyError with suggestions
-        raise KeyError(name)
-
-    def window(self, t0: float, t1: float) -> SimulationResult:
-        """The samples with ``t0 <= t <= t1`` (quadratures re-based to ``t0``)."""
-        m = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
-        q = self.q[m] - self.q[m][0]
-        return SimulationResult(self.system, self.t[m], self.x[m], self.u[m], q, self.params,
-                                dict(self.stats), None if self._y is None else self._y[m])
-
-    # -- files ----------------------------------------------------------------
-    def columns(self) -> tuple[list[str], np.ndarray]:
-        """Column names and the table (t, states, inputs, outputs, integrals)."""
-        s = self.system
-        names = (["t"] + list(s.state_names) + [f"input.{n}" for n in s.input_names]
-                 + [n for n in s.output_names if n not in s.state_index]
-                 + [f"E.{n}" for n in s.quadrature_names])
-        out_idx = [i for i, n in enumerate(s.output_names) if n not in s.state_index]
-        table = np.column_stack([self.t, self.x, self.u, self.y[:, out_idx], self.q])
-        return names, table
-
-    def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write every history as a CSV table (whole or not at all)."""
-        names, table = self.columns()
-        import io
-
-        buf = io.StringIO()
-        buf.write(",".join(names) + "\n")
-        np.savetxt(buf, table, delimiter=",", fmt="%.10g")
-        write_atomic(Path(path), buf.getvalue())
-        return Path(path)
-
-    def to_npz(self, path: str | os.PathLike) -> Path:
-        """Write the result as a NumPy ``.npz`` archive (whole or not at all)."""
-        path = Path(path)
-        s = self.system
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:  # a file object: savez adds no ".npz" to the name
-                np.savez_compressed(fh, t=self.t, x=self.x, u=self.u, y=self.y, q=self.q,
-                                    params=self.params, state_names=np.array(s.state_names),
-                                    input_names=np.array(s.input_names),
-                                    output_names=np.array(s.output_names),
-                                    quadrature_names=np.array(s.quadrature_names),
-                                    param_names=np.array(s.param_names))
-            with zipfile.ZipFile(tmp):
-                pass
-        return path
 
 
 class Simulator:
@@ -165,24 +59,29 @@ class Simulator:
     ----------
     system : SystemModel
         The model to integrate.
-    rtol, atol : float
+    rtol, atol : float, optional
         CVODES relative tolerance and absolute tolerance of the scaled states
-        (states divided by their nominal magnitude).
+        (states divided by their nominal magnitude).  Default: the model's
+        :func:`default_tolerances`; ``atol`` defaults to ``rtol`` when only
+        ``rtol`` is given.
     dt_out : float
         Output sample spacing [s] (rounded so that every input switch is a
         sample).
     max_step : float
         Largest integrator step [s] (0: unlimited).
     jit : bool
-        Compile the model functions to C with the system compiler first
-        (faster on long runs; a one-off compile cost of about a second).
+        Use the model's functions compiled to C (compiled once per model and
+        compiler flags into the per-user cache, then loaded in milliseconds).
     """
 
-    def __init__(self, system: SystemModel, *, rtol: float = 1e-5, atol: float = 1e-5,
+    def __init__(self, system: SystemModel, *, rtol: float | None = None, atol: float | None = None,
                  dt_out: float = 1e-3, max_step: float = 0.0, jit: bool = False):
         self.system = system
-        self.rtol, self.atol, self.dt_out = rtol, atol, dt_out
-        self.max_step, self.jit = max_step, jit
+        if rtol is None:
+            rtol, default_atol = default_tolerances(system)
+            atol = default_atol if atol is None else atol
+        self.rtol, self.atol = float(rtol), float(rtol if atol is None else atol)
+        self.dt_out, self.max_step, self.jit = dt_out, max_step, jit
         nom = np.asarray(system.state_nominal, float)
         self._nom = nom
         z = ca.SX.sym("z", system.nx)
@@ -192,19 +91,47 @@ class Simulator:
         ode = ca.substitute(system.xdot, system.x, xs) / nom * dt
         quad = ca.substitute(system.quadrature, system.x, xs) * dt
         self._dae = {"x": z, "p": pu, "ode": ode, "quad": quad}
-        self._integrators: dict[int, ca.Function] = {}
+        self._integrators: dict[int, tuple] = {}
+        self._oracle: ca.Function | None = None
+        self._code: str | None = None
+        self.library = None  #: the :class:`~iehec_ocp.simulation.compile_cache.CompiledLibrary` (jit only)
+
+    def _options(self) -> dict:
+        opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000,
+                "disable_internal_warnings": True}
+        if self.max_step:
+            opts["max_step_size"] = self.max_step
+        return opts
+
+    def _dae_oracle(self):
+        """The DAE the integrators are built on: the symbolic dict, or the compiled library's ``dae``."""
+        if not self.jit:
+            return self._dae
+        if self._oracle is None:
+            from iehec_ocp.simulation.compile_cache import cached_library
+
+            probe = ca.integrator("probe", "cvodes", self._dae, 0.0, [1.0], self._options())
+            names = probe.get_function()
+            self.library = cached_library(probe.get_function("dae"),
+                                          [probe.get_function(n) for n in names if n != "dae"])
+            self._oracle = self.library.function("dae")
+        return self._oracle
 
     def _integrator(self, n_out: int) -> ca.Function:
+        """The integrator over ``n_out`` equal output steps of the unit interval."""
+        return self._evaluator(n_out)[0]
+
+    def _evaluator(self, n_out: int) -> tuple:
+        """(integrator, buffer, run, x0 array, p array) for ``n_out`` output steps, built once."""
         if n_out not in self._integrators:
-            opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000,
-                    "disable_internal_warnings": True}
-            if self.max_step:
-                opts["max_step_size"] = self.max_step
-            if self.jit:
-                opts.update(jit=True, compiler="shell", jit_options={"flags": ["-O2"]})
             grid = np.linspace(0.0, 1.0, n_out + 1)[1:]
-            self._integrators[n_out] = ca.integrator(f"sim{n_out}", "cvodes", self._dae, 0.0,
-                                                     grid, opts)
+            integ = ca.integrator(f"sim{n_out}", "cvodes", self._dae_oracle(), 0.0, grid, self._options())
+            buf, run = integ.buffer()
+            x0 = np.zeros(self.system.nx)
+            pu = np.zeros(self.system.nu + self.system.n_params + 1)
+            buf.set_arg(integ.index_in("x0"), memoryview(x0))
+            buf.set_arg(integ.index_in("p"), memoryview(pu))
+            self._integrators[n_out] = (integ, buf, run, x0, pu)
         return self._integrators[n_out]
 
     def run(self, schedule: Schedule | None, duration: float, *, x0=None, params=None,
@@ -236,47 +163,75 @@ class Simulator:
         p = s.params_with(params) if params is None or isinstance(params, dict) \
             else np.asarray(params, float)
         x = np.asarray(s.x0 if x0 is None else x0, float).copy()
+        rows = schedule.input_matrix(s.input_names, s.u0)
+        memo, key = active_memo(), None
+        if memo is not None:
+            key = self._memo_key(schedule, rows, duration, x, p)
+            hit = memo.get(key, s)
+            if hit is not None:
+                return hit
+        result = self._integrate(schedule, rows, duration, x, p, progress)
+        if memo is not None:
+            memo.put(key, result)
+        return result
+
+    def _memo_key(self, schedule: Schedule, rows: np.ndarray, duration: float, x: np.ndarray, p: np.ndarray) -> str:
+        """Everything that determines a run's result (see :mod:`iehec_ocp.simulation.memo`)."""
+        if self._code is None:
+            gen = ca.CodeGenerator("memo")
+            gen.add(ca.Function("dae", [self._dae["x"], self._dae["p"]], [self._dae["ode"], self._dae["quad"]]))
+            self._code = gen.dump()
+        s = self.system
+        return RunMemo.key(self._code, (s.state_names, s.input_names, s.quadrature_names, self._nom, p, x,
+                                        schedule.times, rows, float(duration), self.rtol, self.atol, self.dt_out,
+                                        self.max_step))
+
+    def _integrate(self, schedule: Schedule, rows: np.ndarray, duration: float, x: np.ndarray, p: np.ndarray,
+                   progress: bool) -> SimulationResult:
+        """The integration of :meth:`run`."""
+        s = self.system
         t0 = float(schedule.times[0])
         t_end = t0 + duration
-        rows = schedule.input_matrix(s.input_names, s.u0)
         edges = np.append(schedule.times, np.inf)
-        seg_t = [(max(edges[k], t0), min(edges[k + 1], t_end), rows[k])
-                 for k in range(len(rows)) if edges[k] < t_end and edges[k + 1] > t0]
-        ts, xs, us, qs = [np.array([t0])], [x[None, :]], [seg_t[0][2][None, :]], \
-            [np.zeros((1, len(s.quadrature_names)))]
-        q_acc = np.zeros(len(s.quadrature_names))
+        segs = [(max(edges[k], t0), min(edges[k + 1], t_end), rows[k])
+                for k in range(len(rows)) if edges[k] < t_end and edges[k + 1] > t0]
+        n_outs = [max(1, int(round((tb - ta) / self.dt_out))) for ta, tb, _ in segs]
+        n = 1 + sum(n_outs)
+        T, X, U = np.empty(n), np.empty((n, s.nx)), np.empty((n, s.nu))
+        Q = np.empty((n, len(s.quadrature_names)))
+        T[0], X[0], U[0], Q[0] = t0, x, segs[0][2], 0.0
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=duration, unit="s sim", bar_format="{l_bar}{bar}| {n:.2f}/"
                        "{total:.2f} s [{elapsed}<{remaining}]")
-        nsteps = 0
+        nsteps, a = 0, 1
         try:
-            for ta, tb, u in seg_t:
-                h = tb - ta
-                n_out = max(1, int(round(h / self.dt_out)))
-                integ = self._integrator(n_out)
+            for (ta, tb, u), n_out in zip(segs, n_outs, strict=True):
+                h, b = tb - ta, a + n_out
+                integ, buf, run, xa, pa = self._evaluator(n_out)
+                xa[:] = x / self._nom
+                pa[: s.nu], pa[s.nu: -1], pa[-1] = u, p, h
+                buf.set_res(integ.index_out("xf"), memoryview(X[a:b]))
+                if Q.shape[1]:
+                    buf.set_res(integ.index_out("qf"), memoryview(Q[a:b]))
                 try:
-                    r = integ(x0=x / self._nom, p=np.concatenate([u, p, [h]]))
+                    run()
                 except RuntimeError as exc:
                     raise SimulationError(self._diagnose(ta, h, x, u, p, exc)) from None
-                X = np.asarray(r["xf"]).T * self._nom
-                Q = np.asarray(r["qf"]).T + q_acc
-                nsteps += int(integ.stats().get("nsteps", 0))
-                ts.append(ta + h * np.arange(1, n_out + 1) / n_out)
-                xs.append(X)
-                us.append(np.tile(u, (n_out, 1)))
-                qs.append(Q)
-                x = X[-1]
-                q_acc = Q[-1]
+                X[a:b] *= self._nom
+                Q[a:b] += Q[a - 1]
+                T[a:b] = ta + h * np.arange(1, n_out + 1) / n_out
+                U[a:b] = u
+                nsteps += int(buf.stats().get("nsteps", 0))
+                x, a = X[b - 1], b
                 if bar is not None:
                     bar.update(h)
         finally:
             if bar is not None:
                 bar.close()
-        return SimulationResult(s, np.concatenate(ts), np.vstack(xs), np.vstack(us),
-                                np.vstack(qs), p, {"nsteps": nsteps, "segments": len(seg_t)})
+        return SimulationResult(s, T, X, U, Q, p, {"nsteps": nsteps, "segments": len(segs)})
 
     def _diagnose(self, t, h, x, u, p, exc) -> str:
         s = self.system
@@ -290,25 +245,6 @@ class Simulator:
             msg += f"; non-finite derivative of {bad}"
         msg += f"; fastest-changing state there: {worst} = {x[s.state(worst)]:.6g}"
         return msg
-
-
-def evaluate_outputs(system: SystemModel, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """All outputs of ``system`` at the rows of ``X`` and ``U`` (vectorised, chunked)."""
-    fmap = system.h_chunked
-    n = X.shape[0]
-    out = np.empty((n, len(system.output_names)))
-    chunk = fmap.size2_in(0)  # columns per call
-    pt = np.tile(np.asarray(p, float)[:, None], (1, chunk))
-    for a in range(0, n, chunk):
-        b = min(a + chunk, n)
-        xs = np.zeros((system.nx, chunk))
-        us = np.zeros((system.nu, chunk))
-        xs[:, : b - a] = X[a:b].T
-        us[:, : b - a] = U[a:b].T
-        xs[:, b - a:] = X[a][:, None]
-        us[:, b - a:] = U[a][:, None]
-        out[a:b] = np.asarray(fmap(xs, us, pt)).T[: b - a]
-    return out
 
 
 def simulate(system: SystemModel, schedule: Schedule | None = None, duration: float = 1.0,
