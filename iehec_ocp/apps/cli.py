@@ -15,27 +15,36 @@ __all__ = ["main", "build_parser"]
 
 DEFAULT_GAINS = "design/thesis_pi.toml"
 
+#: ``--jit`` help: what the compile cache buys end to end (measured by benchmarks/bench_simulate.py).
+JIT_HELP = ("use the model compiled to C: compiled once per model and compiler flags into the per-user "
+            "cache ($IEHEC_OCP_CACHE or ~/.cache/iehec-ocp), reused by every later run")
+
 
 def _build_run(args):
-    """Model, system to integrate, schedule, duration and cycle name of ``simulate``."""
-    from iehec_ocp.control.gains import load_gains
-    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
-    from iehec_ocp.control.velocity_pi import close_velocity_loop
+    """Model, system to integrate, schedule, duration and cycle of ``simulate`` (imports only what it needs)."""
     from iehec_ocp.io.model_file import load_model
-    from iehec_ocp.io.schedule import Schedule
-    from iehec_ocp.model.topology import iehec_topology
-    from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, thesis_cycle
 
     model = load_model(args.model)
     plant = model.system
     topology = plant.topology
     if args.schedule:
+        from iehec_ocp.io.schedule import Schedule
+
         schedule = Schedule.from_csv(args.schedule)
         duration = args.duration or float(schedule.times[-1] - schedule.times[0]) or 1.0
         system = plant
         if any(n.endswith(".v_ref") for n in schedule.values):
+            from iehec_ocp.control.gains import load_gains
+            from iehec_ocp.control.velocity_pi import close_velocity_loop
+
             system = close_velocity_loop(plant, load_gains(args.gains))
         return model, system, schedule, duration, None
+    from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
+    from iehec_ocp.control.velocity_pi import close_velocity_loop
+    from iehec_ocp.model.topology import iehec_topology
+    from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, thesis_cycle
+
     if topology.iehec is not None:
         loop = close_velocity_loop(plant, load_gains(args.gains))
         topo = iehec_topology(plant)
@@ -63,38 +72,74 @@ def _build_run(args):
     return model, system, cycle.schedule, args.duration or cycle.duration, cycle
 
 
-def _cmd_simulate(args) -> int:
-    from iehec_ocp.apps.plotting import thesis_figures
-    from iehec_ocp.simulation.energy import energy_account
-    from iehec_ocp.simulation.simulator import Simulator
+#: Sample spacing of the simulation itself when the files are coarser (figures, energy split) [s].
+SIMULATION_DT = 1e-3
 
-    model, system, schedule, duration, cycle = _build_run(args)
-    cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
-    closed = system is not model.system
-    load = model.system.topology.load
-    crane = load is not None and load.kind == "crane"
-    from iehec_ocp.simulation.simulator import recommended_tolerance
 
-    rtol = args.rtol or recommended_tolerance(model.system)
-    out = Path(args.out)
+def _formats(text: str) -> list[str]:
+    """The ``--format`` list, checked (Parquet only with pyarrow)."""
+    from iehec_ocp.io.tables import FORMATS, parquet_available
+
+    chosen = list(dict.fromkeys(f.strip().lower() for f in text.split(",") if f.strip()))
+    bad = [f for f in chosen if f not in FORMATS]
+    if bad or not chosen:
+        raise ValueError(f"--format {text!r}: choose from {', '.join(FORMATS)} (comma-separated)")
+    if "parquet" in chosen and not parquet_available():
+        raise ValueError("--format parquet needs pyarrow: pip install pyarrow (or choose csv or npz)")
+    return chosen
+
+
+def write_simulation_outputs(out: Path, result, account, *, formats, columns: str, dt: float | None,
+                             compress: bool = False) -> list[Path]:
+    """Every file of ``simulate`` except the figures: results in each format, the energy account.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder (created).
+    result : SimulationResult
+        The run.
+    account : EnergyAccount
+        Its energy account.
+    formats : sequence of str
+        ``csv``, ``npz``, ``parquet``.
+    columns : str
+        Columns of the CSV and Parquet tables (``main``, ``all`` or patterns).
+    dt : float or None
+        Sample spacing of the results files [s].
+    compress : bool
+        Deflate the NPZ archive.
+
+    Returns
+    -------
+    list of Path
+        The files written, each whole (:mod:`iehec_ocp.io.files`).
+    """
     out.mkdir(parents=True, exist_ok=True)
-    if not args.quiet:
-        print(f"model {model.name} ({args.model}): {system.nx} states, {system.nu} inputs; "
-              f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if closed else ""))
-    sim = Simulator(system, rtol=rtol, atol=rtol, dt_out=args.dt_out, jit=args.jit)
-    t0 = time.perf_counter()
-    result = sim.run(schedule, duration, progress=not args.quiet)
-    wall = time.perf_counter() - t0
-    result.to_csv(out / "results.csv")
-    result.to_npz(out / "results.npz")
-    acc = energy_account(result)
-    acc.to_csv(out / "energy.csv")
-    table = acc.table()
-    (out / "energy.txt").write_text(table + "\n")
+    sampled = result.sampled(dt)
+    files = []
+    if "csv" in formats:
+        files.append(sampled.to_csv(out / "results.csv", columns=columns))
+    if "npz" in formats:
+        files.append(sampled.to_npz(out / "results.npz", compress=compress))
+    if "parquet" in formats:
+        files.append(sampled.to_parquet(out / "results.parquet", columns=columns))
+    from iehec_ocp.io.files import write_atomic
+
+    files.append(account.to_csv(out / "energy.csv"))
+    files.append(write_atomic(out / "energy.txt", account.table() + "\n"))
+    return files
+
+
+def _simulation_figures(args, system, model, result, cycle, out: Path) -> dict:
+    """The figures of ``simulate`` (matplotlib is imported here only)."""
+    load = model.system.topology.load
     figs = {}
-    if not args.no_figures and "iehec.P_el" in system.output_index and closed:
+    if "iehec.P_el" in system.output_index and system is not model.system:
+        from iehec_ocp.apps.plotting import thesis_figures
+
         figs = thesis_figures(result, out / "figures")
-    if not args.no_figures and crane:
+    if load is not None and load.kind == "crane":
         from iehec_ocp.apps.crane_figures import crane_figures
         from iehec_ocp.simulation.joystick_cycles import JoystickCycle, path_tracking_error
 
@@ -102,10 +147,42 @@ def _cmd_simulate(args) -> int:
         figs.update(crane_figures(result, out / "figures", cycle=joystick))
         if joystick is not None and not args.quiet:
             print(f"path tracking: {path_tracking_error(result, joystick)}")
+    return figs
+
+
+def _cmd_simulate(args) -> int:
+    import math
+
+    from iehec_ocp.simulation.energy import energy_account
+    from iehec_ocp.simulation.simulator import Simulator
+
+    formats = _formats(args.format)
+    if not args.dt_out > 0:
+        raise ValueError(f"--dt-out must be > 0 s, got {args.dt_out}")
+    model, system, schedule, duration, cycle = _build_run(args)
+    cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
+    out = Path(args.out)
     if not args.quiet:
-        print(f"simulated {duration:g} s in {wall:.2f} s wall ({result.stats['nsteps']} steps)")
-        print(table)
-        print(f"wrote {out}/results.csv, results.npz, energy.csv, energy.txt"
+        print(f"model {model.name} ({args.model}): {system.nx} states, {system.nu} inputs; "
+              f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if system is not model.system else ""))
+    sim_dt = args.dt_out / math.ceil(args.dt_out / SIMULATION_DT - 1e-9)  # files' spacing a multiple of it
+    sim = Simulator(system, rtol=args.rtol, atol=args.atol, dt_out=sim_dt, jit=args.jit)
+    t0 = time.perf_counter()
+    result = sim.run(schedule, duration, progress=not args.quiet)
+    wall = time.perf_counter() - t0
+    acc = energy_account(result)
+    files = write_simulation_outputs(out, result, acc, formats=formats, columns=args.columns, dt=args.dt_out,
+                                     compress=args.compress)
+    figs = {} if args.no_figures else _simulation_figures(args, system, model, result, cycle, out)
+    if not args.quiet:
+        jit = ""
+        if sim.library is not None:
+            jit = "; model compiled now into" if sim.library.compiled else "; compiled model from"
+            jit += f" {sim.library.path}"
+        print(f"simulated {duration:g} s in {wall:.3f} s wall ({result.stats['nsteps']} steps, "
+              f"rtol {sim.rtol:g}, atol {sim.atol:g}{jit})")
+        print(acc.table())
+        print(f"wrote {', '.join(str(f) for f in files)}"
               + (f" and {2 * len(figs)} figure files in {out}/figures" if figs else ""))
     return 0
 
@@ -211,9 +288,11 @@ def _cmd_report(args) -> int:
     from iehec_ocp.apps.report import run_report
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    t0 = time.perf_counter()
     index, outcomes = run_report(args.out, quick=args.quick, studies_dir=args.studies, only=args.only)
     failed = [o.name for o in outcomes if o.error]
-    print(f"wrote {index}" + (f"; failed studies: {failed}" if failed else ""))
+    print(f"wrote {index} in {time.perf_counter() - t0:.1f} s wall ({'quick' if args.quick else 'full'} settings)"
+          + (f"; failed studies: {failed}" if failed else ""))
     return 1 if failed else 0
 
 
@@ -240,12 +319,8 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``iehec-ocp``."""
-    p = argparse.ArgumentParser(
-        prog="iehec-ocp",
-        description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
-    sub = p.add_subparsers(dest="command", required=True)
+def _add_simulate_parser(sub) -> None:
+    """The ``simulate`` sub-command and its options."""
     s = sub.add_parser(
         "simulate", help="simulate a model file on a work cycle or a schedule file",
         description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "
@@ -265,15 +340,35 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
                    help=f"PI gains file (default: {DEFAULT_GAINS})")
     s.add_argument("--rtol", type=float, default=None,
-                   help="integrator tolerance (relative; absolute on scaled states); default 1e-4, "
-                        "1e-6 for crane models")
-    s.add_argument("--dt-out", type=float, default=1e-3, metavar="S",
-                   help="output sample spacing [s] (default 1 ms)")
-    s.add_argument("--jit", action="store_true",
-                   help="compile the model to C first (about 1.4 s once, then ~2x faster runs)")
+                   help="integrator relative tolerance (default: the model's converged one, "
+                        "see the README's benchmarks)")
+    s.add_argument("--atol", type=float, default=None,
+                   help="absolute tolerance of the states scaled by their nominal magnitudes (each state's "
+                        "absolute tolerance is ATOL x its nominal: 100 bar, 0.1 m, ...); default: the model's, "
+                        "or RTOL when --rtol is given")
+    s.add_argument("--dt-out", type=float, default=0.01, metavar="S",
+                   help="sample spacing of the results files [s] (default 0.01; the simulation itself, the "
+                        "energy account and the figures use 1 ms or finer)")
+    s.add_argument("--format", default="csv,npz", metavar="LIST",
+                   help="results files, comma-separated: csv, npz, parquet (needs pyarrow); default csv,npz")
+    s.add_argument("--columns", default="main", metavar="SPEC",
+                   help="columns of the CSV/Parquet table: main (default: pressures, shaft speed, positions, "
+                        "velocities, inputs, electric power, cumulative energies), all, or comma-separated "
+                        "patterns such as 'lift.*,E.*' (the NPZ archive always holds every signal)")
+    s.add_argument("--compress", action="store_true", help="deflate the NPZ archive (smaller, slower to write)")
+    s.add_argument("--jit", action="store_true", help=JIT_HELP)
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
     s.add_argument("--quiet", action="store_true", help="no progress bar or tables")
     s.set_defaults(func=_cmd_simulate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``iehec-ocp``."""
+    p = argparse.ArgumentParser(
+        prog="iehec-ocp",
+        description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_simulate_parser(sub)
 
     c = sub.add_parser(
         "compare", help="IEHEC vs conventional valve-controlled circuit on the comparison cycle",
@@ -343,10 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iehec-ocp`` console script."""
+    args = build_parser().parse_args(argv)  # before the imports below: --help needs neither numpy nor casadi
     from iehec_ocp.io.errors import InputFileError
     from iehec_ocp.simulation.simulator import SimulationError
 
-    args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except (InputFileError, SimulationError, ValueError, KeyError, FileNotFoundError,
