@@ -1,15 +1,23 @@
 """Sensitivity of the IEHEC's energy saving to the payload, the on/off valve size and the valve
-dwell time of the alternation (sweeps on the local process pool)."""
+dwell time of the alternation (sweeps on the local process pool).
+
+Each case is computed once: the default point, shared by the three axes and by the comparison
+study, is computed here in the report's process (from the report's memo of simulations when the
+comparison study ran before), the other cases of all axes as one sweep."""
 
 from __future__ import annotations
 
+import inspect
+import time
 from pathlib import Path
 
 import numpy as np
 
 from iehec_ocp.apps.plotting import new_figure, save_figure
 from iehec_ocp.apps.report import Artifact
+from iehec_ocp.apps.sweep.cases import comparison_energy
 from iehec_ocp.apps.sweep.engine import SweepSpec, run_sweep
+from iehec_ocp.apps.sweep.results import SweepResult
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Sensitivity: energy saving vs payload mass, valve size and valve period"
@@ -25,13 +33,43 @@ AXES = {
 }
 
 
+FUNCTION = "iehec_ocp.apps.sweep.cases:comparison_energy"
+#: The default point of every axis: the case function's defaults (the comparison study's run).
+DEFAULTS = {k: v.default for k, v in inspect.signature(comparison_energy).parameters.items() if k in AXES}
+
+
+def _axis_results(quick: bool) -> dict[str, SweepResult]:
+    """Every axis's sweep, each case computed once: the default point (on every axis) is computed in
+    this process, where the report's memo already holds the comparison study's runs of it, and the
+    other cases of all three axes run as one sweep on the process pool."""
+    grids = {axis: coarse if quick else fine for axis, (coarse, fine, _) in AXES.items()}
+    others = [{axis: v} for axis, values in grids.items() for v in values if v != DEFAULTS[axis]]
+    res = run_sweep(SweepSpec(name="sensitivity", function=FUNCTION, cases=others), progress=False)
+    t0 = time.perf_counter()
+    try:
+        default = {**comparison_energy(), "status": "ok", "error": ""}
+    except Exception as exc:  # noqa: BLE001 - a failed case is a row, as in run_sweep
+        default = {**{k: float("nan") for k in res.output_names}, "status": "failed",
+                   "error": f"{type(exc).__name__}: {exc}"}
+    default["wall_time_s"] = time.perf_counter() - t0
+    by_case = {next(iter(c.items())): row for c, row in zip(others, res.rows, strict=True)}
+    reserved = ("status", "error", "wall_time_s")
+    outputs = list(dict.fromkeys([*res.output_names, *(k for k in default if k not in reserved)]))
+    out = {}
+    for axis, values in grids.items():
+        rows = []
+        for k, v in enumerate(values):
+            row = default if v == DEFAULTS[axis] else by_case[axis, v]
+            rows.append({"case_id": k, axis: v, **{c: row.get(c, float("nan")) for c in (*outputs, *reserved)}})
+        out[axis] = SweepResult(rows, ["case_id", axis, *outputs, *reserved], [axis], outputs, axis)
+    return out
+
+
 def run(out: Path, quick: bool) -> list[Artifact]:
     """One sweep per axis (others at their defaults); a figure and a table each."""
     arts = []
-    for axis, (coarse, fine, label) in AXES.items():
-        spec = SweepSpec(name=axis, function="iehec_ocp.apps.sweep.cases:comparison_energy",
-                         grid={axis: coarse if quick else fine})
-        res = run_sweep(spec, progress=False)
+    for axis, res in _axis_results(quick).items():
+        label = AXES[axis][2]
         table = res.to_csv(out / f"sweep_{axis}.csv")
         ok = [r for r in res.rows if r["status"] == "ok"]
         x = np.array([r[axis] for r in ok])

@@ -190,7 +190,8 @@ def _motion_figures(r: SimulationResult, label: str, numbers, out_dir: Path) -> 
 def run_comparison(iehec: SystemModel, conventional: SystemModel, gains: PIGains, *, travel: float = 0.2,
                    phase: float = 5.0, margin: float = 0.01, valve_period: float = 0.1,
                    params_iehec: dict | None = None, params_conventional: dict | None = None,
-                   progress: bool = False) -> ComparisonResult:
+                   progress: bool = False, rtol: float | None = None,
+                   atol: float | None = None) -> ComparisonResult:
     """Simulate both circuits on the comparison cycle and account their energy.
 
     Parameters
@@ -212,6 +213,9 @@ def run_comparison(iehec: SystemModel, conventional: SystemModel, gains: PIGains
         Parameter overrides (SI, by parameter name, e.g. ``{"load.lift.mass": 300.0}``).
     progress : bool
         Show progress bars.
+    rtol, atol : float, optional
+        Integrator tolerances of both runs (default: each model's converged ones,
+        :func:`~iehec_ocp.simulation.simulator.default_tolerances`).
 
     Returns
     -------
@@ -238,12 +242,12 @@ def run_comparison(iehec: SystemModel, conventional: SystemModel, gains: PIGains
         return system.state_with({f"ref.{c}.x": pos for c, pos in x0.items()}, placed)
 
     cyc = comparison_cycle_iehec(topo, travel=travel, phase=phase, valve_period=valve_period)
-    r_i = Simulator(loop).run(cyc.schedule, cyc.duration, x0=start(loop, p_iehec), params=p_iehec,
-                              progress=progress)
+    r_i = Simulator(loop, rtol=rtol, atol=atol).run(cyc.schedule, cyc.duration, x0=start(loop, p_iehec),
+                                                    params=p_iehec, progress=progress)
     p_conv = conventional.params_with(params_conventional)
     cyc_c = comparison_cycle_conventional(signs, travel=travel, phase=phase)
-    r_c = Simulator(conv).run(cyc_c.schedule, cyc_c.duration, x0=start(conv, p_conv), params=p_conv,
-                              progress=progress)
+    r_c = Simulator(conv, rtol=rtol, atol=atol).run(cyc_c.schedule, cyc_c.duration, x0=start(conv, p_conv),
+                                                    params=p_conv, progress=progress)
 
     eta_pump, eta_regen = drive_efficiencies(r_i)
     accounts, reached = {}, {}

@@ -10,7 +10,9 @@ that uses only the public library API.  :func:`run_report` runs them in order
 tables (CSV), and writes a self-contained ``index.html`` with each figure and
 its caption, each table, the model files and parameter values used, and the
 package versions.  A study that fails is reported in the index with its error
-and the others still run.
+and the others still run.  The studies run inside one
+:func:`~iehec_ocp.simulation.memo.memoized_runs` block: a simulation one study
+has computed is not computed again by another.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from importlib import metadata
 from pathlib import Path
 
 from iehec_ocp.io.files import write_atomic
+from iehec_ocp.simulation.memo import memoized_runs
 
 __all__ = ["Artifact", "StudyOutcome", "discover_studies", "run_report", "default_studies_dir"]
 
@@ -195,6 +198,19 @@ def run_report(out: str | Path = "report", *, quick: bool = False, studies_dir: 
         studies = [(n, m) for n, m in studies if n in only]
     outcomes = []
     t_all = time.perf_counter()
+    with memoized_runs() as memo:
+        _run_studies(studies, out, quick, progress, outcomes)
+    total = time.perf_counter() - t_all
+    if progress:
+        print(f"report ({'quick' if quick else 'full'} settings): {len(outcomes)} studies in {total:.1f} s wall"
+              + "".join(f"; {o.name} {o.seconds:.1f} s" for o in outcomes)
+              + f"; {memo.hits} simulation(s) taken from an earlier study instead of recomputed", flush=True)
+    index = write_atomic(out / "index.html", _index_html(outcomes, out, quick, total))
+    return index, outcomes
+
+
+def _run_studies(studies, out: Path, quick: bool, progress: bool, outcomes: list[StudyOutcome]) -> None:
+    """Run the studies in order, appending their outcomes (a failed study does not stop the others)."""
     for k, (name, mod) in enumerate(studies, start=1):
         title = getattr(mod, "TITLE", name)
         if progress:
@@ -210,5 +226,3 @@ def run_report(out: str | Path = "report", *, quick: bool = False, studies_dir: 
             status = "FAILED: " + o.error.splitlines()[0] if o.error else f"{len(o.artifacts)} artifacts"
             print(f"[{k}/{len(studies)}] {title}: {status} ({o.seconds:.1f} s)", flush=True)
         outcomes.append(o)
-    index = write_atomic(out / "index.html", _index_html(outcomes, out, quick, time.perf_counter() - t_all))
-    return index, outcomes

@@ -34,7 +34,7 @@ from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
-from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 from iehec_ocp.tuning.pi_design import PIDesign, fit_foptd, tune_migo, tune_migo_schedule, tune_phase_margin, tune_simc
 from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
 
@@ -225,10 +225,8 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
         if ms > Ms_max:
             return 1e3 * (1 + ms - Ms_max)
         gains = PIGains(kp, ki, base.feedforward, base.tracking_time)
-        tol = recommended_tolerance(system)
         try:
-            r = Simulator(close_velocity_loop(system, gains), rtol=tol, atol=tol).run(
-                cyc.schedule, cyc.duration)
+            r = Simulator(close_velocity_loop(system, gains)).run(cyc.schedule, cyc.duration)
         except Exception:  # noqa: BLE001 - a failed simulation is an infeasible point
             return 1e3
         J = cycle_iae(r)[0]
@@ -365,9 +363,7 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
         for label, g in (("tuned", gains), ("hand", hand)):
             if progress:
                 print(f"  thesis cycle with the {label} gains", flush=True)
-            tol = recommended_tolerance(system)
-            r = Simulator(close_velocity_loop(system, g), rtol=tol, atol=tol).run(
-                cyc.schedule, cyc.duration)
+            r = Simulator(close_velocity_loop(system, g)).run(cyc.schedule, cyc.duration)
             runs[label] = cycle_iae(r)
         result.cycle = {"iae_tuned": runs["tuned"][0], "iae_hand": runs["hand"][0],
                         "growth_tuned": runs["tuned"][1], "growth_hand": runs["hand"][1]}
