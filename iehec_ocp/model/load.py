@@ -68,8 +68,12 @@ class MechanicalLoad:
     kind: ClassVar[str] = ""
     slot_params: ClassVar[tuple[ParamSpec, ...]] = ()
     global_params: ClassVar[tuple[ParamSpec, ...]] = ()
-    #: Integrator tolerance measured to be reliable for this load (README, benchmarks).
-    recommended_rtol: ClassVar[float] = 1e-4
+    #: Integrator tolerances measured to be converged for this load (benchmarks/tolerance_study.py,
+    #: README): relative, and absolute on the states scaled by their nominal magnitudes (1e-6 of
+    #: 100 bar, 0.1 m, 0.1 m/s ...).  The absolute one matters most: near an end stop or a
+    #: cavitating line the states are near zero and the relative tolerance controls nothing.
+    recommended_rtol: ClassVar[float] = 3e-5
+    recommended_atol: ClassVar[float] = 1e-6
 
     def __init__(self, slots: list[str], options: dict | None = None):
         self.slots = list(slots)

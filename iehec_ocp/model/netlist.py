@@ -317,7 +317,8 @@ class _Assembly:
                 payload, gravity = c.load.payload_parameter(s), c.load.gravity_output(s)
                 slots.append(SlotInfo(s, sx, sv, f"load.{payload}" if payload else None,
                                       f"load.{gravity}" if gravity else None))
-            load = LoadInfo(c.load.kind, tuple(slots), float(c.load.recommended_rtol), c.load)
+            load = LoadInfo(c.load.kind, tuple(slots), float(c.load.recommended_rtol), c.load,
+                            recommended_atol=float(c.load.recommended_atol))
         return describe_circuit(infos, list(c.nodes), self.quantities, load, p)
 
     def system(self) -> SystemModel:

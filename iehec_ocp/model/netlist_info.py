@@ -79,8 +79,9 @@ class LoadInfo:
     kind : str
         ``"mass"``, ``"crane"``, ...
     slots : tuple of SlotInfo
-    recommended_rtol : float
-        Integrator tolerance measured to be reliable for this load.
+    recommended_rtol, recommended_atol : float
+        Integrator tolerances measured to be converged for this load (relative; absolute on
+        the states scaled by their nominal magnitudes).
     recipe : MechanicalLoad
         The load object (pure recipe of expressions): maps a stroke position
         and velocity to its states (:meth:`slot_state_values`).
@@ -90,6 +91,7 @@ class LoadInfo:
     slots: tuple[SlotInfo, ...]
     recommended_rtol: float
     recipe: Any = field(compare=False, repr=False)
+    recommended_atol: float = 1e-6
 
     def slot(self, name: str) -> SlotInfo:
         """The slot by name."""

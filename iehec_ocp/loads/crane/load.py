@@ -270,6 +270,7 @@ class CraneLoad(MechanicalLoad):
     kind = "crane"
     #: The heavy, lightly damped boom modes need 1e-6 (looser runs stick or run away; README).
     recommended_rtol = 1e-6
+    recommended_atol = 1e-6
     slot_params = ()
     global_params = _GLOBAL_PARAMS
     SLOTS = ("lift", "tilt")
