@@ -1,35 +1,58 @@
-"""Benchmark: the 20 s thesis cycle with our simulator vs scipy's BDF.
+"""Benchmark: whole-process and in-process simulation times, compile cache, scipy's BDF, accuracy.
 
-Baseline (named): ``scipy.integrate.solve_ivp(method="BDF")`` driving the SAME
-closed-loop right-hand side (the assembled ``casadi.Function`` f, evaluated
-numerically) with its sparse CasADi Jacobian, restarted at every input switch
-like ours, on the same scaled states and tolerances.  No hand copy of any
-equation.  Also reports our accuracy against a tight-tolerance run of our own
-model, and simulated seconds per wall second.
+Two runs of the default model (``models/iehec_mass.toml``):
 
-Run:  python benchmarks/bench_simulate.py [--model models/iehec_mass.toml] [--quick]
+* ``open_loop``: ``iehec-ocp simulate models/iehec_mass.toml --schedule design/open_loop_8s.csv
+  --duration 8 --no-figures --quiet`` (shaft speed +-1500 rpm, 2 s each on lift, tilt, lift, tilt;
+  end stop and cavitation);
+* ``thesis``: ``iehec-ocp simulate models/iehec_mass.toml --cycle thesis --no-figures --quiet``
+  (20 s, velocity PI, 200 valve switches).
+
+Each is timed as
+
+* ``default``: the command as a user types it (default tolerances, SX virtual machine);
+* ``jit first``: ``--jit`` with an empty compile cache (the model is compiled in this process);
+* ``jit cached``: ``--jit`` with the library in the cache (compiled by an earlier process);
+* ``scipy BDF``: the named baseline, ``scipy.integrate.solve_ivp(method="BDF")`` on the same CasADi
+  right-hand side and its sparse CasADi Jacobian, restarted at every input switch, same scaled states
+  and tolerances; its "whole process" is a child process that imports, builds the model and
+  integrates (writing no files).
+
+Whole-process: median wall time of ``--repeat`` fresh processes (``python -m iehec_ocp.apps.cli``).
+In-process: median wall time of the integration alone (integrators built, compiled or loaded
+beforehand; ``jit first`` in-process includes the compile).  Accuracy: the largest piston-position
+difference and the electric-energy difference against rtol = atol = 1e-8 (scipy: positions only,
+its energy is not integrated).  The load average is printed: on shared machines the figures move.
+
+Run:  python benchmarks/bench_simulate.py [--repeat 7] [--only open_loop] [--no-scipy]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.integrate import solve_ivp
 
-from iehec_ocp.control.gains import load_gains
-from iehec_ocp.control.velocity_pi import close_velocity_loop
-from iehec_ocp.io.model_file import load_model
-from iehec_ocp.model.topology import iehec_topology
-from iehec_ocp.simulation.cycles import thesis_cycle
-from iehec_ocp.simulation.energy import energy_account
-from iehec_ocp.simulation.simulator import Simulator
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "iehec_mass.toml"
+RUNS = {
+    "open_loop": ["--schedule", str(ROOT / "design" / "open_loop_8s.csv"), "--duration", "8"],
+    "thesis": ["--cycle", "thesis"],
+}
 
 
 def scipy_bdf(system, schedule, duration, rtol, atol, dt_out=1e-3):
-    """The baseline: solve_ivp BDF on the CasADi f and its sparse Jacobian."""
+    """The baseline: solve_ivp BDF on the CasADi f and its sparse Jacobian (scaled states)."""
+    import scipy.sparse as sp
+    from scipy.integrate import solve_ivp
+
     nom = system.state_nominal
     rows = schedule.input_matrix(system.input_names, system.u0)
     edges = np.append(schedule.times, np.inf)
@@ -63,52 +86,133 @@ def scipy_bdf(system, schedule, duration, rtol, atol, dt_out=1e-3):
     return np.array(t_out), np.array(x_out), nfev
 
 
+def build(run: str):
+    """(system, schedule, duration) of a run, as ``iehec-ocp simulate`` builds it."""
+    from iehec_ocp.apps.cli import _build_run, build_parser
+
+    args = build_parser().parse_args(["simulate", str(MODEL), *RUNS[run]])
+    _, system, schedule, duration, _ = _build_run(args)
+    return system, schedule, duration
+
+
+def child_scipy(run: str) -> None:
+    """The scipy baseline as a whole process (imports, model, integration)."""
+    from iehec_ocp.simulation.simulator import default_tolerances
+
+    system, schedule, duration = build(run)
+    scipy_bdf(system, schedule, duration, *default_tolerances(system))
+
+
+def whole_process(cmd: list[str], repeat: int, env: dict | None = None, fresh_cache: bool = False) -> float:
+    """Median wall time of ``repeat`` runs of ``cmd`` (a fresh, empty compile cache each when asked)."""
+    times = []
+    for _ in range(repeat):
+        e = dict(os.environ if env is None else env)
+        with tempfile.TemporaryDirectory() as tmp:
+            if fresh_cache:
+                e["IEHEC_OCP_CACHE"] = str(Path(tmp) / "cache")
+            t0 = time.perf_counter()
+            subprocess.run([*cmd, *(["--out", str(Path(tmp) / "out")] if "iehec_ocp.apps.cli" in cmd else [])],
+                           check=True, env=e, stdout=subprocess.DEVNULL)
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def in_process(system, schedule, duration, jit: bool, repeat: int, cache: str | None = None):
+    """(median run time, time of the first run including the build or compile, result) of our simulator."""
+    from iehec_ocp.simulation.simulator import Simulator
+
+    old = os.environ.get("IEHEC_OCP_CACHE")
+    if cache is not None:
+        os.environ["IEHEC_OCP_CACHE"] = cache
+    try:
+        t0 = time.perf_counter()
+        sim = Simulator(system, jit=jit)
+        r = sim.run(schedule, duration)
+        first_time = time.perf_counter() - t0
+        times = []
+        for _ in range(max(1, repeat)):
+            t0 = time.perf_counter()
+            r = sim.run(schedule, duration)
+            times.append(time.perf_counter() - t0)
+    finally:
+        if cache is not None and old is None:
+            del os.environ["IEHEC_OCP_CACHE"]
+        elif cache is not None:
+            os.environ["IEHEC_OCP_CACHE"] = old
+    return statistics.median(times), first_time, r
+
+
+def accuracy(r, ref) -> tuple[float, float]:
+    """(max position error [mm], electric-energy error [%]) of a result against the reference."""
+    from iehec_ocp.simulation.energy import energy_account
+
+    cyl = [c.position for c in ref.system.topology.cylinders]
+    dx = max(float(np.abs(r[c] - ref[c]).max()) for c in cyl)
+    e, e_ref = energy_account(r).electric["total"], energy_account(ref).electric["total"]
+    return dx * 1e3, abs(e - e_ref) / abs(e_ref) * 100
+
+
+def bench(run: str, repeat: int, with_scipy: bool) -> list[dict]:
+    """Every row of one run."""
+    from iehec_ocp.simulation.simulator import Simulator, default_tolerances
+
+    system, schedule, duration = build(run)
+    rtol, atol = default_tolerances(system)
+    cli = [sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", str(MODEL), *RUNS[run], "--no-figures", "--quiet"]
+    ref = Simulator(system, rtol=1e-8, atol=1e-8).run(schedule, duration)
+    rows = []
+    with tempfile.TemporaryDirectory() as warm:
+        env = dict(os.environ, IEHEC_OCP_CACHE=warm)
+        subprocess.run([*cli, "--jit", "--out", str(Path(warm) / "out")], check=True, env=env,
+                       stdout=subprocess.DEVNULL)  # fills the cache
+        t_inp, _, r = in_process(system, schedule, duration, False, repeat)
+        rows.append({"run": "default", "whole": whole_process(cli, repeat), "inproc": t_inp, "acc": accuracy(r, ref),
+                     "steps": r.stats["nsteps"]})
+        with tempfile.TemporaryDirectory() as cold:
+            t_jit, t_first, rj = in_process(system, schedule, duration, True, repeat, cache=cold)
+        rows.append({"run": "jit first", "whole": whole_process([*cli, "--jit"], max(1, repeat // 2),
+                                                                 fresh_cache=True),
+                     "inproc": t_first, "acc": accuracy(rj, ref), "steps": rj.stats["nsteps"]})
+        t_jc, _, rc = in_process(system, schedule, duration, True, repeat, cache=warm)
+        rows.append({"run": "jit cached", "whole": whole_process([*cli, "--jit"], repeat, env=env), "inproc": t_jc,
+                     "acc": accuracy(rc, ref), "steps": rc.stats["nsteps"]})
+    if with_scipy:
+        t0 = time.perf_counter()
+        tb, xb, nfev = scipy_bdf(system, schedule, duration, rtol, atol)
+        t_sc = time.perf_counter() - t0
+        cyl = [system.state(c.position) for c in system.topology.cylinders]
+        dx = max(float(np.abs(np.interp(ref.t, tb, xb[:, i]) - ref.x[:, i]).max()) for i in cyl)
+        whole = whole_process([sys.executable, __file__, "--child-scipy", run], 1)
+        rows.append({"run": "scipy BDF", "whole": whole, "inproc": t_sc, "acc": (dx * 1e3, float("nan")),
+                     "steps": nfev})
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--model", default="models/iehec_mass.toml")
-    ap.add_argument("--gains", default="design/thesis_pi.toml")
-    ap.add_argument("--quick", action="store_true", help="2 s of the cycle instead of 20 s")
-    ap.add_argument("--rtol", type=float, default=1e-4)
+    ap.add_argument("--repeat", type=int, default=7, help="processes / in-process runs per median")
+    ap.add_argument("--only", choices=list(RUNS), action="append", help="run only these (repeatable)")
+    ap.add_argument("--no-scipy", action="store_true", help="skip the scipy baseline (slow on the thesis cycle)")
+    ap.add_argument("--child-scipy", choices=list(RUNS), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    plant = load_model(args.model).system
-    cl = close_velocity_loop(plant, load_gains(args.gains))
-    cyc = thesis_cycle(iehec_topology(plant))
-    duration = 2.0 if args.quick else cyc.duration
-
-    print(f"thesis cycle, {duration:g} s simulated, {cl.nx} states, rtol = atol = {args.rtol:g}")
-    runs = {}
-    for label, jit in (("ours (CVODES, SX VM)", False), ("ours (CVODES, jit C)", True)):
-        sim = Simulator(cl, rtol=args.rtol, atol=args.rtol, jit=jit)
-        t0 = time.perf_counter()
-        sim._integrator(100)  # build (and compile) outside the timing
-        build = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            r = sim.run(cyc.schedule, duration)
-            best = min(best, time.perf_counter() - t0)
-        runs[label] = (best, r)
-        print(f"  {label:<24} {best:7.3f} s wall  ({duration / best:6.1f} sim s / wall s; "
-              f"build {build:.2f} s; {r.stats['nsteps']} steps)")
-
-    t0 = time.perf_counter()
-    tb, xb, nfev = scipy_bdf(cl, cyc.schedule, duration, args.rtol, args.rtol)
-    wall_b = time.perf_counter() - t0
-    print(f"  {'baseline scipy BDF':<24} {wall_b:7.3f} s wall  ({duration / wall_b:6.1f} sim s / "
-          f"wall s; {nfev} f evaluations)")
-    for label, (w, _) in runs.items():
-        print(f"  speed-up {label}: {wall_b / w:6.1f}x over the scipy BDF baseline")
-
-    ref = Simulator(cl, rtol=1e-9, atol=1e-9).run(cyc.schedule, duration)
-    e_ref = energy_account(ref).electric["total"]
-    for label, (_, r) in runs.items():
-        ex = max(np.abs(r.state(f"{c}.x") - ref.state(f"{c}.x")).max() for c in ("lift", "tilt"))
-        e = energy_account(r).electric["total"]
-        print(f"  accuracy {label}: max position error {ex * 1e3:.4f} mm, electric energy "
-              f"error {abs(e - e_ref) / abs(e_ref) * 100:.4f} % (vs rtol 1e-9)")
-    xi = [cl.state(f"{c}.x") for c in ("lift", "tilt")]
-    exb = max(np.abs(np.interp(ref.t, tb, xb[:, i]) - ref.x[:, i]).max() for i in xi)
-    print(f"  accuracy baseline: max position error {exb * 1e3:.4f} mm")
+    if args.child_scipy:
+        child_scipy(args.child_scipy)
+        return
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, load average "
+          + " ".join(f"{v:.2f}" for v in os.getloadavg()))
+    for run in args.only or list(RUNS):
+        rows = bench(run, args.repeat, not args.no_scipy)
+        base_w, base_i = rows[0]["whole"], rows[0]["inproc"]
+        sc = next((r for r in rows if r["run"] == "scipy BDF"), None)
+        print(f"\n{run}: {' '.join(RUNS[run])} (tolerances: the model's defaults)")
+        print(f"  {'':<11} {'whole process':>14} {'/ default':>9} {'in-process':>11} {'/ default':>9} "
+              f"{'scipy / this':>12} {'position err':>13} {'energy err':>11} {'steps/nfev':>10}")
+        for r in rows:
+            ratio = f"{sc['inproc'] / r['inproc']:11.1f}x" if sc else f"{'':>12}"
+            print(f"  {r['run']:<11} {r['whole']:12.3f} s {r['whole'] / base_w:8.2f}x {r['inproc']:9.4f} s "
+                  f"{r['inproc'] / base_i:8.2f}x {ratio} {r['acc'][0]:10.4f} mm {r['acc'][1]:9.4f} % {r['steps']:10d}")
+    print("\nload average at the end " + " ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 
 if __name__ == "__main__":
