@@ -22,12 +22,15 @@ time, steps, energy account, balance residual, travel, path-tracking error),
 ``energy_<run>.csv`` and the figures (``figures/``: thesis Fig. 7.7-7.9
 analogues, crane poses and, for the joystick runs, the tip path).
 
-Run:  python studies/crane_cycles.py --out out/crane [--quick] [--rtol 1e-6]
+Run:  python studies/crane_cycles.py --out out/crane [--quick] [--rtol 1e-6 --atol 1e-7]
 
 ``--quick`` shortens every cycle (thesis 4 s, comparison 2 x 2 s, a 0.5 m
-line) and runs only the default joystick variant.  The default tolerance is
-1e-6: on the crane the results at 1e-4 (the CLI default) are not converged
-(the lightly damped boom cavitates its chambers after valve switches).
+line) and runs only the default joystick variant.  The default tolerances are
+the crane's (rtol 1e-6, atol 1e-7 on the scaled states): with the crane-tuned
+gains they are within 0.02 mm of rtol 1e-8.  With the thesis gains the boom
+rings between the relief and cavitation and the runs do not converge at any
+tolerance (1e-9 and 1e-10 differ by 16 mm on the comparison cycle): those rows
+are one of many equally valid trajectories, not a converged result.
 """
 
 from __future__ import annotations
@@ -100,7 +103,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/crane_cycles", help="output folder")
     ap.add_argument("--model", default=str(ROOT / "models" / "iehec_crane.toml"))
     ap.add_argument("--gains", default=str(ROOT / "design" / "thesis_pi.toml"))
-    ap.add_argument("--rtol", type=float, default=1e-6, help="integrator tolerance (rel. and abs.)")
+    ap.add_argument("--rtol", type=float, default=None,
+                    help="integrator relative tolerance (default: the crane's converged one, 1e-6)")
+    ap.add_argument("--atol", type=float, default=None,
+                    help="absolute tolerance of the scaled states (default: the crane's, 1e-7; RTOL with --rtol)")
     ap.add_argument("--quick", action="store_true", help="short cycles, one joystick variant")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -112,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     gains = {"file": load_gains(args.gains), "crane": CRANE_GAINS}
     loops = {k: close_velocity_loop(plant, g) for k, g in gains.items()}
     crane = crane_values(plant)
-    sims = {k: Simulator(lp, rtol=args.rtol, atol=args.rtol) for k, lp in loops.items()}
+    sims = {k: Simulator(lp, rtol=args.rtol, atol=args.atol) for k, lp in loops.items()}
     rows = []
 
     thesis = thesis_cycle(topo, duration=4.0 if args.quick else 20.0)
@@ -138,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, split, period, k_pos, gkey in variants:
         if (k_pos, gkey) not in cart:
             cart[k_pos, gkey] = Simulator(cartesian_control(loops[gkey], position_gain=k_pos),
-                                          rtol=args.rtol, atol=args.rtol)
+                                          rtol=args.rtol, atol=args.atol)
         cyc = joystick_line_cycle(topo, crane, length=length, split=split, valve_period=period)
         t0 = time.perf_counter()
         r = cart[k_pos, gkey].run(cyc.schedule, cyc.duration)

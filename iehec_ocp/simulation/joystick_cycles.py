@@ -12,11 +12,14 @@ through the fast on/off valves.  What is here:
 * :func:`joystick_simulation`: closed loop + Cartesian layer + cycle in one
   call (what ``iehec-ocp simulate ... --cycle joystick`` needs).
 
-Integration tolerance: simulate crane models with ``rtol = atol <= 1e-6``.
+Integration tolerance: the crane's defaults (rtol 1e-6, atol 1e-7 on the
+scaled states, :func:`~iehec_ocp.simulation.simulator.default_tolerances`).
 Every valve switch lets the heavy booms (an effective mass of 50 .. 260 t on
 the lift rod, 87 t at the initial pose, about 1 t on the tilt rod) cavitate a
-chamber for a moment; at 1e-4 the results are not converged
-(pistons stuck or runaway), at 1e-6 and 1e-7 they agree.
+chamber for a moment; at 1e-4 the results are not converged (pistons stuck or
+runaway).  With the crane-tuned gains the defaults are within 0.02 mm of
+rtol 1e-8; with the thesis gains the boom rings between relief and cavitation
+and no tolerance converges (see the README's benchmarks).
 """
 
 from __future__ import annotations

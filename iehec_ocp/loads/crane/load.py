@@ -268,9 +268,11 @@ class CraneLoad(MechanicalLoad):
     """
 
     kind = "crane"
-    #: The heavy, lightly damped boom modes need 1e-6 (looser runs stick or run away; README).
+    #: The heavy, lightly damped boom modes need rtol 1e-6 and atol 1e-7 on the scaled states to be
+    #: within 0.1 mm of rtol 1e-8 on the crane cycles with the crane-tuned gains (1e-6 / 1e-6 was
+    #: 0.24 mm off on the thesis cycle; benchmarks/tolerance_study.py, README).
     recommended_rtol = 1e-6
-    recommended_atol = 1e-6
+    recommended_atol = 1e-7
     slot_params = ()
     global_params = _GLOBAL_PARAMS
     SLOTS = ("lift", "tilt")
