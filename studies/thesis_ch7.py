@@ -34,7 +34,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     plant = load_model(MODELS[0]).system
     cyc = thesis_cycle(iehec_topology(plant), duration=10.0 if quick else 20.0)
     loop = close_velocity_loop(plant, load_gains(MODELS[1]))
-    result = Simulator(loop, dt_out=2e-3 if quick else 1e-3).run(cyc.schedule, cyc.duration)
+    result = Simulator(loop).run(cyc.schedule, cyc.duration)  # the tuning study's hand-gain run: shared (memo)
     figs = thesis_figures(result, out)
     acc = energy_account(result)
     table = acc.to_csv(out / "energy_account.csv")

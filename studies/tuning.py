@@ -21,7 +21,8 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     spec = load_tuning_spec(MODELS[0])
     spec = dataclasses.replace(spec, output=out / "velocity_pi_tuned.toml")  # paths: relative to the spec file
     if quick:
-        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4)
+        # cycle_duration: the chapter-7 study's quick cycle, so that its run with the hand gains is shared (memo)
+        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=10.0, step_duration=0.4)
     res = run_tuning(spec, progress=False)
     files = res.write(out)
     figs = res.figures(out)
