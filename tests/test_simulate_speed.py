@@ -228,3 +228,28 @@ def test_compile_cache_across_concurrent_processes(tmp_path):
     assert again.returncode == 0 and "compiled model from" in again.stdout
     a, b = (np.load(tmp_path / f"o{k}" / "results.npz")["x"] for k in (0, 3))
     np.testing.assert_array_equal(a, b)
+
+
+def test_sensitivity_study_computes_each_case_once(monkeypatch):
+    """The default point is shared by the three axes (and the comparison study): evaluated once."""
+    from iehec_ocp.apps.report import discover_studies
+    from iehec_ocp.apps.sweep.results import SweepResult
+
+    study = dict(discover_studies(ROOT / "studies"))["sensitivity"]
+    calls = []
+
+    def case(**kw):
+        calls.append(tuple(sorted(kw.items())))
+        return {"E_iehec_kJ": 1.0, "E_conventional_kJ": 2.0, "saving": 0.5}
+
+    def sweep(spec, progress=False):
+        rows = [{"case_id": k, **c, **case(**c), "status": "ok", "error": "", "wall_time_s": 0.0}
+                for k, c in enumerate(spec.cases)]
+        return SweepResult(rows, [], [], ["E_iehec_kJ", "E_conventional_kJ", "saving"], spec.name)
+
+    monkeypatch.setattr(study, "run_sweep", sweep)
+    monkeypatch.setattr(study, "comparison_energy", case)
+    axes = study._axis_results(quick=True)  # noqa: SLF001 - the dedupe is the unit under test
+    assert len(calls) == len(set(calls)) == 7 and () in calls  # 3 axes x 3 values, the default once
+    assert [len(r.rows) for r in axes.values()] == [3, 3, 3]
+    assert all(r.rows[1]["status"] == "ok" and r.rows[1]["saving"] == 0.5 for r in axes.values())
