@@ -26,9 +26,7 @@ import os
 import platform
 import shlex
 import shutil
-import subprocess
 import sys
-import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,6 +129,9 @@ def _locked(path: Path) -> Iterator[None]:
 
 
 def _compile(source: str, target: Path, cmd: Sequence[str], flags: Sequence[str]) -> None:
+    import subprocess  # only when compiling: a cached run needs neither
+    import uuid
+
     tmp = target.with_name(f".{target.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}")
     c_file, so_file = tmp.with_suffix(".c"), tmp.with_suffix(".so")
     try:

@@ -194,7 +194,8 @@ class SimulationResult:
         grid = t0 + dt * np.arange(int(np.floor((t1 - t0) / dt * (1 + 1e-12))) + 1)
         k = np.clip(np.searchsorted(self.t, grid), 1, len(self.t) - 1)
         k -= (grid - self.t[k - 1]) < (self.t[k] - grid)  # the nearer neighbour
-        idx = np.unique(np.append(k, len(self.t) - 1))
+        idx = np.append(k, len(self.t) - 1)  # non-decreasing; np.unique would import numpy.ma (20 ms)
+        idx = idx[np.append(True, np.diff(idx) > 0)]
         return self._subset(idx, self.q[idx])
 
     # -- tables and files -------------------------------------------------------
