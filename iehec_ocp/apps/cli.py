@@ -7,6 +7,7 @@ message on stderr with exit status 2, never as a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -439,6 +440,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iehec-ocp`` console script."""
     args = build_parser().parse_args(argv)  # before the imports below: --help needs neither numpy nor casadi
+    if args.command == "simulate" and "numpy" not in sys.modules:
+        # a simulation does no dense linear algebra in NumPy; starting OpenBLAS's thread pool at the
+        # import costs about 50 ms of a 0.3 s command (an explicit setting of the user's wins)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from iehec_ocp.io.errors import InputFileError
     from iehec_ocp.simulation.simulator import SimulationError
 
