@@ -18,7 +18,8 @@ Each is timed as
   and tolerances; its "whole process" is a child process that imports, builds the model and
   integrates (writing no files).
 
-Whole-process: median wall time of ``--repeat`` fresh processes (``python -m iehec_ocp.apps.cli``).
+Whole-process: median wall time of ``--repeat`` fresh processes (``python -m iehec_ocp.apps.cli``),
+the variants interleaved.
 In-process: median wall time of the integration alone (integrators built, compiled or loaded
 beforehand; ``jit first`` in-process includes the compile).  Accuracy: the largest piston-position
 difference and the electric-energy difference against rtol = atol = 1e-8 (scipy: positions only,
@@ -103,19 +104,26 @@ def child_scipy(run: str) -> None:
     scipy_bdf(system, schedule, duration, *default_tolerances(system))
 
 
-def whole_process(cmd: list[str], repeat: int, env: dict | None = None, fresh_cache: bool = False) -> float:
-    """Median wall time of ``repeat`` runs of ``cmd`` (a fresh, empty compile cache each when asked)."""
-    times = []
-    for _ in range(repeat):
-        e = dict(os.environ if env is None else env)
-        with tempfile.TemporaryDirectory() as tmp:
-            if fresh_cache:
-                e["IEHEC_OCP_CACHE"] = str(Path(tmp) / "cache")
-            t0 = time.perf_counter()
-            subprocess.run([*cmd, *(["--out", str(Path(tmp) / "out")] if "iehec_ocp.apps.cli" in cmd else [])],
-                           check=True, env=e, stdout=subprocess.DEVNULL)
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+def whole_process(variants: dict[str, tuple[list[str], dict | None, bool, int]]) -> dict[str, float]:
+    """Median wall time of fresh processes per variant, interleaved (round k runs every variant once).
+
+    ``variants``: name -> (command, environment or None, fresh empty compile cache per run, runs).
+    Interleaving spreads the load of a shared machine over all variants alike.
+    """
+    times = {k: [] for k in variants}
+    for r in range(max(v[3] for v in variants.values())):
+        for name, (cmd, env, fresh, runs) in variants.items():
+            if r >= runs:
+                continue
+            e = dict(os.environ if env is None else env)
+            with tempfile.TemporaryDirectory() as tmp:
+                if fresh:
+                    e["IEHEC_OCP_CACHE"] = str(Path(tmp) / "cache")
+                out = ["--out", str(Path(tmp) / "out")] if "iehec_ocp.apps.cli" in cmd else []
+                t0 = time.perf_counter()
+                subprocess.run([*cmd, *out], check=True, env=e, stdout=subprocess.DEVNULL)
+                times[name].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def in_process(system, schedule, duration, jit: bool, repeat: int, cache: str | None = None):
@@ -161,32 +169,32 @@ def bench(run: str, repeat: int, with_scipy: bool) -> list[dict]:
     rtol, atol = default_tolerances(system)
     cli = [sys.executable, "-m", "iehec_ocp.apps.cli", "simulate", str(MODEL), *RUNS[run], "--no-figures", "--quiet"]
     ref = Simulator(system, rtol=1e-8, atol=1e-8).run(schedule, duration)
-    rows = []
+    rows = {}
     with tempfile.TemporaryDirectory() as warm:
         env = dict(os.environ, IEHEC_OCP_CACHE=warm)
         subprocess.run([*cli, "--jit", "--out", str(Path(warm) / "out")], check=True, env=env,
                        stdout=subprocess.DEVNULL)  # fills the cache
+        variants = {"default": (cli, None, False, repeat),
+                    "jit first": ([*cli, "--jit"], None, True, max(1, repeat // 2)),
+                    "jit cached": ([*cli, "--jit"], env, False, repeat)}
+        if with_scipy:
+            variants["scipy BDF"] = ([sys.executable, __file__, "--child-scipy", run], None, False, 1)
+        whole = whole_process(variants)
         t_inp, _, r = in_process(system, schedule, duration, False, repeat)
-        rows.append({"run": "default", "whole": whole_process(cli, repeat), "inproc": t_inp, "acc": accuracy(r, ref),
-                     "steps": r.stats["nsteps"]})
+        rows["default"] = {"inproc": t_inp, "acc": accuracy(r, ref), "steps": r.stats["nsteps"]}
         with tempfile.TemporaryDirectory() as cold:
-            t_jit, t_first, rj = in_process(system, schedule, duration, True, repeat, cache=cold)
-        rows.append({"run": "jit first", "whole": whole_process([*cli, "--jit"], max(1, repeat // 2),
-                                                                 fresh_cache=True),
-                     "inproc": t_first, "acc": accuracy(rj, ref), "steps": rj.stats["nsteps"]})
+            _, t_first, rj = in_process(system, schedule, duration, True, 1, cache=cold)
+        rows["jit first"] = {"inproc": t_first, "acc": accuracy(rj, ref), "steps": rj.stats["nsteps"]}
         t_jc, _, rc = in_process(system, schedule, duration, True, repeat, cache=warm)
-        rows.append({"run": "jit cached", "whole": whole_process([*cli, "--jit"], repeat, env=env), "inproc": t_jc,
-                     "acc": accuracy(rc, ref), "steps": rc.stats["nsteps"]})
+        rows["jit cached"] = {"inproc": t_jc, "acc": accuracy(rc, ref), "steps": rc.stats["nsteps"]}
     if with_scipy:
         t0 = time.perf_counter()
         tb, xb, nfev = scipy_bdf(system, schedule, duration, rtol, atol)
         t_sc = time.perf_counter() - t0
         cyl = [system.state(c.position) for c in system.topology.cylinders]
         dx = max(float(np.abs(np.interp(ref.t, tb, xb[:, i]) - ref.x[:, i]).max()) for i in cyl)
-        whole = whole_process([sys.executable, __file__, "--child-scipy", run], 1)
-        rows.append({"run": "scipy BDF", "whole": whole, "inproc": t_sc, "acc": (dx * 1e3, float("nan")),
-                     "steps": nfev})
-    return rows
+        rows["scipy BDF"] = {"inproc": t_sc, "acc": (dx * 1e3, float("nan")), "steps": nfev}
+    return [{"run": k, "whole": whole[k], **v} for k, v in rows.items()]
 
 
 def main() -> None:

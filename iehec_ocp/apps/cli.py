@@ -17,8 +17,12 @@ __all__ = ["main", "build_parser"]
 DEFAULT_GAINS = "design/thesis_pi.toml"
 
 #: ``--jit`` help: what the compile cache buys end to end (measured by benchmarks/bench_simulate.py).
-JIT_HELP = ("use the model compiled to C: compiled once per model and compiler flags into the per-user "
-            "cache ($IEHEC_OCP_CACHE or ~/.cache/iehec-ocp), reused by every later run")
+JIT_HELP = ("use the model compiled to C, compiled once per model and compiler flags into the per-user cache "
+            "($IEHEC_OCP_CACHE or ~/.cache/iehec-ocp) and reused by every later run. Measured end to end "
+            "(benchmarks/bench_simulate.py, 2 shared cores): the first run compiles for about 1.5 s; then the 20 s "
+            "thesis cycle takes 1.6 s instead of 2.7 s (integration 0.9 s instead of 2.1 s), while a short run such "
+            "as the 8 s open-loop one gains nothing end to end (0.39 s either way: imports and model building "
+            "dominate; integration 0.03 s instead of 0.07 s)")
 
 
 def _build_run(args):
@@ -161,6 +165,9 @@ def _cmd_simulate(args) -> int:
     if not args.dt_out > 0:
         raise ValueError(f"--dt-out must be > 0 s, got {args.dt_out}")
     model, system, schedule, duration, cycle = _build_run(args)
+    from iehec_ocp.simulation.columns import select_columns
+
+    select_columns(system, args.columns)  # a bad --columns is refused before the run, not after it
     cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
     out = Path(args.out)
     if not args.quiet:
