@@ -17,6 +17,8 @@ cache (:mod:`iehec_ocp.simulation.compile_cache`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 
@@ -25,6 +27,9 @@ from iehec_ocp.model.load import MechanicalLoad
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.simulation.memo import RunMemo, active_memo
 from iehec_ocp.simulation.results import SimulationResult, evaluate_outputs
+
+if TYPE_CHECKING:
+    from iehec_ocp.simulation.compile_cache import CompiledLibrary
 
 __all__ = ["SimulationResult", "Simulator", "simulate", "SimulationError", "evaluate_outputs",
            "recommended_tolerance", "default_tolerances"]
@@ -94,7 +99,8 @@ class Simulator:
         self._integrators: dict[int, tuple] = {}
         self._oracle: ca.Function | None = None
         self._code: str | None = None
-        self.library = None  #: the :class:`~iehec_ocp.simulation.compile_cache.CompiledLibrary` (jit only)
+        #: The compiled model's library in the compile cache (``jit=True`` only, after the first run).
+        self.library: CompiledLibrary | None = None
 
     def _options(self) -> dict:
         opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000,
@@ -103,7 +109,7 @@ class Simulator:
             opts["max_step_size"] = self.max_step
         return opts
 
-    def _dae_oracle(self):
+    def _dae_oracle(self) -> dict | ca.Function:
         """The DAE the integrators are built on: the symbolic dict, or the compiled library's ``dae``."""
         if not self.jit:
             return self._dae
@@ -122,7 +128,12 @@ class Simulator:
         return self._evaluator(n_out)[0]
 
     def _evaluator(self, n_out: int) -> tuple:
-        """(integrator, buffer, run, x0 array, p array) for ``n_out`` output steps, built once."""
+        """(integrator, buffer, run, x0 array, p array) for ``n_out`` output steps, built once.
+
+        The buffer evaluates the integrator on NumPy memory: ``x0`` and ``p`` are bound once (written
+        in place before each call), the outputs are bound to the result arrays' rows per call.  A
+        simulator is therefore not to be shared between threads.
+        """
         if n_out not in self._integrators:
             grid = np.linspace(0.0, 1.0, n_out + 1)[1:]
             integ = ca.integrator(f"sim{n_out}", "cvodes", self._dae_oracle(), 0.0, grid, self._options())
