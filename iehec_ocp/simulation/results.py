@@ -24,6 +24,9 @@ from iehec_ocp.simulation.columns import select_columns
 __all__ = ["SimulationResult", "evaluate_outputs", "evaluate_function"]
 
 _CHUNK = 256  # columns of the mapped functions: building a map costs ~10 us per column, calling one ~30 us
+#: Outputs evaluated one by one on a result before all are evaluated at once (measured: one output
+#: costs about 1/16 of all of them on the default model).
+_FEW_OUTPUTS = 8
 
 
 def evaluate_function(fn: ca.Function, X: np.ndarray, U: np.ndarray, p: np.ndarray,
@@ -140,6 +143,8 @@ class SimulationResult:
         if self._y is not None:
             return self._y[:, idx]
         missing = [n for n in dict.fromkeys(names) if n not in self._ycols]
+        if len(self._ycols) + len(missing) > _FEW_OUTPUTS:  # all at once is cheaper than many one by one
+            return self.y[:, idx]
         if missing:
             vals = evaluate_outputs(self.system, self.x, self.u, self.params, missing)
             self._ycols.update({n: vals[:, j] for j, n in enumerate(missing)})
