@@ -36,8 +36,10 @@ import casadi as ca
 __all__ = ["DEFAULT_FLAGS", "CompiledLibrary", "cache_dir", "compiler_command", "cached_library",
            "CompileError"]
 
-#: Compiler flags of the cached libraries (measured: see the README's benchmarks).
-DEFAULT_FLAGS = ("-O2",)
+#: Compiler flags of the cached libraries: -O1 integrates as fast as -O2 and -O3 (within 2 %) and compiles
+#: in 60 % of their time; -O0 compiles in half the time of -O1 but integrates 20 % slower (measured on the
+#: thesis cycle, README benchmarks).
+DEFAULT_FLAGS = ("-O1",)
 _FORMAT = "iehec-ocp-jit-1"  # bump when the library layout changes
 
 
