@@ -11,7 +11,7 @@ the states scaled by their nominal magnitudes), against a reference at rtol = at
 
 The criterion of the issue: within 0.1 mm and 0.1 % everywhere.
 
-Run:  python benchmarks/tolerance_study.py [--scenario NAME ...] [--candidates 1e-4:1e-4,1e-5:1e-5]
+Run:  python benchmarks/tolerance_study.py [--scenario NAME ...] [--candidates default,1e-4:1e-4,1e-5:1e-5]
                                             [--csv out/tolerance_study.csv]
 """
 
@@ -27,7 +27,7 @@ from scenarios import cylinder_positions, scenarios
 
 from iehec_ocp.simulation.energy import energy_account
 
-DEFAULT_CANDIDATES = "1e-4:1e-4,1e-5:1e-5,1e-5:1e-6,3e-6:3e-6,1e-6:1e-6,1e-6:1e-7,1e-7:1e-7"
+DEFAULT_CANDIDATES = "default,1e-4:1e-4,1e-4:1e-6,3e-5:1e-6,1e-5:1e-5,1e-5:1e-6,1e-6:1e-6,1e-6:1e-7"
 REFERENCE = (1e-8, 1e-8)
 
 
@@ -55,6 +55,10 @@ def compare(result, ref) -> dict[str, float]:
             "dE_item_pct": abs(items[worst] - items_ref[worst]) / e_ref * 100, "worst_item": worst}
 
 
+def _tol(v: float | None) -> str:
+    return f"{'default':>7}" if v is None else f"{v:7.0e}"
+
+
 def timed(run, rtol, atol):
     """The results of one scenario run and its in-process wall time."""
     t0 = time.perf_counter()
@@ -65,10 +69,12 @@ def timed(run, rtol, atol):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", action="append", help="scenario name (repeatable; default all)")
-    ap.add_argument("--candidates", default=DEFAULT_CANDIDATES, help="rtol:atol pairs, comma-separated")
+    ap.add_argument("--candidates", default=DEFAULT_CANDIDATES,
+                    help="rtol:atol pairs, comma-separated; 'default': the model's default tolerances")
     ap.add_argument("--csv", help="also write the rows to this CSV file")
     args = ap.parse_args(argv)
-    candidates = [tuple(float(v) for v in c.split(":")) for c in args.candidates.split(",")]
+    candidates = [(None, None) if c == "default" else tuple(float(v) for v in c.split(":"))
+                  for c in args.candidates.split(",")]
     rows = []
     print(f"{'scenario':<28} {'rtol':>7} {'atol':>7} {'dx [mm]':>9} {'dE_el [%]':>10} {'dE_item [%]':>11} "
           f"{'worst item':<22} {'steps':>7} {'wall [s]':>8} ok")
@@ -81,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 res, wall = timed(run, rtol, atol)
             except Exception as exc:  # a failed candidate is a result of the study, not its end
-                print(f"{name:<28} {rtol:7.0e} {atol:7.0e} failed: {str(exc)[:80]}")
+                print(f"{name:<28} {_tol(rtol)} {_tol(atol)} failed: {str(exc)[:80]}")
                 rows.append({"scenario": name, "rtol": rtol, "atol": atol, "error": str(exc)[:200]})
                 continue
             for label, r in res.items():
@@ -89,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                 ok = d["dx_mm"] <= 0.1 and d["dE_el_pct"] <= 0.1 and d["dE_item_pct"] <= 0.1
                 rows.append({"scenario": name + label, "rtol": rtol, "atol": atol, **d,
                              "steps": r.stats["nsteps"], "wall_s": wall, "ok": ok})
-                print(f"{name + label:<28} {rtol:7.0e} {atol:7.0e} {d['dx_mm']:9.4f} {d['dE_el_pct']:10.4f} "
+                print(f"{name + label:<28} {_tol(rtol)} {_tol(atol)} {d['dx_mm']:9.4f} {d['dE_el_pct']:10.4f} "
                       f"{d['dE_item_pct']:11.4f} {d['worst_item']:<22} {r.stats['nsteps']:7d} {wall:8.2f} "
                       f"{'yes' if ok else 'NO'}")
     if args.csv:
