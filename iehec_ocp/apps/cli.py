@@ -19,10 +19,10 @@ DEFAULT_GAINS = "design/thesis_pi.toml"
 #: ``--jit`` help: what the compile cache buys end to end (measured by benchmarks/bench_simulate.py).
 JIT_HELP = ("use the model compiled to C, compiled once per model and compiler flags into the per-user cache "
             "($IEHEC_OCP_CACHE or ~/.cache/iehec-ocp) and reused by every later run. Measured end to end "
-            "(benchmarks/bench_simulate.py, 2 shared cores): the first run compiles for about 1.5 s; then the 20 s "
-            "thesis cycle takes 1.6 s instead of 2.7 s (integration 0.9 s instead of 2.1 s), while a short run such "
-            "as the 8 s open-loop one gains nothing end to end (0.39 s either way: imports and model building "
-            "dominate; integration 0.03 s instead of 0.07 s)")
+            "(benchmarks/bench_simulate.py, 2 shared cores): the first run compiles for about 0.8 s; then the 20 s "
+            "thesis cycle takes 1.2 s instead of 1.9 s (integration 0.66 s instead of 1.45 s), while a short run such "
+            "as the 8 s open-loop one gains nothing end to end (0.25 s either way: imports and model building "
+            "dominate; integration 0.02 s instead of 0.04 s)")
 
 
 def _build_run(args):
