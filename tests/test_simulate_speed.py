@@ -27,9 +27,10 @@ from .conftest import DEFAULT_MODEL, ROOT
 OPEN_LOOP = ROOT / "design" / "open_loop_8s.csv"
 #: Modules the open-loop ``simulate --no-figures`` must not import (plotting, parallel sweeps, the
 #: optimiser, the analysis and tuning layers and their dependencies, progress bars when quiet, and
-#: numpy.ma, 20 ms that np.unique costs on first use).
+#: numpy.ma, 20 ms that np.unique costs on first use; pydantic, 0.17 s, is for the spec and gains files,
+#: which an open-loop schedule run does not read).
 FORBIDDEN = ("matplotlib", "dask", "distributed", "pyarrow", "pandas", "scipy", "control", "tqdm", "numpy.ma",
-             "iehec_ocp.ocp", "iehec_ocp.tuning", "iehec_ocp.analysis", "iehec_ocp.apps.plotting",
+             "pydantic", "iehec_ocp.ocp", "iehec_ocp.tuning", "iehec_ocp.analysis", "iehec_ocp.apps.plotting",
              "iehec_ocp.apps.crane_figures", "iehec_ocp.apps.sweep")
 
 
