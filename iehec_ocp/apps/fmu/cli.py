@@ -52,8 +52,7 @@ def run_export_controller(args) -> int:
 
 def add_fmu_parsers(sub) -> None:
     """Add ``export-fmu`` and ``export-controller`` to an ``argparse`` sub-parser collection."""
-    from iehec_ocp.apps.fmu.export import ENERGIES, KINDS
-    from iehec_ocp.apps.fmu.loops import LOOPS
+    from iehec_ocp.apps.fmu.options import ENERGY_CHOICES, KIND_CHOICES, LOOP_CHOICES
 
     e = sub.add_parser(
         "export-fmu", help="export a model file (optionally with its controllers) as an FMI 2.0 FMU",
@@ -63,18 +62,18 @@ def add_fmu_parsers(sub) -> None:
                     "Exchange (--kind me, the default), Co-Simulation with an embedded Rodas3 solver (cs) or "
                     "both; integrated electric energies as extra states E.electric.* [J].")
     e.add_argument("model", help="model file (TOML), e.g. models/iehec_mass.toml")
-    e.add_argument("--loop", default="none", choices=LOOPS,
+    e.add_argument("--loop", default="none", choices=LOOP_CHOICES,
                    help="none: the circuit (inputs shaft speed reference, valve commands); velocity-pi: the "
                         "velocity PI with flow feed-forward closed (inputs <cyl>.v_ref and valve commands); "
                         "position: the position loop on top (inputs <cyl>.v_avg); default none")
     e.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
                    help=f"PI gains file for the closed loops (default: {DEFAULT_GAINS})")
-    e.add_argument("--kind", default="me", choices=list(KINDS),
+    e.add_argument("--kind", default="me", choices=list(KIND_CHOICES),
                    help="me: Model Exchange; cs: Co-Simulation (embedded Rodas3); both (default: me)")
     e.add_argument("--out", metavar="NAME.fmu", help="FMU to write; its stem is the model identifier "
                                                       "(default: <model>[_<loop>].fmu)")
     e.add_argument("--source-only", action="store_true", help="a source-code FMU: no binary, no compiler needed")
-    e.add_argument("--energies", default="electric", choices=list(ENERGIES),
+    e.add_argument("--energies", default="electric", choices=list(ENERGY_CHOICES),
                    help="power outputs integrated as extra states E.<output>: electric (default), all "
                         "(every energy and volume account) or none")
     e.add_argument("--opt", default="1", choices=["0", "1", "2", "3"], help="C optimisation level (default 1)")

@@ -25,6 +25,7 @@ from iehec_ocp.apps.fmu.codegen import generate_sources
 from iehec_ocp.apps.fmu.description import model_description_xml
 from iehec_ocp.apps.fmu.errors import FmuExportError
 from iehec_ocp.apps.fmu.loops import exported_system
+from iehec_ocp.apps.fmu.options import ENERGY_CHOICES, KIND_CHOICES
 from iehec_ocp.apps.fmu.variables import FmuModel, build_fmu_model
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.model.system import QUADRATURE_PREFIXES, SystemModel
@@ -34,8 +35,10 @@ __all__ = ["FmuExport", "export_fmu", "export_system_fmu", "KINDS", "ENERGIES", 
 
 #: ``--kind`` choices and the FMI interfaces each gives.
 KINDS: dict[str, tuple[str, ...]] = {"me": ("me",), "cs": ("cs",), "both": ("me", "cs")}
+assert tuple(KINDS) == KIND_CHOICES, "the CLI's --kind choices (apps.fmu.options) must match"
 #: ``--energies`` choices: the outputs integrated as extra states ``E.<name>``.
 ENERGIES: dict[str, tuple[str, ...]] = {"electric": ("electric.",), "all": QUADRATURE_PREFIXES, "none": ()}
+assert tuple(ENERGIES) == ENERGY_CHOICES, "the CLI's --energies choices (apps.fmu.options) must match"
 #: Largest default tolerance of an FMU (its DefaultExperiment and solver.rtol).  Measured on the open-loop
 #: check run (+-1500 rpm, lift / tilt / lift / tilt, 8 s, an end stop against the 250 bar relief in phase 3):
 #: at 1e-4 FMPy's CVode ends 15 mm and our own CVODES 3.8 mm from the converged tilt position, at 1e-6

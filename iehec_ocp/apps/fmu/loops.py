@@ -16,6 +16,7 @@ from pathlib import Path
 
 from iehec_ocp.apps.fmu.catalogue import VariableInfo
 from iehec_ocp.apps.fmu.errors import FmuExportError
+from iehec_ocp.apps.fmu.options import LOOP_CHOICES
 from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
@@ -24,7 +25,7 @@ from iehec_ocp.model.system import SystemModel
 __all__ = ["LOOPS", "ExportedSystem", "exported_system"]
 
 #: The ``--loop`` choices.
-LOOPS = ("none", "velocity-pi", "position")
+LOOPS = LOOP_CHOICES
 
 
 @dataclass
