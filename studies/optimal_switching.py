@@ -7,6 +7,7 @@ import csv
 import io
 from pathlib import Path
 
+from iehec_ocp.apps.ocp_figures import ocp_figures
 from iehec_ocp.apps.report import Artifact
 from iehec_ocp.io.files import write_atomic
 from iehec_ocp.ocp.problem import load_problem
@@ -32,7 +33,7 @@ def run(out: Path, quick: bool) -> list[Artifact]:
         write_atomic(sub / "result.txt", sol.table() + "\n")
         sol.to_schedule().to_csv(sub / "schedule.csv")
         summaries[problem.name] = sol.summary()
-        figs = sol.plot(sub)
+        figs = ocp_figures(sol, sub)
         cap = f"problem {problem.name}, {problem.horizon:g} s in {problem.n_slots} slots"
         artifacts += [
             Artifact("figure", figs[0], f"Relaxed mode weights, integer modes, valve signals and shaft speed of the "

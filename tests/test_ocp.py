@@ -15,8 +15,12 @@ import pytest
 from iehec_ocp.apps.optimize_cli import optimize_command
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp.problem import ProblemError, load_problem
-from iehec_ocp.ocp.solve import TOLERANCE_SHARE, fixed_mode_solve, solve_problem, tightened, verify_schedule
-from iehec_ocp.ocp.transcription import build_modes, optimiser_model, radau_matrices
+from iehec_ocp.ocp.collocation import radau_matrices
+from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
+from iehec_ocp.ocp.models import optimiser_model
+from iehec_ocp.ocp.modes import build_modes
+from iehec_ocp.ocp.solve import solve_problem
+from iehec_ocp.ocp.verification import verify_schedule
 
 from .conftest import ROOT
 

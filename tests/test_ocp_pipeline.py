@@ -13,7 +13,7 @@ from iehec_ocp.ocp.correction import correct_targets, stage_groups
 from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
 from iehec_ocp.ocp.problem import STARTS, ProblemError, load_problem
 from iehec_ocp.ocp.solve import solve_problem
-from iehec_ocp.ocp.transcription import build_modes
+from iehec_ocp.ocp.modes import build_modes
 
 from .conftest import ROOT
 

@@ -39,6 +39,7 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
     int
         Exit status (see the module docstring).
     """
+    from iehec_ocp.apps.ocp_figures import ocp_figures
     from iehec_ocp.io.schedule import ScheduleError
     from iehec_ocp.ocp.problem import ProblemError, load_problem
     from iehec_ocp.ocp.solve import OcpError, solve_problem
@@ -63,7 +64,7 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
     (out / "result.txt").write_text(table + "\n")
     (out / "summary.json").write_text(json.dumps(sol.summary(), indent=2, default=float) + "\n")
     sol.verification.result.to_csv(out / "verification.csv")
-    figs = sol.plot(out / "figures")
+    figs = ocp_figures(sol, out / "figures")
     print(table)
     print(f"wrote {out / 'schedule.csv'} (replay: iehec-ocp simulate {problem.model} --schedule "
           f"{out / 'schedule.csv'}), result.txt, summary.json, verification.csv, {len(figs)} figures")

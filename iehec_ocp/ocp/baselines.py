@@ -25,15 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from iehec_ocp.control.gains import load_gains
+from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.position import close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology, proportional_roles
+from iehec_ocp.ocp.models import relief_setting
 from iehec_ocp.ocp.problem import OcpProblem
-from iehec_ocp.ocp.transcription import relief_setting
+from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, assess_result
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
@@ -45,7 +46,8 @@ DEFAULT_GAINS = Path(__file__).resolve().parents[2] / "design" / "thesis_pi.toml
 
 
 def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
-                    *, gains_path: str | Path = DEFAULT_GAINS, period: float = 0.1) -> tuple[Verification, Schedule]:
+                    *, gains: PIGains | str | Path = DEFAULT_GAINS,
+                    period: float = 0.1) -> tuple[Verification, Schedule]:
     """The thesis schedule on the problem's cycle, simulated on the full model.
 
     Valves alternate cylinder 1, 2, ... every ``period``; each cylinder's
@@ -57,15 +59,15 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     n_cyl = len(topo.cylinders)
     times, modes = alternating_modes(problem.horizon, period, n_cyl)
     valves = mode_schedule(topo, times, modes)
-    starts, vel = straight_paths(problem, {c.name: float(x0[plant.state(f"{c.name}.x")]) for c in topo.cylinders})
+    starts, vel = straight_paths(problem, cylinder_positions(plant, topo, x0, params))
     refs = {f"{c}.v_ref": v * n_cyl for c, v in vel.items()}
-    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(starts, refs)), gains_path)
+    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(starts, refs)), gains)
 
 
 def _run_with_pi(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray, sched: Schedule,
-                 gains_path: str | Path) -> tuple[Verification, Schedule]:
+                 gains: PIGains | str | Path) -> tuple[Verification, Schedule]:
     """Simulate valve commands and velocity references with the thesis's velocity PI, on the full model."""
-    loop = close_velocity_loop(plant, load_gains(gains_path))
+    loop = close_velocity_loop(plant, gains if isinstance(gains, PIGains) else load_gains(gains))
     x0_loop = np.concatenate([x0, np.zeros(loop.nx - plant.nx)])
     sim = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3)
     res = sim.run(sched, problem.horizon, x0=x0_loop, params=params)
@@ -97,7 +99,7 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
     cyls = topo.cylinders
     slot = problem.slot
     dwell = max(int(np.ceil((problem.min_dwell or 0.0) / slot - 1e-9)), 1)
-    starts, vel = straight_paths(problem, {c.name: float(x0[plant.state(f"{c.name}.x")]) for c in cyls})
+    starts, vel = straight_paths(problem, cylinder_positions(plant, topo, x0, plant.p0 if params is None else params))
     ends = np.append(starts[1:], problem.horizon)
     times, modes, refs = [], [], {f"{c.name}.v_ref": [] for c in cyls}
     last_first = 0
@@ -130,11 +132,11 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
 
 
 def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
-                        *, gains_path: str | Path = DEFAULT_GAINS) -> tuple[Verification, Schedule]:
+                        *, gains: PIGains | str | Path = DEFAULT_GAINS) -> tuple[Verification, Schedule]:
     """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model."""
     times, modes, refs = sequential_modes(plant, problem, x0, params)
     valves = mode_schedule(iehec_topology(plant, params), times, modes)
-    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains_path)
+    return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains)
 
 
 def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from iehec_ocp.ocp.modes import Mode
 from iehec_ocp.ocp.problem import OcpProblem
-from iehec_ocp.ocp.transcription import Mode
 
 __all__ = ["TargetCorrection", "stage_groups", "correct_targets"]
 
@@ -79,7 +79,7 @@ def correct_targets(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, sl
     problem : OcpProblem
         Targets and tolerances.
     modes, slot_modes, slot_lengths, omega_ref
-        The optimised schedule (see :func:`~iehec_ocp.ocp.solve.modes_to_schedule`).
+        The optimised schedule (see :func:`~iehec_ocp.ocp.verification.modes_to_schedule`).
     verify : callable
         ``verify(omega_ref) -> Verification`` on the full model (its
         ``target_errors`` in the order of ``problem.targets``).

@@ -16,8 +16,8 @@ import numpy as np
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.ocp.modes import Mode
 from iehec_ocp.ocp.problem import OcpProblem
-from iehec_ocp.ocp.transcription import Mode
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
@@ -100,18 +100,20 @@ def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule,
 
 
 def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem, p_max: float) -> Verification:
+    """Target errors (the cylinders' position signals), constraint violations and the energy account of a
+    simulation of ``plant`` on the problem's cycle."""
     topo = iehec_topology(plant, res.params)
     errs = {}
     met = True
     for t in problem.targets:
-        x = float(np.interp(t.time, res.t, res[f"{t.cylinder}.x"]))
+        x = float(np.interp(t.time, res.t, res[topo.cylinder(t.cylinder).position]))
         e = x - t.position
         errs[f"{t.cylinder}@{t.time:g}s"] = e
         met &= abs(e) <= t.tolerance
     nodes = [topo.line1, topo.line2] + [n for c in topo.cylinders for n in (c.chamber_A, c.chamber_B)]
     pmax = max(float(np.max(res[f"{n}.p"])) for n in nodes)
     pmin = min(float(np.min(res[f"{n}.p"])) for n in nodes)
-    vmax = max(float(np.max(np.abs(res[f"{c.name}.v"]))) for c in topo.cylinders)
+    vmax = max(float(np.max(np.abs(res[c.velocity]))) for c in topo.cylinders)
     relief = main_relief_valves(plant)
     relief_vol = sum(float(np.trapezoid(np.clip(res[f"{n}.Q"], 0, None), res.t)) for n in relief)
     acc = energy_account(res)

@@ -1,0 +1,152 @@
+"""The optimiser's model of the circuit and its mode-convexified, scaled dynamics.
+
+The optimiser's model is the assembled circuit with quasi-static valves: the
+eight valve-signal states (first order, Eq. 3.3, tau = 10 ms) are replaced by
+their commands with ``casadi.substitute`` on the
+:class:`~iehec_ocp.model.system.SystemModel` expressions (no equation is
+copied by hand); all pressures, the shaft speed and the load states stay
+states, scaled by ``state_nominal``.
+
+Partial outer convexification: with modes ``m = 0..M-1`` (none / cylinder k /
+one-valve variants), each giving the input vector ``u_m(omega_ref)``, the
+dynamics on a slot are
+
+    ``zdot = sum_m w[m] f(z nominal, u_m(omega_ref), p) / nominal``,
+    ``sum_m w[m] = 1``, ``w >= 0``,
+
+the same for every transcription (:class:`ConvexifiedModel`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import IehecTopology, iehec_topology
+from iehec_ocp.ocp.modes import Mode
+
+__all__ = ["quasi_static_valves", "optimiser_model", "relief_setting", "electric_power", "ConvexifiedModel"]
+
+
+def quasi_static_valves(plant: SystemModel, topology: IehecTopology | None = None) -> SystemModel:
+    """The plant with every on/off valve signal state replaced by its command.
+
+    Uses ``casadi.substitute`` on the plant's expressions; the valve states
+    are removed, their outputs then equal the commands.
+    """
+    topo = topology or iehec_topology(plant, symbolic=True)
+    valves = [v for c in topo.cylinders for v in c.valves]
+    drop = {plant.state(f"{v}.U") for v in valves}
+    keep = [i for i in range(plant.nx) if i not in drop]
+    syms = [plant.x[plant.state(f"{v}.U")] for v in valves]
+    cmds = [plant.u[plant.input(f"{v}.U_in")] for v in valves]
+    xdot, y = ca.substitute([plant.xdot, plant.y], syms, cmds)
+    return replace(
+        plant, name=f"{plant.name}+quasi_static_valves", x=ca.vertcat(*[plant.x[i] for i in keep]),
+        xdot=ca.vertcat(*[xdot[i] for i in keep]), y=y, state_names=tuple(plant.state_names[i] for i in keep),
+        x0=plant.x0[keep], u0=plant.u0.copy(), p0=plant.p0.copy(), state_nominal=plant.state_nominal[keep],
+        units=dict(plant.units), metadata={**plant.metadata, "reduced_from": plant.name, "kept_states": keep},
+    )
+
+
+def optimiser_model(plant: SystemModel, topology: IehecTopology | None = None, *,
+                    valve_dynamics: bool = False) -> SystemModel:
+    """The optimiser's model: quasi-static valves (default) or the plant itself.
+
+    ``metadata["kept_states"]`` lists the plant-state indices of its states.
+    """
+    if not valve_dynamics:
+        return quasi_static_valves(plant, topology)
+    return replace(plant, metadata={**plant.metadata, "reduced_from": plant.name,
+                                    "kept_states": list(range(plant.nx))})
+
+
+def relief_setting(model: SystemModel, params: np.ndarray | None = None) -> float:
+    """Cracking pressure of the main relief valve(s) [Pa] (the charge-circuit relief excluded), at ``params``."""
+    p = model.p0 if params is None else np.asarray(params, float)
+    return float(model.topology.at(p).hydraulics.relief_setting)
+
+
+def electric_power(p_h: np.ndarray, eta_pump: float, eta_regen: float) -> np.ndarray:
+    """The 0.90 / 0.86 rule (spec section 1): ``P_h / eta_pump`` when pumping, ``P_h eta_regen`` when
+    regenerating; as ``max`` of the two (both are equal at 0 and the larger one is the right one)."""
+    return np.maximum(p_h / eta_pump, p_h * eta_regen)
+
+
+@dataclass
+class ConvexifiedModel:
+    """The mode-convexified, scaled dynamics and the pump's hydraulic power of one optimiser model.
+
+    Attributes
+    ----------
+    model : SystemModel
+        The optimiser model.
+    params : ndarray
+        Its parameter vector (every number below is evaluated there).
+    nominal : ndarray (nx,)
+        State scaling: ``x = z * nominal``.
+    n_max, eta_pump, eta_regen : float
+        Shaft-speed limit [rad/s] and the 0.90 / 0.86 efficiencies at ``params``.
+    pump : str
+        The IEHEC component.
+    G : casadi.Function
+        ``G(z, w, om) -> zdot``: scaled dynamics with mode weights ``w`` (M,)
+        and the shaft-speed reference ``om = omega_ref / n_max``.
+    Ph : casadi.Function
+        ``Ph(z) -> P_h`` [kW], the pump's hydraulic power ``(p1 - p2) Q_p``
+        (Eq. 3.2; a function of the states only).
+    """
+
+    model: SystemModel
+    params: np.ndarray
+    nominal: np.ndarray
+    n_max: float
+    eta_pump: float
+    eta_regen: float
+    pump: str
+    G: ca.Function
+    Ph: ca.Function
+
+    @classmethod
+    def build(cls, model: SystemModel, modes: tuple[Mode, ...], params: np.ndarray,
+              topology: IehecTopology) -> ConvexifiedModel:
+        """Build the functions at the parameter vector ``params`` (``topology`` evaluated there)."""
+        params = np.asarray(params, float)
+        nx, M = model.nx, len(modes)
+        nom = np.asarray(model.state_nominal, float)
+        n_max = topology.n_max
+        z = ca.SX.sym("z", nx)
+        w = ca.SX.sym("w", M)
+        om = ca.SX.sym("om")  # omega_ref / n_max
+        xs = z * nom
+        xdot_p = ca.substitute(model.xdot, ca.vertcat(model.x, model.p), ca.vertcat(xs, ca.DM(params)))
+        rhs = ca.SX.zeros(nx)
+        om_index = model.input(f"{topology.pump}.omega_ref")
+        for m, mode in enumerate(modes):
+            u_m = ca.SX(ca.DM(model.inputs_with({f"{topology.pump}.omega_ref": 0.0, **mode.commands})))
+            u_m[om_index] = om * n_max
+            rhs += w[m] * ca.substitute(xdot_p, model.u, u_m)  # outer convexification: sum_m w_m f(x, u_m, p)
+        G = ca.Function("G", [z, w, om], [rhs / nom])
+        ph = ca.substitute(model.output_expr(f"{topology.pump}.P_hyd"), ca.vertcat(model.x, model.p),
+                           ca.vertcat(xs, ca.DM(params)))
+        ph = ca.substitute(ph, model.u, ca.DM(model.u0))  # P_h = (p1 - p2) Q_p depends on the states only
+        Ph = ca.Function("Ph", [z], [ph / 1e3])  # kW
+        return cls(model, params, nom, float(n_max), float(topology.eta_pump), float(topology.eta_regen),
+                   topology.pump, G, Ph)
+
+    def hydraulic_power(self, X: np.ndarray) -> np.ndarray:
+        """``P_h`` [W] at the states ``X`` (SI, one column per point)."""
+        fn = self.__dict__.get("_ph_si")
+        if fn is None:
+            model = self.model
+            ph = ca.substitute(model.output_expr(f"{self.pump}.P_hyd"), model.p, ca.DM(self.params))
+            fn = self.__dict__["_ph_si"] = ca.Function("ph_si", [model.x], [ca.substitute(ph, model.u,
+                                                                                          ca.DM(model.u0))])
+        return np.asarray(fn.map(X.shape[1])(X)).ravel()
+
+    def electric_power(self, X: np.ndarray) -> np.ndarray:
+        """IEHEC electric power [W] with the exact 0.90 / 0.86 rule at the states ``X`` (SI, columns)."""
+        return electric_power(self.hydraulic_power(X), self.eta_pump, self.eta_regen)

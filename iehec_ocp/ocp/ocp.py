@@ -1,0 +1,164 @@
+"""The switching OCP as one object: ``Ocp(plant, problem).solve()`` (relax -> round -> fixed-mode
+re-solves -> verify and correct, :mod:`~iehec_ocp.ocp.pipeline`).
+
+Example
+-------
+>>> from iehec_ocp.io.model_file import load_model
+>>> from iehec_ocp.ocp.problem import load_problem
+>>> from iehec_ocp.ocp.shooting import MultipleShooting
+>>> problem = load_problem("design/ocp_tiny.toml")
+>>> plant = load_model(problem.model).system
+>>> solution = Ocp(plant, problem, transcription=MultipleShooting()).solve()  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from iehec_ocp.control.gains import PIGains, load_gains
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.ocp.baselines import DEFAULT_GAINS
+from iehec_ocp.ocp.collocation import Collocation
+from iehec_ocp.ocp.feasibility import check_problem_feasibility
+from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, tightened
+from iehec_ocp.ocp.models import optimiser_model
+from iehec_ocp.ocp.modes import build_modes
+from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
+from iehec_ocp.ocp.pipeline import (
+    OcpSetup,
+    reference_schedules,
+    round_relaxation,
+    search_switches,
+    solve_fixed_modes,
+    solve_relaxation,
+    solve_slot_grid,
+    verify_and_correct,
+)
+from iehec_ocp.ocp.problem import OcpProblem, ProblemError
+from iehec_ocp.ocp.solution import OcpSolution
+
+__all__ = ["Ocp", "initial_state"]
+
+
+def initial_state(plant: SystemModel, problem: OcpProblem, params: np.ndarray) -> np.ndarray:
+    """The plant's initial state with ``problem.initial`` applied: state names set the states, a
+    cylinder's position signal (an output of the crane) places that cylinder at rest
+    (:meth:`~iehec_ocp.model.system.SystemModel.state_with_positions`)."""
+    roles = {c.position: c.name for c in plant.topology.cylinders}
+    states = {k: v for k, v in problem.initial.items() if k in plant.state_index or k not in roles}
+    positions = {roles[k]: v for k, v in problem.initial.items() if k not in states}
+    x0 = plant.state_with(states)
+    return plant.state_with_positions(positions, params, base=x0) if positions else x0
+
+
+class Ocp:
+    """The energy-optimal switching OCP of one plant and one problem.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The open-loop IEHEC circuit (full model, valve signal states): references and verification
+        run on it, the optimiser on its quasi-static-valve reduction.
+    problem : OcpProblem
+        The cycle, constraints and solver settings (``problem.model`` is not read).
+    transcription : Transcription, optional
+        :class:`~iehec_ocp.ocp.collocation.Collocation` or
+        :class:`~iehec_ocp.ocp.shooting.MultipleShooting`; default: collocation with the problem's
+        ``[solver] degree`` and ``elements_per_slot``.
+    conventional : SystemModel, optional
+        The valve-controlled baseline circuit (open loop); without it no conventional reference.
+    gains : PIGains, optional
+        Velocity-PI gains of the reference schedules (default: ``design/thesis_pi.toml``).
+
+    Raises
+    ------
+    ProblemError
+        Unknown parameter or state names, a target beyond the stroke or too little time at n_max.
+    """
+
+    def __init__(self, plant: SystemModel, problem: OcpProblem, *, transcription: Transcription | None = None,
+                 conventional: SystemModel | None = None, gains: PIGains | None = None):
+        self.plant, self.problem, self.conventional = plant, problem, conventional
+        self.transcription = transcription if transcription is not None else Collocation.from_problem(problem)
+        self.gains = gains if gains is not None else load_gains(DEFAULT_GAINS)
+        try:
+            self.params = plant.params_with(problem.params)
+            self.x0 = initial_state(plant, problem, self.params)
+        except KeyError as exc:
+            raise ProblemError(f"{problem.source}: {exc.args[0]}") from None
+        self.topology = iehec_topology(plant, self.params)
+        check_problem_feasibility(problem, plant, self.x0, self.params, self.topology)
+        self.modes = build_modes(self.topology, problem.valves)
+        self.model = optimiser_model(plant, self.topology)  # quasi-static valves: relaxation, first re-solves
+        self.x0_model = self.x0[self.model.metadata["kept_states"]]
+
+    def setup(self, *, quick: bool = False, log: Callable[[str], None] = print, print_level: int = 0,
+              hessian: str | None = None) -> OcpSetup:
+        """What the pipeline steps share (:class:`~iehec_ocp.ocp.pipeline.OcpSetup`)."""
+        return OcpSetup(self.plant, self.problem, tightened(self.problem, TOLERANCE_SHARE), self.params, self.x0,
+                        self.topology, self.modes, self.model, self.x0_model, self.transcription, self.gains,
+                        self.conventional, quick, hessian, print_level, log)
+
+    def relaxed_nlp(self) -> TranscribedNlp:
+        """The relaxed NLP (tightened targets) as the pipeline builds it."""
+        s = self.setup()
+        return self.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
+
+    def solve(self, *, quick: bool = False, log: Callable[[str], None] = print, print_level: int = 0,
+              hessian: str | None = None) -> OcpSolution:
+        """Run the pipeline.
+
+        Parameters
+        ----------
+        quick : bool
+            Looser solver settings (tests and smoke runs).
+        log : callable
+            Progress messages.
+        print_level : int
+            IPOPT print level (5: one line per iteration, every 10th printed).
+        hessian : {"limited-memory", "exact"}, optional
+            Overrides the problem's setting.
+
+        Raises
+        ------
+        OcpError
+            IPOPT found the relaxed or the fixed-mode problem infeasible or failed (the message names
+            the most violated target or constraint), or a reference simulation failed.
+        """
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        s = self.setup(quick=quick, log=log, print_level=print_level, hessian=hessian)
+
+        def lap(name: str, t_start: float) -> float:
+            timings[name] = time.perf_counter() - t_start
+            return time.perf_counter()
+
+        t1 = lap("setup", t0)
+        refs = reference_schedules(s)
+        t1 = lap("thesis_sim", t1)
+        relaxed, relaxed_nlp = solve_relaxation(s, refs)
+        t1 = lap("relaxed", t1)
+        slot_modes, cia = round_relaxation(s, relaxed)
+        t1 = lap("cia", t1)
+        grid, grid_nlp = solve_slot_grid(s, slot_modes, relaxed, cia)
+        t1 = lap("fixed_grid", t1)
+        fixed = solve_fixed_modes(s, slot_modes, grid, grid_nlp, relaxed, relaxed_nlp)
+        t1 = lap("fixed_mode", t1)
+        if self.problem.switch_search > 0:
+            slot_modes = search_switches(s, slot_modes, fixed)
+            t1 = lap("switch_search", t1)
+        ver, correction, omega = verify_and_correct(s, slot_modes, fixed.integer, relaxed_nlp.p_max)
+        lap("verify", t1)
+        lap("total", t0)
+        final = (("switching times" if fixed.nlp.switching_times else "slot grid") + ", "
+                 + ("valve dynamics" if fixed.valve_dynamics else "quasi-static valves"))
+        return OcpSolution(self.problem, self.modes, fixed.relaxed, slot_modes, cia, fixed.integer, ver, refs.thesis,
+                           timings, self.topology.pump, refs.thesis_schedule, grid=grid,
+                           reduced_integer=None if fixed.valve_dynamics else fixed.integer, final_stage=final,
+                           omega_ref=omega, correction=correction, sequential=refs.sequential,
+                           conventional=refs.conventional, relaxed_p_max=relaxed_nlp.p_max,
+                           transcription=self.transcription.describe())

@@ -1,0 +1,335 @@
+"""The steps of the switching-OCP pipeline, each a small function on one :class:`OcpSetup`.
+
+1. :func:`reference_schedules`: the thesis's 100 ms alternation and the few-switch
+   sequential schedule with the velocity PI, and the conventional circuit, on the full model;
+2. :func:`solve_relaxation`: the relaxed NLP raced from the reference schedules;
+3. :func:`round_relaxation`: sum-up rounding and the CIA branch and bound;
+4. :func:`solve_slot_grid`, :func:`solve_fixed_modes`, :func:`search_switches`: the
+   fixed-mode re-solves (beside the switching-time one the relaxation from the integer point);
+5. :func:`verify_and_correct`: the schedule on the full model, corrected where it misses a target.
+
+:class:`~iehec_ocp.ocp.ocp.Ocp` runs them in order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.io.schedule import Schedule
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import IehecTopology
+from iehec_ocp.ocp.baselines import ConventionalRun, conventional_baseline, sequential_baseline, thesis_baseline
+from iehec_ocp.ocp.cia import cia_branch_and_bound, cia_objective, sum_up_rounding
+from iehec_ocp.ocp.correction import TargetCorrection, correct_targets
+from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, switch_search
+from iehec_ocp.ocp.models import optimiser_model
+from iehec_ocp.ocp.modes import Mode
+from iehec_ocp.ocp.nlp import NlpResult, TranscribedNlp, Transcription
+from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
+from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.signals import cylinder_positions
+from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
+from iehec_ocp.simulation.simulator import SimulationError
+
+__all__ = ["OcpError", "OcpSetup", "References", "FixedModeOutcome", "MAX_CORRECTIONS", "reference_schedules",
+           "reference_guess", "solve_relaxation", "round_relaxation", "solve_slot_grid", "solve_fixed_modes",
+           "search_switches", "verify_and_correct"]
+
+#: Newton steps of the full-model target correction (:func:`~iehec_ocp.ocp.correction.correct_targets`).
+MAX_CORRECTIONS = 3
+
+
+class OcpError(RuntimeError):
+    """The OCP is infeasible or the solver failed; the message says which target or constraint."""
+
+
+@dataclass
+class OcpSetup:
+    """One problem on one plant, ready to solve: everything the steps share.
+
+    Attributes
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics): references, verification.
+    problem : OcpProblem
+        As given (full tolerances: verification).
+    tight : OcpProblem
+        The optimiser's problem: ``TOLERANCE_SHARE`` of each tolerance (the rest absorbs the
+        full-model mismatch).
+    params, x0 : ndarray
+        Parameter vector and initial state of ``plant``.
+    topology : IehecTopology
+        The IEHEC roles at ``params``.
+    modes : tuple of Mode
+    model : SystemModel
+        The optimiser model (quasi-static valves); ``x0_model`` its initial state.
+    transcription : Transcription
+    gains : PIGains
+        Velocity-PI gains of the reference schedules.
+    conventional : SystemModel or None
+        The valve-controlled baseline circuit.
+    """
+
+    plant: SystemModel
+    problem: OcpProblem
+    tight: OcpProblem
+    params: np.ndarray
+    x0: np.ndarray
+    topology: IehecTopology
+    modes: tuple[Mode, ...]
+    model: SystemModel
+    x0_model: np.ndarray
+    transcription: Transcription
+    gains: PIGains
+    conventional: SystemModel | None = None
+    quick: bool = False
+    hessian: str | None = None
+    print_level: int = 0
+    log: Callable[[str], None] = print
+
+    @property
+    def max_iter(self) -> int | None:
+        """IPOPT iteration limit of the relaxation (None: the problem's)."""
+        return min(self.problem.max_iter, 150) if self.quick else None
+
+    def fixed_mode(self, model: SystemModel, x0: np.ndarray, slot_modes, warm: NlpResult,
+                   **kw) -> tuple[NlpResult, TranscribedNlp]:
+        """:func:`~iehec_ocp.ocp.fixed_mode.fixed_mode_solve` with this setup's problem and settings."""
+        return fixed_mode_solve(model, self.tight, self.modes, self.params, x0, slot_modes, warm,
+                                hessian=self.hessian, quick=self.quick, print_level=self.print_level,
+                                transcription=self.transcription, **kw)
+
+
+@dataclass
+class References:
+    """The reference schedules on the full model."""
+
+    thesis: Verification
+    thesis_schedule: Schedule
+    sequential: Verification
+    conventional: ConventionalRun | None
+
+
+def _errors(errors: dict, digits: int = 1) -> str:
+    return ", ".join(f"{k} {e * 1e3:+.{digits}f}" for k, e in errors.items())
+
+
+def reference_schedules(s: OcpSetup) -> References:
+    """The thesis and sequential schedules with the velocity PI, and the conventional circuit."""
+    s.log(f"[1/5] reference schedules (velocity PI) on the full model, {s.problem.horizon:g} s ...")
+    try:
+        thesis, thesis_sched = thesis_baseline(s.plant, s.problem, s.x0, s.params, gains=s.gains)
+        sequential, _ = sequential_baseline(s.plant, s.problem, s.x0, s.params, gains=s.gains)
+        conventional = None
+        if s.conventional is not None:
+            starts = cylinder_positions(s.plant, s.topology, s.x0, s.params)
+            conventional = conventional_baseline(s.problem, s.conventional, starts)
+    except SimulationError as exc:
+        raise OcpError(f"a reference schedule simulation failed: {exc}") from None
+    for label, ref in (("thesis 100 ms alternation", thesis), ("sequential (few switches)", sequential)):
+        s.log(f"      {label}: IEHEC {ref.energy_iehec / 1e3:.3f} kJ; target errors (mm) {_errors(ref.target_errors)}")
+    if conventional is not None:
+        s.log(f"      conventional circuit (position loop): electric {conventional.energy / 1e3:.3f} kJ; target "
+              f"errors (mm) {_errors(conventional.target_errors)}")
+    return References(thesis, thesis_sched, sequential, conventional)
+
+
+def reference_guess(nlp: TranscribedNlp, base: Verification, modes: tuple[Mode, ...], pump: str) -> np.ndarray:
+    """Primal guess from a simulated reference run (full model -> optimiser model states): the mean
+    speed reference per slot and the share of each mode's valve commands."""
+    r = base.result
+    x = r.x[:, nlp.model.metadata["kept_states"]]
+    N, slot = nlp.N, nlp.problem.slot
+    om = np.zeros(N)
+    w = np.zeros((N, len(modes)))
+    om_name = "pi.omega_ref" if "pi.omega_ref" in r.system.output_index else f"{pump}.omega_in"
+    omr = r[om_name]
+    U = {n: r.system.input(n) for n in modes[0].commands}
+    for i in range(N):
+        m = (r.t > i * slot - 1e-9) & (r.t <= (i + 1) * slot + 1e-9)
+        om[i] = float(np.mean(omr[m]))
+        for k in np.flatnonzero(m):
+            best = min(range(len(modes)), key=lambda j: sum(abs(r.u[k, U[n]] - modes[j].commands[n]) for n in U))
+            w[i, best] += 1
+        w[i] /= max(w[i].sum(), 1)
+    return nlp.guess(r.t, x, om, weights=w)
+
+
+def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, TranscribedNlp]:
+    """The relaxed NLP from every warm start of ``problem.starts`` at once; the best local optimum.
+
+    The relaxation has the fixed-mode problems' targets (``TOLERANCE_SHARE`` of each tolerance), so
+    that it bounds them: measured on the asymmetric cycle, a relaxation with the full tolerances sat
+    7 % below the integer solution of the same mode sequence, all of it from stopping 2.5 mm short
+    of the targets."""
+    prob = s.problem
+    nlp = s.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
+    bases = {"thesis": refs.thesis, "sequential": refs.sequential}
+    guesses = [reference_guess(nlp, bases[name], s.modes, s.topology.pump) for name in prob.starts]
+    s.log(f"[2/5] relaxed OCP: {nlp.nlp['x'].numel()} variables, {nlp.nlp['g'].numel()} constraints "
+          f"({s.transcription.describe()}, {s.hessian or prob.hessian} Hessian), built in {nlp.build_wall:.2f} s; "
+          f"warm starts {', '.join(prob.starts)} (on {min(available_workers(), len(guesses))} processes)")
+    raced = race([partial(nlp.solve, g, hessian=s.hessian, print_level=s.print_level, max_iter=s.max_iter)
+                  for g in guesses], done=lambda r: r.success)
+    for name, r in zip(prob.starts, raced, strict=True):
+        if r is None:
+            s.log(f"      from the {name} schedule: stopped (another start had converged)")
+        else:
+            s.log(f"      from the {name} schedule: {r.status}, {r.iterations} iterations, {r.wall:.2f} s; energy "
+                  f"{r.energy / 1e3:.3f} kJ")
+    starts = [r for r in raced if r is not None]
+    solved = [r for r in starts if r.success]
+    relaxed = min(solved, key=lambda r: r.energy) if solved else starts[0]  # non-convex: the best local optimum
+    s.log(f"      relaxed optimum {relaxed.energy / 1e3:.3f} kJ (exact rule at the states "
+          f"{relaxed.energy_exact / 1e3:.3f} kJ)")
+    if not relaxed.success:
+        raise OcpError(f"{prob.source}: relaxed problem not solved ({relaxed.status}): "
+                       f"{nlp.worst_violation(relaxed)}")
+    return relaxed, nlp
+
+
+def round_relaxation(s: OcpSetup, relaxed: NlpResult) -> tuple[np.ndarray, dict]:
+    """Sum-up rounding and the exact CIA branch and bound with the dwell time and the switch budget."""
+    prob = s.problem
+    w = np.clip(relaxed.weights, 0.0, None)
+    w = w / w.sum(axis=1, keepdims=True)
+    sur = sum_up_rounding(w, prob.slot)
+    sur_obj = cia_objective(w, np.eye(len(s.modes))[sur], prob.slot)
+    try:
+        bnb = cia_branch_and_bound(w, prob.slot, min_dwell=prob.min_dwell or None, max_switches=prob.max_switches,
+                                   time_limit=5.0 if s.quick else 20.0)
+    except ValueError as exc:
+        raise OcpError(f"{prob.source}: no mode sequence meets the dwell / switch constraints: {exc}") from None
+    cia = {"sur": sur_obj, "bnb": bnb.objective, "method": bnb.method, "optimal": bnb.optimal,
+           "switches": bnb.n_switches, "nodes": bnb.nodes, "sur_switches": int(np.sum(np.diff(sur) != 0))}
+    s.log(f"[3/5] CIA: sum-up rounding {sur_obj:.3g} s ({cia['sur_switches']} switches), branch and bound "
+          f"{bnb.objective:.3g} s ({bnb.n_switches} switches, {bnb.method}, optimal={bnb.optimal})")
+    return np.asarray(bnb.modes, int), cia
+
+
+def solve_slot_grid(s: OcpSetup, slot_modes: np.ndarray, relaxed: NlpResult,
+                    cia: dict) -> tuple[NlpResult, TranscribedNlp]:
+    """The shaft speed on the slot grid for the rounded modes.
+
+    Initial guess: the relaxed trajectory itself when the rounding hardly changes the modes, else a
+    simulation of the rounded modes (a consistent trajectory; measured: from the relaxed trajectory
+    with a CIA deviation of one slot the re-solve did not converge, from the simulation it did); the
+    other one if that fails."""
+    close = cia["bnb"] <= 0.25 * s.problem.slot
+    grid, grid_nlp = s.fixed_mode(s.model, s.x0_model, slot_modes, relaxed, switching_times=False,
+                                  simulate_guess=not close, ipopt_options={"mu_init": 1e-3} if close else None)
+    if not grid.success:
+        retry, retry_nlp = s.fixed_mode(s.model, s.x0_model, slot_modes, relaxed, switching_times=False,
+                                        simulate_guess=close)
+        s.log(f"      slot grid {grid.status}; retried from the " + ("simulation" if close else "relaxed trajectory")
+              + f": {retry.status}, {retry.iterations} iterations")
+        if retry.success or retry.violation.get("dynamics", 1.0) < grid.violation.get("dynamics", 1.0):
+            grid, grid_nlp = retry, retry_nlp
+    s.log(f"[4/5] fixed modes on the slot grid (shaft speed only): {grid.status}, {grid.iterations} iterations, "
+          f"{grid.wall:.2f} s; energy {grid.energy / 1e3:.3f} kJ")
+    return grid, grid_nlp
+
+
+@dataclass
+class FixedModeOutcome:
+    """The final fixed-mode solution and the model it was solved on."""
+
+    model: SystemModel
+    x0: np.ndarray
+    integer: NlpResult
+    nlp: TranscribedNlp
+    relaxed: NlpResult
+    #: solved on the plant itself (valve signal states), not on the quasi-static model
+    valve_dynamics: bool = False
+
+
+def _switching_times(s: OcpSetup, slot_modes, grid: NlpResult, grid_nlp: TranscribedNlp, relaxed: NlpResult):
+    """Switching times from the slot grid (then on the valve-state model when asked), in this process."""
+    warm = grid if grid.success else relaxed
+    res_s, nlp_s = s.fixed_mode(s.model, s.x0_model, slot_modes, warm,
+                                simulate_guess=not warm.success or warm is relaxed)
+    s.log(f"      switching-time optimisation (shaft speed + {len(nlp_s.stages)} stage durations): "
+          f"{res_s.status}, {res_s.iterations} iterations, {res_s.wall:.2f} s; energy {res_s.energy / 1e3:.3f} kJ")
+    if s.problem.valve_dynamics and res_s.success:
+        # once more on the model with the valve signal states, from a simulation of that schedule on it
+        # (a consistent initial trajectory); the quasi-static result stays if this one fails
+        fine = optimiser_model(s.plant, s.topology, valve_dynamics=True)
+        res_f, nlp_f = s.fixed_mode(fine, s.x0, slot_modes, res_s)
+        s.log(f"      switching-time optimisation with valve dynamics: {res_f.status}, {res_f.iterations} "
+              f"iterations, {res_f.wall:.2f} s; energy {res_f.energy / 1e3:.3f} kJ")
+        if res_f.success:
+            return fine, s.x0, res_f, nlp_f, res_f, nlp_f
+    return s.model, s.x0_model, grid, grid_nlp, res_s, nlp_s
+
+
+def solve_fixed_modes(s: OcpSetup, slot_modes: np.ndarray, grid: NlpResult, grid_nlp: TranscribedNlp,
+                      relaxed: NlpResult, relaxed_nlp: TranscribedNlp) -> FixedModeOutcome:
+    """Switching-time optimisation of the rounded sequence; beside it, the relaxation from the integer point.
+
+    The relaxation is non-convex: its local optimum can lie above an integer point, so it is re-solved
+    from the integer point on the grid and the better one kept.  Measured: re-solving it from the
+    switching-time solution averaged onto the grid took 450-780 iterations and still ended above that
+    solution, so that is not done."""
+    tasks = [partial(_switching_times, s, slot_modes, grid, grid_nlp, relaxed)]
+    resolve = grid.success and grid.energy < relaxed.energy
+    if resolve:
+        tasks.append(partial(relaxed_nlp.solve, relaxed_nlp.guess(grid.t, grid.x, grid.omega_ref,
+                                                                  weights=grid.weights),
+                             hessian=s.hessian, print_level=s.print_level))
+    out = run_parallel(tasks)
+    fmodel, fx0, integer, fixed_nlp, res_s, nlp_s = out[0]
+    if resolve:
+        again = out[1]
+        s.log(f"      relaxed re-solved from the integer point: {again.status}, {again.iterations} iterations, "
+              f"{again.wall:.2f} s; energy {again.energy / 1e3:.3f} kJ")
+        if again.success and again.energy < relaxed.energy:
+            relaxed = again
+    if res_s.success:
+        integer, fixed_nlp = res_s, nlp_s
+    elif not integer.success:
+        raise OcpError(f"{s.problem.source}: fixed-mode re-solve failed ({res_s.status}): "
+                       f"{nlp_s.worst_violation(res_s)}")
+    return FixedModeOutcome(fmodel, fx0, integer, fixed_nlp, relaxed, fmodel is not s.model)
+
+
+def search_switches(s: OcpSetup, slot_modes: np.ndarray, fixed: FixedModeOutcome) -> np.ndarray:
+    """Best-first local search over neighbouring sequences (``[solver] switch_search`` re-solves);
+    updates ``fixed`` in place, returns the sequence."""
+    slot_modes, fixed.integer, fixed.nlp, tried = switch_search(
+        fixed.model, s.tight, s.modes, s.params, fixed.x0, slot_modes, fixed.integer, fixed.nlp,
+        budget=s.problem.switch_search, quick=s.quick, hessian=s.hessian, print_level=s.print_level,
+        transcription=s.transcription)
+    s.log(f"      switch search: {tried} neighbouring sequences re-solved; energy {fixed.integer.energy / 1e3:.3f} "
+          f"kJ, {int(np.sum(np.diff(slot_modes) != 0))} switches")
+    return slot_modes
+
+
+def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
+                       p_max: float) -> tuple[Verification, TargetCorrection | None, np.ndarray]:
+    """Replay the schedule on the full model; where it misses a target, shoot on the full model with
+    one speed factor per target (measured: re-solving the NLP with shifted targets failed to converge).
+
+    Returns the verification, the correction (None if not needed) and the final speed references."""
+
+    def verify(omega: np.ndarray) -> Verification:
+        sched = modes_to_schedule(s.modes, slot_modes, integer.slot_lengths, omega, s.topology.pump)
+        return verify_schedule(s.plant, s.problem, sched, s.x0, s.params, p_max=p_max)
+
+    def report(ver: Verification) -> str:
+        return (f"IEHEC {ver.energy_iehec / 1e3:.3f} kJ, targets " + ("met" if ver.targets_met else "MISSED")
+                + f" ({', '.join(f'{k} {e * 1e3:+.2f} mm' for k, e in ver.target_errors.items())})")
+
+    ver = verify(integer.omega_ref)
+    s.log(f"[5/5] verified on the full model: {report(ver)}")
+    if ver.targets_met:
+        return ver, None, integer.omega_ref
+    corr = correct_targets(s.problem, s.modes, slot_modes, integer.slot_lengths, integer.omega_ref, verify,
+                           n_max=s.topology.n_max, share=TOLERANCE_SHARE, max_steps=MAX_CORRECTIONS, first=ver,
+                           log=s.log)
+    s.log(f"      corrected on the full model ({corr.simulations} simulations): {report(corr.verification)}")
+    return corr.verification, corr, corr.omega_ref
