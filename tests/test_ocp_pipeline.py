@@ -10,10 +10,10 @@ import pytest
 
 from iehec_ocp.ocp.baselines import sequential_modes, straight_paths
 from iehec_ocp.ocp.correction import correct_targets, stage_groups
+from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
 from iehec_ocp.ocp.problem import STARTS, ProblemError, load_problem
 from iehec_ocp.ocp.solve import solve_problem
-from iehec_ocp.ocp.modes import build_modes
 
 from .conftest import ROOT
 
