@@ -13,9 +13,10 @@
   the first version of the pipeline: wall-time ratio and energy difference;
 * ``--hessian``: the relaxed comparison problem with the exact Hessian and
   with L-BFGS, same warm start;
-* ``--shooting``: direct multiple shooting (CVODES with forward
-  sensitivities on every slot) against the Radau collocation on a 2 s
-  horizon of the comparison cycle, same warm start, L-BFGS.
+* ``--shooting``: direct multiple shooting (:class:`~iehec_ocp.ocp.shooting.MultipleShooting`:
+  CVODES with forward sensitivities, and RK4) against the Radau collocation on a 2 s
+  horizon of the comparison cycle, same warm start, L-BFGS; and the RK4 step the stiff
+  circuit needs.
 """
 
 from __future__ import annotations
@@ -29,10 +30,13 @@ import casadi as ca
 import numpy as np
 
 from iehec_ocp.io.model_file import load_model
-from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.ocp.baselines import thesis_baseline
+from iehec_ocp.ocp.collocation import Collocation
+from iehec_ocp.ocp.ocp import Ocp
+from iehec_ocp.ocp.pipeline import reference_guess
 from iehec_ocp.ocp.problem import Target, load_problem
-from iehec_ocp.ocp.solve import OcpError, _warm_start, solve_problem, thesis_baseline
-from iehec_ocp.ocp.transcription import Collocation, build_modes, optimiser_model
+from iehec_ocp.ocp.shooting import MultipleShooting
+from iehec_ocp.ocp.solve import OcpError, solve_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -67,95 +71,75 @@ def bench_cycle(name: str, **changes) -> dict:
     return {"wall": wall, **s, "checks": checks}
 
 
-def _relaxed_setup(prob):
+def _relaxed_setup(prob, transcription=None):
+    """The Ocp of a problem, its setup and the thesis reference (the warm start)."""
     plant = load_model(prob.model).system
-    topo = iehec_topology(plant)
-    params, x0 = plant.params_with(prob.params), plant.state_with(prob.initial)
-    modes = build_modes(topo, prob.valves)
-    red = optimiser_model(plant, topo)
-    base, _ = thesis_baseline(plant, prob, x0, params)
-    return plant, topo, params, x0, modes, red, base
+    ocp = Ocp(plant, prob, transcription=transcription)
+    s = ocp.setup(log=lambda m: None)
+    base, _ = thesis_baseline(plant, prob, s.x0, s.params)
+    return ocp, s, base
 
 
 def bench_hessian(max_iter: int = 400) -> None:
     """Exact Hessian against L-BFGS on the relaxed comparison problem."""
     prob = load_problem(ROOT / "design" / "ocp_comparison.toml")
-    plant, topo, params, x0, modes, red, base = _relaxed_setup(prob)
+    ocp, s, base = _relaxed_setup(prob)
     for hess in ("limited-memory", "exact"):
-        nlp = Collocation(red, prob, modes, params, x0[red.metadata["kept_states"]])
-        g = _warm_start(nlp, base, plant, modes, topo.pump)
-        r = nlp.solve(g, hessian=hess, max_iter=max_iter)
+        nlp = ocp.relaxed_nlp()
+        r = nlp.solve(reference_guess(nlp, base, s.modes, s.topology.pump), hessian=hess, max_iter=max_iter)
         print(f"  relaxed, {hess:<15}: {r.status:<28} {r.iterations:4d} it, {r.wall:7.1f} s, "
               f"energy {r.energy / 1e3:8.3f} kJ, defect {r.violation['dynamics']:.2g}")
 
 
-def bench_shooting(horizon: float = 2.0) -> None:
-    """Multiple shooting (CVODES per slot) against collocation on a short horizon (relaxed problem).
+def rk4_steps_needed(s, base, steps=(500, 1000, 1300, 1400, 2000, 3000, 6000), slots: int = 3) -> None:
+    """RK4 steps per 100 ms slot against CVODES (tol 1e-9) on the first slots of the thesis warm start:
+    the largest end-state error (scaled states) and the stiffest eigenvalue on the way."""
+    ref_nlp = MultipleShooting(reltol=1e-9, abstol=1e-9).build(s.model, s.tight, s.modes, s.params, s.x0_model)
+    g = reference_guess(ref_nlp, base, s.modes, s.topology.pump)
+    w, om = ref_nlp.unpack(g, {}, 0.0).weights, np.clip(g[ref_nlp.n_state_vars:][:ref_nlp.N], -1, 1)
+    P = [np.concatenate([w[i], [om[i], s.problem.slot]]) for i in range(slots)]
+    z0 = s.x0_model / ref_nlp.nom
 
-    The shooting objective integrates ``P_h / eta_pump`` as a CVODES quadrature
-    (the exact 0.90 / 0.86 rule needs a pointwise epigraph, which multiple
-    shooting does not have; this variant only measures speed and convergence).
-    """
+    def run(F):
+        z, out = z0, []
+        for p in P:
+            z = np.asarray(F(z, p)[0]).ravel()
+            out.append(z)
+        return np.array(out)
+
+    ref = run(ref_nlp.slot_integrator())
+    zz, ww, oo = ca.SX.sym("z", z0.size), ca.SX.sym("w", len(s.modes)), ca.SX.sym("om")
+    jac = ca.Function("G_z", [zz, ww, oo], [ca.jacobian(ref_nlp.dynamics.G(zz, ww, oo), zz)])
+    lam = max(float(np.max(np.abs(np.linalg.eigvals(np.asarray(jac(z, p[:-2], p[-2]))))))
+              for z, p in zip(np.vstack([z0, ref[:-1]]), P, strict=True))
+    print(f"  stiffest eigenvalue on the first {slots} slots: {lam:.3g} 1/s (RK4 stable for a step below "
+          f"{2.785 / lam * 1e6:.0f} us, i.e. >= {s.problem.slot * lam / 2.785:.0f} steps per slot)")
+    for n in steps:
+        nlp = MultipleShooting(integrator="rk4", rk4_steps=n).build(s.model, s.tight, s.modes, s.params,
+                                                                      s.x0_model)
+        with np.errstate(all="ignore"):
+            err = float(np.max(np.abs(run(nlp.slot_integrator()) - ref)))
+        print(f"  RK4, {n:5d} steps/slot ({s.problem.slot / n * 1e6:5.0f} us): largest end-state error {err:.3g}")
+
+
+def bench_shooting(horizon: float = 2.0) -> None:
+    """Multiple shooting (CVODES with forward sensitivities) against the Radau collocation on a short
+    horizon of the comparison cycle (relaxed problem, same warm start, L-BFGS); the same convexified
+    model, constraints and 0.90 / 0.86 rule (smoothed in shooting); and the RK4 step the circuit needs."""
     full = load_problem(ROOT / "design" / "ocp_comparison.toml")
     frac = horizon / full.horizon
     prob = replace(full, horizon=horizon, max_switches=None,
                    targets=(Target("lift", horizon, 0.2 * frac * 2, 0.005),
                             Target("tilt", horizon, 0.78 - 0.2 * frac * 2, 0.005)))
-    plant, topo, params, x0, modes, red, base = _relaxed_setup(prob)
-    x0r = x0[red.metadata["kept_states"]]
-    nlp = Collocation(red, prob, modes, params, x0r)
-    g = _warm_start(nlp, base, plant, modes, topo.pump)
-    r = nlp.solve(g)
-    print(f"  collocation (Radau d={prob.degree}, {prob.elements_per_slot}/slot): {r.status}, {r.iterations} it, "
-          f"{r.wall:.1f} s, energy {r.energy:.1f} J")
-
-    nom = red.state_nominal
-    nx, M, N = red.nx, len(modes), prob.n_slots
-    z, w, om = ca.SX.sym("z", nx), ca.SX.sym("w", M), ca.SX.sym("om")
-    xs = z * nom
-    rhs = 0
-    for m, mode in enumerate(modes):
-        u = ca.SX(ca.DM(red.inputs_with(mode.commands)))
-        u[red.input(f"{topo.pump}.omega_ref")] = om * topo.n_max
-        rhs += w[m] * ca.substitute(ca.substitute(red.xdot, ca.vertcat(red.x, red.p),
-                                                  ca.vertcat(xs, ca.DM(params))), red.u, u)
-    ph = ca.substitute(ca.substitute(red.output_expr(f"{topo.pump}.P_hyd"), ca.vertcat(red.x, red.p),
-                                     ca.vertcat(xs, ca.DM(params))), red.u, ca.DM(red.u0))
-    dae = {"x": z, "p": ca.vertcat(w, om), "ode": rhs / nom, "quad": ph / nlp.eta[0]}
-    F = ca.integrator("F", "cvodes", dae, 0.0, prob.slot, {"abstol": 1e-5, "reltol": 1e-5, "max_num_steps": 100000,
-                                                          "disable_internal_warnings": True})
-    Fm = F.map(N, "thread", 2)
-    Z = ca.MX.sym("Z", nx, N)
-    W = ca.MX.sym("W", M, N)
-    Om = ca.MX.sym("Om", 1, N)
-    z0 = ca.DM(x0r / nom)
-    out = Fm(x0=ca.horzcat(z0, Z[:, :-1]), p=ca.vertcat(W, Om))
-    gg = [ca.vec(out["xf"] - Z), ca.vec(ca.sum1(W))]
-    X = ca.vertcat(ca.vec(Z), ca.vec(W), ca.vec(Om))
-    lbz = np.full((nx, N), -np.inf)
-    ubz = np.full((nx, N), np.inf)
-    for t in prob.targets:
-        k = red.state(f"{t.cylinder}.x")
-        lbz[k, -1], ubz[k, -1] = (t.position - t.tolerance) / nom[k], (t.position + t.tolerance) / nom[k]
-    lbx = np.concatenate([lbz.ravel(order="F"), np.zeros(M * N), -np.ones(N)])
-    ubx = np.concatenate([ubz.ravel(order="F"), np.full(M * N, np.inf), np.ones(N)])
-    solver = ca.nlpsol("ms", "ipopt", {"x": X, "f": ca.sum2(out["qf"]), "g": ca.vertcat(*gg)},
-                       {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": 200,
-                        "ipopt.print_level": 0, "print_time": False})
-    # same warm start: the simulated trajectory at the slot ends
-    tb = prob.slot * np.arange(1, N + 1)
-    zb = np.column_stack([np.interp(tb, base.result.t, base.result.x[:, k]) for k in red.metadata["kept_states"]])
-    wg = np.asarray(g[-M * N:])  # relaxed guess weights
-    omg = np.clip([np.mean(base.result["pi.omega_ref"][(base.result.t > i * prob.slot) &
-                                                        (base.result.t <= (i + 1) * prob.slot)])
-                   for i in range(N)], -topo.n_max, topo.n_max) / topo.n_max
-    x_init = np.concatenate([(zb / nom).T.ravel(), wg, omg])
-    t0 = time.perf_counter()
-    res = solver(x0=x_init, lbx=lbx, ubx=ubx, lbg=np.concatenate([np.zeros(nx * N), np.ones(N)]),
-                 ubg=np.concatenate([np.zeros(nx * N), np.ones(N)]))
-    st = solver.stats()
-    print(f"  multiple shooting (CVODES, forward sensitivities): {st['return_status']}, {st['iter_count']} it, "
-          f"{time.perf_counter() - t0:.1f} s, objective {float(res['f']):.1f} J (pumping-rule quadrature)")
+    ocp, s, base = _relaxed_setup(prob)
+    rk4_steps_needed(s, base)
+    # RK4 at the 3000 steps per slot it needs costs seconds per Jacobian on this horizon: only the step study
+    for tr in (Collocation.from_problem(prob), MultipleShooting()):
+        nlp = tr.build(s.model, s.tight, s.modes, s.params, s.x0_model)
+        r = nlp.solve(reference_guess(nlp, base, s.modes, s.topology.pump), max_iter=400)
+        print(f"  {tr.describe()}: {r.status}, {r.iterations} it, {r.wall:.1f} s ({r.wall / max(r.iterations, 1):.2f} "
+              f"s/it), energy {r.energy:.1f} J (exact rule {r.energy_exact:.1f} J), defect "
+              f"{r.violation['dynamics']:.2g}", flush=True)
 
 
 def main() -> None:

@@ -8,17 +8,23 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from iehec_ocp.apps.optimize_cli import optimize_command
+from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
-from iehec_ocp.ocp.problem import ProblemError, load_problem
-from iehec_ocp.ocp.collocation import radau_matrices
+from iehec_ocp.ocp.collocation import Collocation, radau_matrices
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.modes import build_modes
+from iehec_ocp.ocp.ocp import Ocp, transcription_for
+from iehec_ocp.ocp.pipeline import verify_and_correct
+from iehec_ocp.ocp.problem import ProblemError, load_problem
+from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solve import solve_problem
 from iehec_ocp.ocp.verification import verify_schedule
 
@@ -57,6 +63,7 @@ tolerance_mm = 3.0
 
 
 def test_radau_matrices_integrate_polynomials():
+    """``casadi.collocation_coeff`` gives the Radau IIA matrices the hand-written Lagrange basis gave."""
     C, B = radau_matrices(3)
     assert B.sum() == pytest.approx(1.0)
     tau = np.array([0.0, 0.15505102572168222, 0.6449489742783179, 1.0])
@@ -149,27 +156,34 @@ def test_replayed_schedule_meets_targets_and_constraints(tiny, tiny_problem, pla
 
 def test_integer_optimum_equals_brute_force(tiny, tiny_problem, plant, topology):
     """Every admissible mode sequence (<= 1 switch, dwell) re-solved with the same fixed-mode
-    switching-time problem: the pipeline's integer optimum is the best of them."""
+    switching-time problem: the pipeline's integer optimum is the best of them.  Every one of them is
+    feasible (switching times let a one-slot run stretch), so a solve that fails (also after one retry
+    with another barrier start) fails the test."""
     modes = build_modes(topology, tiny_problem.valves)
     red = optimiser_model(plant, topology, valve_dynamics=tiny_problem.valve_dynamics)  # the final model
     x0 = plant.x0[red.metadata["kept_states"]]
     tight = tightened(tiny_problem, TOLERANCE_SHARE)
+    params = plant.params_with(tiny_problem.params)
     n, m = tiny_problem.n_slots, len(modes)
     need = {t.cylinder for t in tiny_problem.targets}
-    best, evaluated = math.inf, 0
+    energies, failed = {}, {}
     for seq in itertools.product(range(m), repeat=n):
         if sum(a != b for a, b in itertools.pairwise(seq)) > tiny_problem.max_switches:
             continue
         # a sequence that never connects a cylinder with a target cannot move it: not admissible
         if not need <= {modes[k].cylinder for k in seq}:
             continue
-        res, _ = fixed_mode_solve(red, tight, modes, tiny_problem.params and plant.params_with(tiny_problem.params)
-                                  or plant.p0, x0, np.array(seq), tiny.relaxed)
-        evaluated += 1
+        res, _ = fixed_mode_solve(red, tight, modes, params, x0, np.array(seq), tiny.relaxed)
+        if not res.success:  # measured: (tilt x4, lift x2) needs 320 iterations from mu = 1e-3, 46 from 1e-2
+            res, _ = fixed_mode_solve(red, tight, modes, params, x0, np.array(seq), tiny.relaxed,
+                                      ipopt_options={"mu_init": 1e-2})
         if res.success:
-            best = min(best, res.energy)
-    assert evaluated == 10
-    assert tiny.integer.energy <= best * (1 + 5e-3)
+            energies[seq] = res.energy
+        else:
+            failed[seq] = res.status
+    assert len(energies) + len(failed) == 10
+    assert not failed, f"fixed-mode solves failed: {failed}"
+    assert tiny.integer.energy <= min(energies.values()) * (1 + 5e-3)
 
 
 def test_cli_writes_a_replayable_schedule(tmp_path, capsys, plant):
@@ -205,3 +219,136 @@ def test_solver_infeasibility_names_the_constraint(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3, err
     assert err.startswith("error: ") and "relaxed problem not solved" in err and "Traceback" not in err
+
+
+def _changed_model(tmp_path, replacements: dict[str, str]):
+    text = (ROOT / "models" / "iehec_mass.toml").read_text()
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / "iehec_changed.toml"
+    path.write_text(text)
+    return load_model(path).system
+
+
+@pytest.mark.parametrize("transcription", [Collocation(3, 2), MultipleShooting()], ids=["collocation", "shooting"])
+@pytest.mark.parametrize("fixed_modes", [None, (1, 1, 1, 2, 2, 2)], ids=["relaxed", "fixed"])
+def test_parameter_override_equals_a_changed_plant(tmp_path, tiny_problem, plant, fixed_modes, transcription):
+    """``[params]`` overrides of the efficiency, the speed limit and the displacement give the NLP of
+    the plant whose model file has those values: same bounds, same objective and constraints at one
+    primal point (to 1e-9 relative)."""
+    changed = _changed_model(tmp_path, {"n_max_rpm = 3000.0": "n_max_rpm = 2500.0",
+                                        "eta_pump = 0.90 ": "eta_pump = 0.80 ",
+                                        "displacement_cm3 = 28.0": "displacement_cm3 = 31.0"})
+    overrides = {"iehec.n_max": 2500.0 * 2 * math.pi / 60, "iehec.eta_pump": 0.80,
+                 "iehec.displacement": 31.0e-6}
+    by_params = Ocp(plant, replace(tiny_problem, params=overrides), transcription=transcription)
+    by_file = Ocp(changed, tiny_problem, transcription=transcription)
+    assert by_params.topology.n_max == pytest.approx(by_file.topology.n_max, rel=1e-12)
+    nlps = []
+    for ocp in (by_params, by_file):
+        s = ocp.setup(log=lambda m: None)
+        nlps.append(s.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model, fixed_modes=fixed_modes))
+    a, b = nlps
+    # the bounds carry n_max (speed bound, omega_ref scaling) and the relief margin
+    for name in ("lbx", "ubx", "lbg", "ubg"):
+        va, vb = getattr(a, name), getattr(b, name)
+        assert np.array_equal(np.isinf(va), np.isinf(vb)), name
+        fin = np.isfinite(va)
+        assert np.allclose(va[fin], vb[fin], rtol=1e-9, atol=0.0), name
+    # objective and constraints (the 0.90 -> 0.80 rule and the displacement in P_h: epigraph rows) at one
+    # primal point
+    t = np.linspace(0.0, tiny_problem.horizon, 13)
+    x = np.tile(a.x0, (t.size, 1))
+    x[:, a.model.state("line1.p")] = np.linspace(20e5, 80e5, t.size)
+    x[:, a.model.state("iehec.omega")] = np.linspace(0.0, 150.0, t.size)
+    z = a.guess(t, x, np.full(a.N, 150.0))
+    fa, ga = (np.asarray(v).ravel() for v in ca.Function("fg", [a.nlp["x"]], [a.nlp["f"], a.nlp["g"]])(z))
+    fb, gb = (np.asarray(v).ravel() for v in ca.Function("fg", [b.nlp["x"]], [b.nlp["f"], b.nlp["g"]])(z))
+    assert fa == pytest.approx(fb, rel=1e-9)
+    assert np.allclose(ga, gb, rtol=1e-9, atol=1e-9 * np.abs(gb).max())
+    # and they differ from the unchanged plant's (the test sees the parameters)
+    base = Ocp(plant, tiny_problem, transcription=transcription).setup(log=lambda m: None)
+    c = base.transcription.build(base.model, base.tight, base.modes, base.params, base.x0_model,
+                                 fixed_modes=fixed_modes)
+    gc = np.asarray(ca.Function("g", [c.nlp["x"]], [c.nlp["g"]])(z)).ravel()
+    assert not np.allclose(gc, ga, rtol=1e-3, atol=0.0)
+    assert not np.allclose(c.ubx[np.isfinite(c.ubx)], a.ubx[np.isfinite(a.ubx)], rtol=1e-3, atol=0.0)
+
+
+CRANE_PROBLEM = """
+[problem]
+name = "crane_tiny"
+model = "MODEL"
+horizon = 0.4
+slot = 0.1
+[constraints]
+max_switches = 1
+[solver]
+elements_per_slot = 1
+max_iter = 200
+[[targets]]
+cylinder = "tilt"
+time = 0.4
+position_mm = POS
+tolerance_mm = 4.0
+"""
+
+
+def test_crane_plant_builds_and_solves_a_tiny_problem(tmp_path):
+    """On the crane the piston positions and speeds are outputs of the joint states: the OCP bounds
+    them by constraint rows and reaches a tilt target, verified on the full crane model."""
+    crane = load_model(ROOT / "models" / "iehec_crane.toml").system
+    assert "tilt.x" not in crane.state_index
+    start = crane.initial_value("tilt.x")
+    path = tmp_path / "crane.toml"
+    path.write_text(CRANE_PROBLEM.replace("MODEL", str(ROOT / "models" / "iehec_crane.toml"))
+                    .replace("POS", f"{start * 1e3 - 15.0:.3f}"))
+    problem = load_problem(path)
+    ocp = Ocp(crane, problem)
+    nlp = ocp.relaxed_nlp()
+    assert nlp.path.output_names == ("lift.v", "tilt.v")
+    assert [tp.state for tp in nlp.path.targets] == [None]
+    sol = ocp.solve(log=lambda m: None)
+    assert sol.relaxed.success and sol.integer.success
+    assert sol.verification.feasible, sol.table()
+    assert sol.verification.energy_iehec < sol.thesis.energy_iehec
+
+
+def test_shooting_and_collocation_agree_on_the_tiny_problem(tiny, tiny_problem, plant):
+    """Multiple shooting (CVODES) and Radau collocation on the same convexified model: the relaxed
+    optimum, and the switching-time solution of the pipeline's mode sequence verified (and corrected)
+    on the full model, agree within 1 %.  Shooting starts from the collocation solutions, so both
+    find the same local optimum (its own warm starts take minutes, ``benchmarks/bench_ocp.py
+    --shooting``)."""
+    shooting = MultipleShooting()
+    s = Ocp(plant, tiny_problem, transcription=shooting).setup(log=lambda m: None)
+    nlp = shooting.build(s.model, s.tight, s.modes, s.params, s.x0_model)
+    rel = tiny.relaxed
+    relaxed = nlp.solve(nlp.guess(rel.t, rel.x, rel.omega_ref, weights=rel.weights))
+    assert relaxed.success, relaxed.status
+    assert relaxed.energy == pytest.approx(rel.energy, rel=0.01)
+    assert relaxed.energy == pytest.approx(relaxed.energy_exact, rel=1e-3)  # the smoothing is negligible
+    verified, energy = {}, {}
+    for name, tr in (("collocation", Collocation.from_problem(tiny_problem)), ("shooting", shooting)):
+        s.transcription = tr
+        if name == "collocation":  # from a simulation of the slot-grid solution, as the pipeline does
+            res, fnlp = s.fixed_mode(s.model, s.x0_model, tiny.slot_modes, tiny.grid)
+        else:  # from the collocation's switching-time solution itself
+            res, fnlp = s.fixed_mode(s.model, s.x0_model, tiny.slot_modes, res, simulate_guess=False)
+        assert res.success, (name, res.status)
+        ver, _, _ = verify_and_correct(s, tiny.slot_modes, res, fnlp.p_max)
+        assert ver.feasible, name
+        verified[name], energy[name] = ver.energy_iehec, res.energy
+    assert energy["shooting"] == pytest.approx(energy["collocation"], rel=0.01)
+    assert verified["shooting"] == pytest.approx(verified["collocation"], rel=0.01)
+
+
+def test_transcriptions_are_chosen_by_name(tiny_problem):
+    assert transcription_for(tiny_problem) == Collocation(tiny_problem.degree, tiny_problem.elements_per_slot)
+    assert isinstance(transcription_for(tiny_problem, "shooting"), MultipleShooting)
+    assert Ocp.__init__.__kwdefaults__["transcription"] is None  # default: the problem's collocation
+    with pytest.raises(ProblemError, match=r"transcription = 'pseudospectral'.*collocation.*shooting"):
+        transcription_for(tiny_problem, "pseudospectral")
+    with pytest.raises(ValueError, match="integrator 'euler'"):
+        MultipleShooting(integrator="euler")

@@ -39,9 +39,29 @@ from iehec_ocp.ocp.pipeline import (
     verify_and_correct,
 )
 from iehec_ocp.ocp.problem import OcpProblem, ProblemError
+from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solution import OcpSolution
 
-__all__ = ["Ocp", "initial_state"]
+__all__ = ["Ocp", "initial_state", "TRANSCRIPTIONS", "transcription_for"]
+
+#: Names of the transcriptions (``[solver] transcription`` of a problem file).
+TRANSCRIPTIONS = ("collocation", "shooting")
+
+
+def transcription_for(problem: OcpProblem, name: str = "collocation") -> Transcription:
+    """The transcription of a name: ``"collocation"`` with the problem's ``[solver] degree`` and
+    ``elements_per_slot``, or ``"shooting"`` (:class:`~iehec_ocp.ocp.shooting.MultipleShooting`, CVODES).
+
+    Raises
+    ------
+    ProblemError
+        For another name.
+    """
+    if name == "collocation":
+        return Collocation.from_problem(problem)
+    if name == "shooting":
+        return MultipleShooting()
+    raise ProblemError(f"{problem.source}: [solver] transcription = {name!r}; allowed: {list(TRANSCRIPTIONS)}")
 
 
 def initial_state(plant: SystemModel, problem: OcpProblem, params: np.ndarray) -> np.ndarray:
@@ -68,7 +88,7 @@ class Ocp:
     transcription : Transcription, optional
         :class:`~iehec_ocp.ocp.collocation.Collocation` or
         :class:`~iehec_ocp.ocp.shooting.MultipleShooting`; default: collocation with the problem's
-        ``[solver] degree`` and ``elements_per_slot``.
+        ``[solver] degree`` and ``elements_per_slot`` (:func:`transcription_for`).
     conventional : SystemModel, optional
         The valve-controlled baseline circuit (open loop); without it no conventional reference.
     gains : PIGains, optional
@@ -83,7 +103,7 @@ class Ocp:
     def __init__(self, plant: SystemModel, problem: OcpProblem, *, transcription: Transcription | None = None,
                  conventional: SystemModel | None = None, gains: PIGains | None = None):
         self.plant, self.problem, self.conventional = plant, problem, conventional
-        self.transcription = transcription if transcription is not None else Collocation.from_problem(problem)
+        self.transcription = transcription if transcription is not None else transcription_for(problem)
         self.gains = gains if gains is not None else load_gains(DEFAULT_GAINS)
         try:
             self.params = plant.params_with(problem.params)

@@ -6,7 +6,8 @@ as the collocation, :class:`~iehec_ocp.ocp.models.ConvexifiedModel`) are integra
 length ``h_i`` (time-scaled to ``[0, 1]``, so that switching times are a parameter of the
 integrator) and the end state must equal the next node, ``z_i``.  The integrator is CVODES (BDF,
 forward sensitivities for the NLP's Jacobian; the line nodes are stiff, ~2e4 1/s) or a fixed-step
-RK4 (explicit: stable only with a step below ~1e-4 s, measured in ``benchmarks/bench_ocp.py``).
+RK4 (explicit: stable only below a step of ~75 us, 1400 steps per slot; measured by
+``benchmarks/bench_ocp.py --shooting``).
 
 Constraints: pressures, piston speeds, the shaft speed and the targets at the shooting nodes
 (state bounds, or rows on output expressions for the crane); segment lengths, dwell times and one
@@ -43,21 +44,33 @@ class MultipleShooting:
     integrator : {"cvodes", "rk4"}
         CVODES (BDF, error-controlled, forward sensitivities) or fixed-step RK4.
     rk4_steps : int
-        RK4 steps per slot (the circuit is stiff: the step must stay below ~1e-4 s).
+        RK4 steps per 100 ms slot.  The circuit is stiff (eigenvalues to ~3e4 1/s): measured on the
+        tiny problem's first slots against CVODES at 1e-9, RK4 is unstable up to 1300 steps per
+        slot (77 us), and the largest end-state error (scaled states) is 0.037 at 1400, 3e-4 at
+        3000, 6e-6 at 6000 steps.
     abstol, reltol : float
-        CVODES tolerances (on the scaled states, which are of order 1).
+        CVODES tolerances (on the scaled states, which are of order 1).  Measured on the tiny
+        problem: at 1e-6 the node defects stay at ~1e-4 (the adaptive step makes the end state a
+        rough function of its inputs at the tolerance level) and IPOPT never converges; at 1e-8 the
+        relaxation converges in 13 iterations from the collocation optimum.
     eps : float
         Smoothing of the 0.90 / 0.86 rule [W].
     output_points : int
         Trajectory points per slot in the result (for warm starts and reports).
+    ipopt : tuple of (name, value)
+        Extra IPOPT options.  Default: "acceptable" at an overall error of 1e-2 with the defects
+        below 1e-5 (the dual infeasibility stays at ~1e-3, the integrator's noise in the
+        sensitivities, while the objective has settled to 1e-6).
     """
 
     integrator: str = "cvodes"
-    rk4_steps: int = 1000
-    abstol: float = 1e-6
-    reltol: float = 1e-6
+    rk4_steps: int = 3000
+    abstol: float = 1e-8
+    reltol: float = 1e-8
     eps: float = 1.0
     output_points: int = 4
+    ipopt: tuple[tuple[str, float], ...] = (("acceptable_tol", 1e-2), ("acceptable_constr_viol_tol", 1e-5),
+                                            ("acceptable_iter", 5))
     name = "shooting"
 
     def __post_init__(self):
@@ -89,6 +102,7 @@ class ShootingNlp(TranscribedNlp):
         self.settings = settings
         super().__init__(model, problem, modes, params, x0, fixed_modes=fixed_modes,
                          switching_times=switching_times)
+        self.ipopt_options.update(dict(settings.ipopt))
 
     # -- the slot integrator -------------------------------------------------------
     def _dae(self, exact: bool) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -112,8 +126,10 @@ class ShootingNlp(TranscribedNlp):
         grid = [k / n_out for k in range(1, n_out + 1)]
         st = self.settings
         if st.integrator == "cvodes":
+            # measured on one slot of the tiny problem: without the second-order correction of the
+            # augmented (sensitivity) system Jacobian the NLP Jacobian is 2.6x cheaper, the same to 1e-8
             opts = {"abstol": st.abstol, "reltol": st.reltol, "max_num_steps": 100000,
-                    "disable_internal_warnings": True}
+                    "disable_internal_warnings": True, "second_order_correction": False}
             F = ca.integrator("slot", "cvodes", {"x": z, "p": p, "ode": ode, "quad": quad}, 0.0, grid, opts)
             z0, pp = ca.MX.sym("z0", z.numel()), ca.MX.sym("p", p.numel())
             out = F(x0=z0, p=pp)
