@@ -21,10 +21,11 @@ from iehec_ocp.ocp.collocation import Collocation, radau_matrices
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.modes import build_modes
-from iehec_ocp.ocp.ocp import Ocp, transcription_for
+from iehec_ocp.ocp.ocp import Ocp, initial_state, transcription_for
 from iehec_ocp.ocp.pipeline import verify_and_correct
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.shooting import MultipleShooting
+from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.solve import solve_problem
 from iehec_ocp.ocp.verification import verify_schedule
 
@@ -309,6 +310,9 @@ def test_crane_plant_builds_and_solves_a_tiny_problem(tmp_path):
     nlp = ocp.relaxed_nlp()
     assert nlp.path.output_names == ("lift.v", "tilt.v")
     assert [tp.state for tp in nlp.path.targets] == [None]
+    # an [initial] position of a cylinder whose position is an output places it (joint angle) at rest
+    x = initial_state(crane, replace(problem, initial={"lift.x": 0.1}), ocp.params)
+    assert cylinder_positions(crane, ocp.topology, x, ocp.params)["lift"] == pytest.approx(0.1, abs=1e-9)
     sol = ocp.solve(log=lambda m: None)
     assert sol.relaxed.success and sol.integer.success
     assert sol.verification.feasible, sol.table()
