@@ -38,17 +38,17 @@ from iehec_ocp.ocp.pipeline import (
     solve_slot_grid,
     verify_and_correct,
 )
-from iehec_ocp.ocp.problem import OcpProblem, ProblemError
+from iehec_ocp.ocp.problem import TRANSCRIPTION_NAMES, OcpProblem, ProblemError
 from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solution import OcpSolution
 
 __all__ = ["Ocp", "initial_state", "TRANSCRIPTIONS", "transcription_for"]
 
 #: Names of the transcriptions (``[solver] transcription`` of a problem file).
-TRANSCRIPTIONS = ("collocation", "shooting")
+TRANSCRIPTIONS = TRANSCRIPTION_NAMES
 
 
-def transcription_for(problem: OcpProblem, name: str = "collocation") -> Transcription:
+def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcription:
     """The transcription of a name: ``"collocation"`` with the problem's ``[solver] degree`` and
     ``elements_per_slot``, or ``"shooting"`` (:class:`~iehec_ocp.ocp.shooting.MultipleShooting`, CVODES).
 
@@ -57,6 +57,7 @@ def transcription_for(problem: OcpProblem, name: str = "collocation") -> Transcr
     ProblemError
         For another name.
     """
+    name = problem.transcription if name is None else name
     if name == "collocation":
         return Collocation.from_problem(problem)
     if name == "shooting":

@@ -29,6 +29,7 @@ A problem file is a TOML document::
                                # states (relaxation and rounding always use quasi-static valves)
     switch_search = 0          # fixed-mode re-solves allowed for moving switches by one slot
     starts = ["thesis", "sequential"]  # warm starts of the relaxation (solved in parallel, best kept)
+    transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -59,7 +60,7 @@ from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
 __all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
-           "STARTS"]
+           "STARTS", "TRANSCRIPTION_NAMES"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
@@ -68,6 +69,8 @@ HESSIANS = ("limited-memory", "exact")
 #: Allowed warm starts of the relaxation (``[solver] starts``): the thesis's 100 ms alternation and the
 #: few-switch sequential schedule (:mod:`iehec_ocp.ocp.baselines`), both simulated with the velocity PI.
 STARTS = ("thesis", "sequential")
+#: Allowed values of ``[solver] transcription`` (:func:`iehec_ocp.ocp.ocp.transcription_for`).
+TRANSCRIPTION_NAMES = ("collocation", "shooting")
 
 
 class ProblemError(InputFileError):
@@ -123,6 +126,7 @@ class OcpProblem:
     valve_dynamics: bool = False
     switch_search: int = 0
     starts: tuple[str, ...] = STARTS
+    transcription: str = "collocation"
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
@@ -173,6 +177,7 @@ class _Solver(SpecModel):
     valve_dynamics: bool | None = None
     switch_search: int | None = Field(None, ge=0)
     starts: list[Literal[STARTS]] | None = Field(None, min_length=1)
+    transcription: Literal[TRANSCRIPTION_NAMES] | None = None
 
 
 class _TargetTable(SpecModel):
@@ -263,6 +268,7 @@ def validate_problem(prob: OcpProblem) -> None:
     for k, st in enumerate(prob.starts):
         _choice(prob, f"[solver] starts #{k + 1}", st, STARTS)
     _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
+    _choice(prob, "[solver] transcription", prob.transcription, TRANSCRIPTION_NAMES)
     if not prob.targets:
         raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
     for k, t in enumerate(prob.targets):
