@@ -89,10 +89,11 @@ def scipy_bdf(system, schedule, duration, rtol, atol, dt_out=1e-3):
 
 def build(run: str):
     """(system, schedule, duration) of a run, as ``iehec-ocp simulate`` builds it."""
-    from iehec_ocp.apps.cli import _build_run, build_parser
+    from iehec_ocp.apps.cli import build_parser
+    from iehec_ocp.apps.simulate_cli import build_run
 
     args = build_parser().parse_args(["simulate", str(MODEL), *RUNS[run]])
-    _, system, schedule, duration, _ = _build_run(args)
+    _, system, schedule, duration, _ = build_run(args)
     return system, schedule, duration
 
 

@@ -10,231 +10,15 @@ is one line with exit status 1 (see :func:`main`).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 from iehec_ocp.apps.fmu.cli import add_fmu_parsers
+from iehec_ocp.apps.simulate_cli import DEFAULT_GAINS, add_simulate_parser, number_option
 
 __all__ = ["main", "build_parser"]
-
-DEFAULT_GAINS = "design/thesis_pi.toml"
-
-#: ``--jit`` help: what the compile cache buys end to end (measured by benchmarks/bench_simulate.py).
-JIT_HELP = ("use the model compiled to C, compiled once per model and compiler flags into the per-user cache "
-            "($IEHEC_OCP_CACHE or ~/.cache/iehec-ocp) and reused by every later run. Measured end to end "
-            "(benchmarks/bench_simulate.py, 2 shared cores): the first run compiles for about 0.8 s; then the 20 s "
-            "thesis cycle takes 1.2 s instead of 1.9 s (integration 0.66 s instead of 1.45 s), while a short run such "
-            "as the 8 s open-loop one gains nothing end to end (0.25 s either way: imports and model building "
-            "dominate; integration 0.02 s instead of 0.04 s)")
-
-
-def _number(allowed: str, lo: float | None = None, hi: float | None = None, *, closed: bool = False,
-            integer: bool = False) -> Callable[[str], float]:
-    """An argparse ``type``: a finite number (an integer) in ``(lo, hi)`` (``[lo, hi]`` if ``closed``).
-
-    A bad value is an argparse error (exit status 2, the option, the value and ``allowed``).
-    """
-    def parse(text: str) -> float:
-        try:
-            value = int(text) if integer else float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if integer else 'a number'}; "
-                                             f"allowed: {allowed}") from None
-        above = lo is None or (value >= lo if closed else value > lo)
-        below = hi is None or (value <= hi if closed else value < hi)
-        if not (math.isfinite(value) and above and below):
-            raise argparse.ArgumentTypeError(f"{text} is out of range; allowed: {allowed}")
-        return value
-
-    parse.__name__ = "number"  # argparse names the type in its messages
-    return parse
-
-
-def _build_run(args):
-    """Model, system to integrate, schedule, duration and cycle of ``simulate`` (imports only what it needs)."""
-    from iehec_ocp.io.model_file import load_model
-
-    model = load_model(args.model)
-    plant = model.system
-    topology = plant.topology
-    if args.schedule:
-        from iehec_ocp.io.schedule import Schedule
-
-        schedule = Schedule.from_csv(args.schedule)
-        duration = args.duration or float(schedule.times[-1] - schedule.times[0]) or 1.0
-        system = plant
-        if any(n.endswith(".v_ref") for n in schedule.values):
-            from iehec_ocp.control.gains import load_gains
-            from iehec_ocp.control.velocity_pi import close_velocity_loop
-
-            system = close_velocity_loop(plant, load_gains(args.gains))
-        _validate_schedule(args, plant, system, schedule)
-        return model, system, schedule, duration, None
-    from iehec_ocp.control.gains import load_gains
-    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
-    from iehec_ocp.control.velocity_pi import close_velocity_loop
-    from iehec_ocp.model.topology import iehec_topology
-    from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, thesis_cycle
-
-    if topology.iehec is not None:
-        loop = close_velocity_loop(plant, load_gains(args.gains))
-        topo = iehec_topology(plant)
-        if args.cycle == "joystick":
-            if topology.load is None or topology.load.kind != "crane":
-                raise ValueError(f"{args.model}: the joystick cycle needs a crane load ([load] type = 'crane')")
-            from iehec_ocp.simulation.joystick_cycles import joystick_simulation
-
-            system, cycle = joystick_simulation(plant, load_gains(args.gains))
-            return model, system, cycle.schedule, args.duration or cycle.duration, cycle
-        if args.cycle == "comparison":
-            cycle, system = comparison_cycle_iehec(topo), close_iehec_position_loop(loop)
-        else:
-            cycle, system = thesis_cycle(topo), loop
-    elif topology.proportional:
-        if args.cycle != "comparison":
-            raise ValueError(f"{args.model}: the {args.cycle} cycle needs an IEHEC circuit; use "
-                             "--cycle comparison or --schedule FILE for a valve-controlled circuit")
-        roles = topology.proportional
-        system = close_valve_position_loop(plant)
-        signs = {r.cylinder: (1 if plant.initial_value(f"{r.cylinder}.x") < 1e-9 else -1) for r in roles}
-        cycle = comparison_cycle_conventional(signs)
-    else:
-        raise ValueError(f"{args.model}: no IEHEC and no 4/3 valve: only --schedule FILE can drive it")
-    return model, system, cycle.schedule, args.duration or cycle.duration, cycle
-
-
-def _validate_schedule(args, plant, system, schedule) -> None:
-    """The schedule file against the system it drives, before anything is written (names the file)."""
-    from iehec_ocp.io.validation import validate_run
-
-    iehec = plant.topology.iehec
-    v_refs = tuple(f"{c.name}.v_ref" for c in iehec.cylinders) if iehec is not None else ()
-    hint = (f"the velocity PI sets {iehec.pump}.omega_ref when the schedule has <cylinder>.v_ref columns; give "
-            f"either {iehec.pump}.omega_ref (open loop) or {', '.join(v_refs)}, not both") if iehec is not None else ""
-    validate_run(system, schedule, path=args.schedule, params_path=args.model,
-                 extra_inputs=v_refs if system is plant else (), closed_hint=hint)
-
-
-#: Sample spacing of the simulation itself when the files are coarser (figures, energy split) [s].
-SIMULATION_DT = 1e-3
-
-
-def _formats(text: str) -> list[str]:
-    """The ``--format`` list, checked (Parquet only with pyarrow)."""
-    from iehec_ocp.io.tables import FORMATS, parquet_available
-
-    chosen = list(dict.fromkeys(f.strip().lower() for f in text.split(",") if f.strip()))
-    bad = [f for f in chosen if f not in FORMATS]
-    if bad or not chosen:
-        raise ValueError(f"--format {text!r}: choose from {', '.join(FORMATS)} (comma-separated)")
-    if "parquet" in chosen and not parquet_available():
-        raise ValueError("--format parquet needs pyarrow: pip install pyarrow (or choose csv or npz)")
-    return chosen
-
-
-def write_simulation_outputs(out: Path, result, account, *, formats, columns: str, dt: float | None,
-                             compress: bool = False) -> list[Path]:
-    """Every file of ``simulate`` except the figures: results in each format, the energy account.
-
-    Parameters
-    ----------
-    out : Path
-        Output folder (created).
-    result : SimulationResult
-        The run.
-    account : EnergyAccount
-        Its energy account.
-    formats : sequence of str
-        ``csv``, ``npz``, ``parquet``.
-    columns : str
-        Columns of the CSV and Parquet tables (``main``, ``all`` or patterns).
-    dt : float or None
-        Sample spacing of the results files [s].
-    compress : bool
-        Deflate the NPZ archive.
-
-    Returns
-    -------
-    list of Path
-        The files written, each whole (:mod:`iehec_ocp.io.files`).
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    sampled = result.sampled(dt)
-    files = []
-    if "csv" in formats:
-        files.append(sampled.to_csv(out / "results.csv", columns=columns))
-    if "npz" in formats:
-        files.append(sampled.to_npz(out / "results.npz", compress=compress))
-    if "parquet" in formats:
-        files.append(sampled.to_parquet(out / "results.parquet", columns=columns))
-    from iehec_ocp.io.files import write_atomic
-
-    files.append(account.to_csv(out / "energy.csv"))
-    files.append(write_atomic(out / "energy.txt", account.table() + "\n"))
-    return files
-
-
-def _simulation_figures(args, system, model, result, cycle, out: Path) -> dict:
-    """The figures of ``simulate`` (matplotlib is imported here only)."""
-    load = model.system.topology.load
-    figs = {}
-    if "iehec.P_el" in system.output_index and system is not model.system:
-        from iehec_ocp.apps.plotting import thesis_figures
-
-        figs = thesis_figures(result, out / "figures")
-    if load is not None and load.kind == "crane":
-        from iehec_ocp.apps.crane_figures import crane_figures
-        from iehec_ocp.simulation.joystick_cycles import JoystickCycle, path_tracking_error
-
-        joystick = cycle if isinstance(cycle, JoystickCycle) else None
-        figs.update(crane_figures(result, out / "figures", cycle=joystick))
-        if joystick is not None and not args.quiet:
-            print(f"path tracking: {path_tracking_error(result, joystick)}")
-    return figs
-
-
-def _cmd_simulate(args) -> int:
-    import math
-
-    from iehec_ocp.simulation.energy import energy_account
-    from iehec_ocp.simulation.simulator import Simulator
-
-    formats = _formats(args.format)
-    if not args.dt_out > 0:
-        raise ValueError(f"--dt-out must be > 0 s, got {args.dt_out}")
-    model, system, schedule, duration, cycle = _build_run(args)
-    from iehec_ocp.simulation.columns import select_columns
-
-    select_columns(system, args.columns)  # a bad --columns is refused before the run, not after it
-    cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
-    out = Path(args.out)
-    if not args.quiet:
-        print(f"model {model.name} ({args.model}): {system.nx} states, {system.nu} inputs; "
-              f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if system is not model.system else ""))
-    sim_dt = args.dt_out / math.ceil(args.dt_out / SIMULATION_DT - 1e-9)  # files' spacing a multiple of it
-    sim = Simulator(system, rtol=args.rtol, atol=args.atol, dt_out=sim_dt, jit=args.jit)
-    t0 = time.perf_counter()
-    result = sim.run(schedule, duration, progress=not args.quiet, validate=not args.schedule)
-    wall = time.perf_counter() - t0
-    acc = energy_account(result)
-    files = write_simulation_outputs(out, result, acc, formats=formats, columns=args.columns, dt=args.dt_out,
-                                     compress=args.compress)
-    figs = {} if args.no_figures else _simulation_figures(args, system, model, result, cycle, out)
-    if not args.quiet:
-        jit = ""
-        if sim.library is not None:
-            jit = "; model compiled now into" if sim.library.compiled else "; compiled model from"
-            jit += f" {sim.library.path}"
-        print(f"simulated {duration:g} s in {wall:.3f} s wall ({result.stats['nsteps']} steps, "
-              f"rtol {sim.rtol:g}, atol {sim.atol:g}{jit})")
-        print(acc.table())
-        print(f"wrote {', '.join(str(f) for f in files)}"
-              + (f" and {2 * len(figs)} figure files in {out}/figures" if figs else ""))
-    return 0
 
 
 def _cmd_compare(args) -> int:
@@ -392,57 +176,13 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-def _add_simulate_parser(sub) -> None:
-    """The ``simulate`` sub-command and its options."""
-    s = sub.add_parser(
-        "simulate", help="simulate a model file on a work cycle or a schedule file",
-        description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "
-                    "schedule file, write results (CSV, NPZ), the energy account and the "
-                    "thesis Fig. 7.1-7.6 analogues.")
-    s.add_argument("model", help="model file (TOML), e.g. models/iehec_mass.toml")
-    g = s.add_mutually_exclusive_group()
-    g.add_argument("--cycle", default="thesis", choices=["thesis", "comparison", "joystick"],
-                   help="built-in work cycle: thesis (20 s, IEHEC), comparison (thesis 7.4, 10 s, both "
-                        "circuits) or joystick (crane: the tip along a straight line and back, section 5.5); "
-                        "default: thesis")
-    g.add_argument("--schedule", metavar="FILE",
-                   help="CSV schedule: column t [s] + one column per input (SI); with "
-                        "<cyl>.v_ref columns the velocity PI is closed around the plant")
-    s.add_argument("--duration", type=_number("a number of seconds > 0", 0.0), metavar="S",
-                   help="simulated time [s]")
-    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    s.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
-                   help=f"PI gains file (default: {DEFAULT_GAINS})")
-    s.add_argument("--rtol", type=_number("a number in (0, 0.1)", 0.0, 0.1), default=None,
-                   help="integrator relative tolerance (default: the model's converged one, "
-                        "see the README's benchmarks)")
-    s.add_argument("--atol", type=_number("a number in (0, 0.1)", 0.0, 0.1), default=None,
-                   help="absolute tolerance of the states scaled by their nominal magnitudes (each state's "
-                        "absolute tolerance is ATOL x its nominal: 100 bar, 0.1 m, ...); default: the model's, "
-                        "or RTOL when --rtol is given")
-    s.add_argument("--dt-out", type=_number("a number of seconds > 0", 0.0), default=0.01, metavar="S",
-                   help="sample spacing of the results files [s] (default 0.01; the simulation itself, the "
-                        "energy account and the figures use 1 ms or finer)")
-    s.add_argument("--format", default="csv,npz", metavar="LIST",
-                   help="results files, comma-separated: csv, npz, parquet (needs pyarrow); default csv,npz")
-    s.add_argument("--columns", default="main", metavar="SPEC",
-                   help="columns of the CSV/Parquet table: main (default: pressures, shaft speed, positions, "
-                        "velocities, inputs, electric power, cumulative energies), all, or comma-separated "
-                        "patterns such as 'lift.*,E.*' (the NPZ archive always holds every signal)")
-    s.add_argument("--compress", action="store_true", help="deflate the NPZ archive (smaller, slower to write)")
-    s.add_argument("--jit", action="store_true", help=JIT_HELP)
-    s.add_argument("--no-figures", action="store_true", help="skip the figures")
-    s.add_argument("--quiet", action="store_true", help="no progress bar or tables")
-    s.set_defaults(func=_cmd_simulate)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``iehec-ocp``."""
     p = argparse.ArgumentParser(
         prog="iehec-ocp",
         description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
     sub = p.add_subparsers(dest="command", required=True)
-    _add_simulate_parser(sub)
+    add_simulate_parser(sub)
 
     c = sub.add_parser(
         "compare", help="IEHEC vs conventional valve-controlled circuit on the comparison cycle",
@@ -466,14 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "PI gains, and write Bode and Nyquist figures.")
     lz.add_argument("model", help="model file")
     lz.add_argument("--cylinder", default="lift")
-    lz.add_argument("--speed", type=_number("a finite number of m/s", None), default=0.05,
+    lz.add_argument("--speed", type=number_option("a finite number of m/s", None), default=0.05,
                     help="piston speed [m/s] (+ extends)")
-    lz.add_argument("--position", type=_number("a number of metres >= 0 (inside the stroke)", 0.0, closed=True),
+    lz.add_argument("--position", type=number_option("a number of metres >= 0 (inside the stroke)", 0.0, closed=True),
                     default=0.25, help="piston position [m]")
     lz.add_argument("--input", action="append", help="input name (default iehec.omega_ref); repeatable")
     lz.add_argument("--output", action="append", help="output or state name (default <cyl>.v); repeatable")
     lz.add_argument("--full", action="store_true", help="keep every state (no quasi-static positions)")
-    lz.add_argument("--reduce", type=_number("an integer >= 1", 1, closed=True, integer=True), metavar="N",
+    lz.add_argument("--reduce", type=number_option("an integer >= 1", 1, closed=True, integer=True), metavar="N",
                     help="balanced truncation to N states")
     lz.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
     lz.add_argument("--out", default="out/linearize", metavar="DIR")
@@ -503,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "'iehec-ocp[dask]'); one row per case, failed cases with their error.")
     sw.add_argument("spec", help="sweep spec, e.g. studies/sweep_payload.toml")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="'local' or a dask scheduler address tcp://host:port")
-    sw.add_argument("--workers", type=_number("an integer >= 1", 1, closed=True, integer=True),
+    sw.add_argument("--workers", type=number_option("an integer >= 1", 1, closed=True, integer=True),
                     help="number of local worker processes")
     sw.add_argument("--out", default="out/sweep", metavar="DIR")
     sw.set_defaults(func=_cmd_sweep)
