@@ -192,6 +192,7 @@ def trim(
     params: Mapping[str, float] | np.ndarray | None = None,
     x_guess: np.ndarray | Mapping[str, float] | None = None,
     tol: float = TRIM_TOL,
+    hold: Mapping[str, float] | None = None,
 ) -> OperatingPoint:
     """Steady motion of the open-loop plant with one cylinder selected.
 
@@ -229,6 +230,13 @@ def trim(
         and the flow ``A v / (V_p eta_vol)``.
     tol : float, optional
         Largest accepted scaled residual ``|xdot_i| / nominal_i`` [1/s].
+    hold : mapping, optional
+        States held at given values (SI) whose equations are dropped: a
+        *quasi-steady* point of the fast states with these slow ones frozen,
+        e.g. ``{"charge.p": 20e5}`` (the accumulator's pressure changes over
+        seconds; the boost pump cannot feed a fast lift's differential flow
+        for long, so without it no steady state exists there).  Their drift
+        stays in :attr:`OperatingPoint.xdot`.
 
     Returns
     -------
@@ -267,8 +275,11 @@ def trim(
 
     label = f"{cylinder!r} at {speed} m/s, x = {position} m"
     x_start = x.copy()
+    held = {system.state(n): float(v) for n, v in (hold or {}).items()}
+    for i, v in held.items():
+        x[i] = v
     try:
-        fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
+        fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p, held)
         u[i_ref] = x[i_omega]
         return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
     except TrimError:
@@ -277,7 +288,9 @@ def trim(
     # second start in the other quadrant of Fig. 3.2
     x = x_start
     _initial_guess(system, topo, p, x, u, role, position, speed, flip=True)
-    fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
+    for i, v in held.items():
+        x[i] = v
+    fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p, held)
     u[i_ref] = x[i_omega]
     return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
 
@@ -290,17 +303,19 @@ def _role(system: SystemModel, topo: IehecTopology, cylinder: str) -> CylinderRo
 
 
 def _steady_layout(system: SystemModel, topo: IehecTopology, x: np.ndarray, u: np.ndarray,
-                   moving: Mapping[str, tuple[float, float]], p: np.ndarray) -> tuple[dict[int, float], set[int]]:
+                   moving: Mapping[str, tuple[float, float]], p: np.ndarray,
+                   held: Mapping[int, float] | None = None) -> tuple[dict[int, float], set[int]]:
     """Fixed states and identically satisfied equations of a steady state.
 
     Cylinders in ``moving`` get ``(position, speed)``; the others are at rest at
     their ``x`` position with the rod-chamber pressure fixed (their closed
     chambers' continuity equations vanish identically; the piston-chamber
     pressure is solved from the force balance).  Valve signals equal their
-    commands; the piston kinematics ``dx/dt = v`` hold by construction.
+    commands; the piston kinematics ``dx/dt = v`` hold by construction; ``held`` states (index ->
+    value) are fixed and their equations dropped.
     """
-    fixed: dict[int, float] = {}
-    dropped: set[int] = set()
+    fixed: dict[int, float] = dict(held or {})
+    dropped: set[int] = set(fixed)
     for c in topo.cylinders:
         ix, iv = system.state(c.position_state), system.state(c.velocity_state)
         dropped.add(ix)
