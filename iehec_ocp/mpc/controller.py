@@ -214,8 +214,11 @@ class MpcController:
         self.model = model or build_reduced_model(plant, p, v_max=s.v_max, p_min=s.p_min,
                                                   relief_margin=s.relief_margin)
         self.nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights)
+        self.fixed_nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights, fixed_first=True) if s.refine else None
         self.modes: tuple[Mode, ...] = build_modes(iehec_topology(plant, p), "two")
         self.nlp.solver(s.solver, max_iter=s.max_iter)  # build now, not in the first step
+        if self.fixed_nlp is not None:
+            self.fixed_nlp.solver(s.solver, max_iter=s.max_iter)
         self.reset()
 
     @property
@@ -308,7 +311,7 @@ class MpcController:
         if s.refine:
             best = None
             for m in dict.fromkeys((proposal, self.last_mode)):
-                sol = self._fixed_first(p, relaxed, m)
+                sol = self._fixed_first(positions, references, relaxed, m)
                 iters += sol.iterations
                 if sol.success and (best is None or sol.objective < best[0].objective - 1e-9):
                     best = (sol, m)
@@ -337,17 +340,13 @@ class MpcController:
                                    initial_dwell=min(self.on_for, 1e6), time_limit=0.005)
         return int(res.modes[0])
 
-    def _fixed_first(self, p: np.ndarray, relaxed: HorizonSolution, mode: int) -> HorizonSolution:
-        """The problem with the first slot's weights fixed to ``mode`` (the rest relaxed), warm-started."""
-        nlp = self.nlp
-        lbx, ubx = nlp.lbx.copy(), nlp.ubx.copy()
-        a = nlp.u_index(0)
-        one = np.zeros(nlp.M)
-        one[mode] = 1.0
-        lbx[a:a + nlp.M] = one
-        ubx[a:a + nlp.M] = one
-        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, lbx=lbx, ubx=ubx,
-                         max_iter=self.settings.max_iter)
+    def _fixed_first(self, positions: np.ndarray, references: np.ndarray, relaxed: HorizonSolution,
+                     mode: int) -> HorizonSolution:
+        """The problem with the first slot's weights fixed to ``mode`` (the rest relaxed), warm-started
+        from the relaxed solution."""
+        nlp = self.fixed_nlp
+        p = nlp.parameters(positions, self.last_mode, references, self._dprev, first_mode=mode)
+        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter)
 
     def _omega_ref(self, mode: int, speed: float, omega: float) -> tuple[float, float, float]:
         """The speed reference of the decision, ``omega_k(v)``: ``(first level, second level, switch time)``."""

@@ -34,6 +34,10 @@ from iehec_ocp.mpc.reduced import ReducedModel
 
 __all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS"]
 
+#: Convergence tolerance (objective in kJ).  Measured on an operator trace (75 steps, fatrop): at 1e-6
+#: 17 solves end at the iteration limit, crawling under inertia corrections where the B-splines of the
+#: power maps bend slightly concave (Stribeck region, quadrant corners); at 1e-5 none (median 22, max 41).
+TOL = 1e-5
 #: Regularisation of the perspective ``(w + eps) P(d / (w + eps))`` at ``w = 0`` (a mode not used).
 _EPS = 1e-3
 
@@ -114,10 +118,16 @@ class HorizonNlp:
     slot : float
         ``h`` [s].
     weights : HorizonWeights
+    fixed_first : bool
+        The first slot's weights are parameters (equality rows ``w_0 = p_w``, the last ``M`` entries of the
+        parameter vector): the problem after rounding the first slot, the rest relaxed.  The variables
+        are those of the relaxed problem, so either warm-starts the other.
     """
 
-    def __init__(self, model: ReducedModel, n_slots: int, slot: float, weights: HorizonWeights | None = None):
+    def __init__(self, model: ReducedModel, n_slots: int, slot: float, weights: HorizonWeights | None = None, *,
+                 fixed_first: bool = False):
         self.model, self.N, self.h = model, int(n_slots), float(slot)
+        self.fixed_first = bool(fixed_first)
         self.weights = weights or HorizonWeights()
         self.nc = len(model.maps)
         self.M = self.nc + 1
@@ -156,8 +166,10 @@ class HorizonNlp:
         self.F = F
         X = [ca.SX.sym(f"X{i}", self.nxs) for i in range(N + 1)]
         U = [ca.SX.sym(f"U{i}", self.nus) for i in range(N)]
-        P = ca.SX.sym("P", self.nxs + N * nc)  # x0 (positions, previous mode), references at the slot ends
-        R = ca.reshape(P[self.nxs:], nc, N)
+        n_fix = M if self.fixed_first else 0
+        # x0 (positions, previous mode, previous speeds), references at the slot ends, the fixed first weights
+        P = ca.SX.sym("P", self.nxs + N * nc + n_fix)
+        R = ca.reshape(P[self.nxs:self.nxs + N * nc], nc, N)
         gs, lbg, ubg, eq = [], [], [], []
         ng_path = 1 + 4 * nc + 2 * M
         lo_path = np.concatenate([[0.0], np.zeros(4 * nc + 2 * M)])
@@ -170,11 +182,16 @@ class HorizonNlp:
             lbg.append(np.zeros(self.nxs))
             ubg.append(np.zeros(self.nxs))
             eq += [True] * self.nxs
-            if i == 0:  # the initial state, a path constraint of stage 0
+            if i == 0:  # the initial state (and the fixed first weights): path constraints of stage 0
                 gs.append(X[0] - P[: self.nxs])
                 lbg.append(np.zeros(self.nxs))
                 ubg.append(np.zeros(self.nxs))
                 eq += [True] * self.nxs
+                if n_fix:
+                    gs.append(U[0][:M] - P[self.nxs + N * nc:])
+                    lbg.append(np.zeros(M))
+                    ubg.append(np.zeros(M))
+                    eq += [True] * M
             gs.append(g(X[i], U[i]))
             lbg.append(lo_path)
             ubg.append(hi_path)
@@ -219,13 +236,14 @@ class HorizonNlp:
             return self._solvers[key]
         common = {"expand": True, "print_time": False, "error_on_fail": False}
         if name == "fatrop":
-            ng = [self.nxs + self.ng_path] + [self.ng_path] * (self.N - 1) + [0]
+            ng0 = self.nxs + self.ng_path + (self.M if self.fixed_first else 0)
+            ng = [ng0] + [self.ng_path] * (self.N - 1) + [0]
             opts = {**common, "structure_detection": "manual", "N": self.N, "nx": [self.nxs] * (self.N + 1),
                     "nu": [self.nus] * self.N + [0], "ng": ng, "equality": self.equality,
-                    "fatrop": {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "mu_init": 1e-2,
+                    "fatrop": {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2,
                                "bound_push": 1e-6, "bound_frac": 1e-6}}
         elif name == "ipopt":
-            opts = {**common, "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": 1e-6, "mu_init": 1e-2,
+            opts = {**common, "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2,
                                         "bound_push": 1e-6, "bound_frac": 1e-6, "sb": "yes",
                                         "linear_solver": "mumps"}}
         elif name == "sqp":
@@ -242,13 +260,20 @@ class HorizonNlp:
         return S
 
     def parameters(self, positions: np.ndarray, previous_mode: int, references: np.ndarray,
-                   previous_speeds: np.ndarray | None = None) -> np.ndarray:
+                   previous_speeds: np.ndarray | None = None, first_mode: int | None = None) -> np.ndarray:
         """The parameter vector: current positions [m], the mode applied last, references (N, n_cyl) [m],
-        the mean speeds of the last slot [m/s] (default 0)."""
+        the mean speeds of the last slot [m/s] (default 0), and for ``fixed_first`` the first slot's mode."""
         wprev = np.zeros(self.M)
         wprev[previous_mode] = 1.0
         dprev = np.zeros(self.nc) if previous_speeds is None else np.asarray(previous_speeds, float)
-        return np.concatenate([np.asarray(positions, float), wprev, dprev, np.asarray(references, float).ravel()])
+        parts = [np.asarray(positions, float), wprev, dprev, np.asarray(references, float).ravel()]
+        if self.fixed_first:
+            if first_mode is None:
+                raise ValueError("fixed_first: the first slot's mode is needed")
+            w0 = np.zeros(self.M)
+            w0[first_mode] = 1.0
+            parts.append(w0)
+        return np.concatenate(parts)
 
     def solve(self, p: np.ndarray, z0: np.ndarray, *, solver: str = "fatrop", lam_g=None, lam_x=None,
               lbx: np.ndarray | None = None, ubx: np.ndarray | None = None, max_iter: int = 100) -> HorizonSolution:
