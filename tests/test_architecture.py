@@ -2,7 +2,7 @@
 cycles, no private names across modules, no star imports, small files and functions.
 
 Layers, bottom to top (a module may import its own layer and the layers below):
-model -> components -> loads -> io -> control -> simulation -> analysis -> tuning -> ocp -> apps.
+model -> components -> loads -> io -> control -> simulation -> analysis -> tuning -> ocp -> mpc -> apps.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "iehec_ocp"
-LAYERS = ("model", "components", "loads", "io", "control", "simulation", "analysis", "tuning", "ocp", "apps")
+LAYERS = ("model", "components", "loads", "io", "control", "simulation", "analysis", "tuning", "ocp", "mpc", "apps")
 MAX_FILE_LINES = 500
 MAX_FUNCTION_LINES = 100
 

@@ -263,7 +263,6 @@ def trim(
     if not 0.0 <= position <= role.stroke:
         raise ValueError(f"position {position} m is outside the stroke [0, {role.stroke}] of {cylinder!r}")
     u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, cylinder, topo.u_max)})
-    i_ref = system.input(f"{topo.pump}.omega_ref")
     i_omega = system.state(f"{topo.pump}.omega")
     x, given = _start_state(system, x_guess)
     x_fill = x.copy()
@@ -273,26 +272,34 @@ def trim(
             x[i] = x_fill[i]
     _check_reachable(topo, cylinder, speed, x_fill[i_omega])
 
-    label = f"{cylinder!r} at {speed} m/s, x = {position} m"
-    x_start = x.copy()
     held = {system.state(n): float(v) for n, v in (hold or {}).items()}
-    for i, v in held.items():
-        x[i] = v
-    try:
+    return _two_starts(system, topo, role, x, u, p, (position, speed), held, bool(given), tol)
+
+
+def _two_starts(system: SystemModel, topo: IehecTopology, role: CylinderRole, x: np.ndarray, u: np.ndarray,
+                p: np.ndarray, motion: tuple[float, float], held: dict[int, float], given: bool,
+                tol: float) -> OperatingPoint:
+    """Solve from ``x``, then (unless the start was given) from the other quadrant of Fig. 3.2."""
+    position, speed = motion
+    cylinder = role.name
+    label = f"{cylinder!r} at {speed} m/s, x = {position} m"
+    i_ref = system.input(f"{topo.pump}.omega_ref")
+    i_omega = system.state(f"{topo.pump}.omega")
+    x_start = x.copy()
+
+    def attempt(x: np.ndarray) -> OperatingPoint:
+        x[list(held)] = list(held.values())
         fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p, held)
         u[i_ref] = x[i_omega]
         return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+
+    try:
+        return attempt(x)
     except TrimError:
         if given:
             raise
-    # second start in the other quadrant of Fig. 3.2
-    x = x_start
-    _initial_guess(system, topo, p, x, u, role, position, speed, flip=True)
-    for i, v in held.items():
-        x[i] = v
-    fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p, held)
-    u[i_ref] = x[i_omega]
-    return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+    _initial_guess(system, topo, p, x_start, u, role, position, speed, flip=True)
+    return attempt(x_start)
 
 
 def _role(system: SystemModel, topo: IehecTopology, cylinder: str) -> CylinderRole:

@@ -197,6 +197,16 @@ def _profile(rng: np.random.Generator, duration: float, dt: float, cap: tuple[fl
     return v
 
 
+def _kept_inside(v: np.ndarray, dt: float, start: float, lo: float, hi: float) -> np.ndarray:
+    """``v`` with the rows that would carry the integrated position out of ``[lo, hi]`` set to rest."""
+    out, pos = v.copy(), start
+    for i, vi in enumerate(v):
+        if not lo <= pos + vi * dt <= hi:
+            out[i] = 0.0
+        pos += out[i] * dt
+    return out
+
+
 def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: float = 30.0,
                     caps: Mapping[str, tuple[float, float]] | None = None, share: float = 0.85,
                     dt: float = 0.05, start: Mapping[str, float] | None = None) -> list[CommandTrace]:
@@ -238,6 +248,8 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         need = sum(np.where(vel[:, k] >= 0, vel[:, k] / caps.get(c.name, (-0.12, 0.12))[1],
                             vel[:, k] / caps.get(c.name, (-0.12, 0.12))[0]) for k, c in enumerate(topo.cylinders))
         vel *= np.minimum(1.0, share / np.maximum(need, 1e-12))[:, None]
+        for k, c in enumerate(topo.cylinders):  # the operator stops at 5 % / 95 % of the stroke
+            vel[:, k] = _kept_inside(vel[:, k], dt, x0[c.name], 0.05 * c.stroke, 0.95 * c.stroke)
         times = np.arange(vel.shape[0]) * dt
         out.append(CommandTrace(f"operator_{seed}_{j}", times, np.round(vel, 5), topo.names, duration,
                                 f"operator_traces(seed={seed})[{j}]", tuple(x0[c] for c in topo.names)))

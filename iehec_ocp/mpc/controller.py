@@ -257,7 +257,8 @@ class MpcController:
         self._pending = None
 
     # -- one step -------------------------------------------------------------------------
-    def decide(self, positions: np.ndarray, omega: float, references: np.ndarray) -> Decision:
+    def decide(self, positions: np.ndarray, omega: float, references: np.ndarray,
+               charge_pressure: float | None = None) -> Decision:
         """The decision for the next slot.
 
         Parameters
@@ -268,6 +269,8 @@ class MpcController:
             Measured shaft speed [rad/s].
         references : ndarray (N, n_cyl)
             Reference positions at the ends of the horizon's slots [m].
+        charge_pressure : float, optional
+            Measured charge pressure [Pa] (default: the resting one).
 
         Returns
         -------
@@ -278,7 +281,9 @@ class MpcController:
         s = self.settings
         self._learn(np.asarray(positions, float))
         try:
-            dec = self._decide(np.asarray(positions, float), float(omega), np.asarray(references, float))
+            pc = self.model.p_charge if charge_pressure is None else float(charge_pressure)
+            dec = self._decide(np.asarray(positions, float), float(omega), np.asarray(references, float),
+                               self.model.charge.fraction(pc))
         except (RuntimeError, ValueError, ArithmeticError) as exc:  # a solver error is a fallback, not a crash
             dec = Decision(-1, 0.0, 0.0, fallback=True, reason=f"error: {str(exc).splitlines()[0][:120]}")
         dec.solve_time = time.perf_counter() - t0
@@ -290,14 +295,14 @@ class MpcController:
             self._z = None if "error" in dec.reason else self._z
         return dec
 
-    def _decide(self, positions: np.ndarray, omega: float, references: np.ndarray) -> Decision:
+    def _decide(self, positions: np.ndarray, omega: float, references: np.ndarray, charge: float) -> Decision:
         s, nlp = self.settings, self.nlp
-        p = nlp.parameters(positions, self.last_mode, references, self._dprev)
-        cold = nlp.initial_guess(positions, self.last_mode, references)
+        x0 = nlp.state(positions, charge, self.last_mode, self._dprev, omega)
+        p = nlp.parameters(x0, references)
+        cold = nlp.initial_guess(x0, references)
         # warm start: the previous solution shifted by one slot, half-way to the consistent guess (an
         # interior-point method started on the shifted solution's active bounds needs ~50 % more iterations)
-        z0 = cold if self._z is None else WARM_BLEND * nlp.shifted(self._z, positions, self.last_mode, self._dprev) \
-            + (1.0 - WARM_BLEND) * cold
+        z0 = cold if self._z is None else WARM_BLEND * nlp.shifted(self._z, x0) + (1.0 - WARM_BLEND) * cold
         relaxed = nlp.solve(p, z0, solver=s.solver, max_iter=s.max_iter)
         iters = relaxed.iterations
         if not relaxed.success and self._z is not None:  # retry from the consistent guess
@@ -311,7 +316,7 @@ class MpcController:
         if s.refine:
             best = None
             for m in dict.fromkeys((proposal, self.last_mode)):
-                sol = self._fixed_first(positions, references, relaxed, m)
+                sol = self._fixed_first(x0, references, relaxed, m)
                 iters += sol.iterations
                 if sol.success and (best is None or sol.objective < best[0].objective - 1e-9):
                     best = (sol, m)
@@ -340,12 +345,12 @@ class MpcController:
                                    initial_dwell=min(self.on_for, 1e6), time_limit=0.005)
         return int(res.modes[0])
 
-    def _fixed_first(self, positions: np.ndarray, references: np.ndarray, relaxed: HorizonSolution,
+    def _fixed_first(self, x0: np.ndarray, references: np.ndarray, relaxed: HorizonSolution,
                      mode: int) -> HorizonSolution:
         """The problem with the first slot's weights fixed to ``mode`` (the rest relaxed), warm-started
         from the relaxed solution."""
         nlp = self.fixed_nlp
-        p = nlp.parameters(positions, self.last_mode, references, self._dprev, first_mode=mode)
+        p = nlp.parameters(x0, references, first_mode=mode)
         return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter)
 
     def _omega_ref(self, mode: int, speed: float, omega: float) -> tuple[float, float, float]:

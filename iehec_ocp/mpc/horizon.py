@@ -1,25 +1,30 @@
 """The short-horizon problem of the receding-horizon controller, on the reduced model.
 
-Stage ``i = 0..N-1`` (one slot of length ``h`` each): the state is the cylinders' piston positions ``x``,
-the previous slot's mode weights ``w_prev`` (for the switch cost) and mean speeds ``d_prev`` (for the
-speed regularisation), so that every term couples one stage only; the controls are the relaxed mode
-weights ``w`` (``none`` first, then one mode per cylinder, SOS1: ``sum w = 1``, ``w >= 0``), each
-cylinder's mean speed ``d_k = w_k v_k`` over the slot (``v_k`` its speed while connected), the epigraph
-slacks ``e_k`` of its electric power [kW] and the slacks ``s_m >= |w_m - w_prev,m|`` of the switch cost.
-Partial outer convexification of the reduced model (:mod:`~iehec_ocp.mpc.reduced`):
+Stage ``i = 0..N-1`` (one slot of length ``h`` each).  State: the piston positions ``x``, the charge
+circuit's stored oil ``c`` (a fraction of its resting volume), the previous slot's mode weights ``w_prev``
+(for the switch cost) and mean speeds ``d_prev`` (for the speed regularisation), so that every term
+couples one stage only.  Controls: the relaxed mode weights ``w`` (``none`` first, then one mode per
+cylinder, SOS1: ``sum w = 1``, ``w >= 0``), each cylinder's mean speed ``d_k = w_k v_k`` over the slot
+(``v_k`` its speed while connected), the epigraph slacks ``e_k`` of its electric power [kW], the slacks
+``s_m >= |w_m - w_prev,m|`` of the switch cost and ``sigma`` of the charge reserve.  Partial outer
+convexification of the reduced model (:mod:`~iehec_ocp.mpc.reduced`):
 
 * ``x_k+ = x_k + h d_k`` (a mode moves only its own cylinder, Eq. 3.2 in quasi-steady form);
+* ``c+ = c + h (S(c) - sum_k w_k q_k(d_k / w_k)) / V_rest``: the boost pump minus the charge relief
+  (Eq. 3.9) against the differential flow the connected cylinder draws through the PO check valves;
 * ``e_k >= w_k P_k(d_k / w_k) / eta_pump``, ``e_k >= w_k P_k(d_k / w_k) eta_regen``: the exact 0.90 / 0.86
-  rule (``w max(a, b) = max(w a, w b)`` for ``w >= 0``) on the perspective of ``P_k``, which is convex
-  where ``P_k`` is (the relaxed problem is then a convex program: no inertia corrections);
+  rule (``w max(a, b) = max(w a, w b)`` for ``w >= 0``) on the perspective of ``P_k``, convex where ``P_k``
+  is (the relaxed problem is a convex program up to the splines' slight bends at the quadrant corners);
 * ``v_min,k w_k <= d_k <= v_max,k w_k``: the piston speed limit, ``n_max`` and every main pressure in
-  ``[p_min, p_max]`` (the reliefs closed, no cavitation), the bounds of the offline problem, mapped to
-  speeds while connected.
+  ``[p_min, p_max]`` (the reliefs closed, no cavitation), the bounds of the offline problem mapped to
+  speeds while connected; ``c + sigma >= c_min``: the accumulator keeps a reserve, else the charge
+  pressure and with it the suction line collapse (the cavitation bound of a longer motion).
 
-Objective [J]: ``h sum e`` (energy) ``+ q h sum |x - r|^2`` (tracking of the reference positions ``r``,
-the commands integrated) ``+ q_N |x_N - r_N|^2 + c_sw / 2 sum s`` (a switch costs ``c_sw``, measured on
-the full model) plus a small speed regularisation.  Everything is one SX graph in the stage order
-``x_0, u_0, x_1, ..., x_N`` that fatrop's structure detection reads (``x_{i+1} - F(x_i, u_i) = 0``).
+Objective [kJ internally, reported in J]: ``h sum e`` (energy) ``+ q h sum |x - r|^2`` (tracking of the
+reference positions ``r``, the commands integrated) ``+ q_N |x_N - r_N|^2 + c_sw / 2 sum s`` (a switch
+costs ``c_sw``) ``+ rho sum sigma`` plus a small speed regularisation.  One SX graph in the stage order
+``x_0, u_0, x_1, ..., x_N`` with the gap-closing rows ``x_{i+1} - F(x_i, u_i)`` first in each stage: the
+structure fatrop exploits (``structure_detection = "manual"``).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import numpy as np
 
 from iehec_ocp.mpc.reduced import ReducedModel
 
-__all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS"]
+__all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS", "TOL"]
 
 #: Convergence tolerance (objective in kJ).  Measured on an operator trace (75 steps, fatrop): at 1e-6
 #: 17 solves end at the iteration limit, crawling under inertia corrections where the B-splines of the
@@ -40,10 +45,12 @@ __all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS"]
 TOL = 1e-5
 #: Regularisation of the perspective ``(w + eps) P(d / (w + eps))`` at ``w = 0`` (a mode not used).
 _EPS = 1e-3
+#: Cost of a charge-reserve violation [kJ per unit of the resting volume]: an exact penalty.
+_RESERVE_COST = 100.0
 
 #: The solvers :meth:`HorizonNlp.solver` builds: ``fatrop`` (structure-exploiting interior point, the
-#: default), ``ipopt`` (the same NLP, general sparse), ``sqp`` (``sqpmethod`` with ``qrqp``).
-SOLVERS = ("fatrop", "ipopt", "sqp")
+#: default) and ``ipopt`` (the same NLP, general sparse).
+SOLVERS = ("fatrop", "ipopt")
 
 
 @dataclass(frozen=True)
@@ -57,15 +64,22 @@ class HorizonWeights:
     terminal : float
         ``q_N`` [J / m^2] on the position error at the end of the horizon.
     switch : float
-        ``c_sw`` [J] per valve switch (default: about the measured cost of one on the full model).
+        ``c_sw`` [J] per valve switch (about the measured cost of one on the full model: 100 ms against
+        1 s alternation at 0.08 m/s, 9 J per switch).
     speed_regularisation : float
-        [J / (m/s)^2] on the change of each connected speed between slots.
+        [J / (m/s)^2] on the change of each mean speed between slots.
+    shaft : float
+        [J / (rad/s)^2] on each connected mode's shaft speed off the slot's common speed (weighted by
+        the mode's share) and on that speed's change from the last slot (from the measured speed in the
+        first): the shaft follows its reference with a 32 ms lag (Eq. 3.1), which the quasi-steady model
+        does not see; a reversal at a switch lets the connected load run the wrong way for a moment.
     """
 
     tracking: float = 2e6
     terminal: float = 2e5
     switch: float = 10.0
     speed_regularisation: float = 10.0
+    shaft: float = 1e-3
 
 
 @dataclass
@@ -82,14 +96,14 @@ class HorizonSolution:
         Piston speed of each cylinder while connected [m/s].
     positions : ndarray (N + 1, n_cyl)
         Predicted positions [m].
-    objective : float
-        [J].
-    energy : float
-        Predicted electric energy over the horizon [J].
+    charge : ndarray (N + 1,)
+        Predicted stored charge oil [fraction of the resting volume].
+    objective, energy : float
+        Objective and predicted electric energy over the horizon [J].
     iterations : int
     wall : float
         Solve time [s].
-    primal, lam_g, lam_x : ndarray
+    primal : ndarray
         For the warm start.
     """
 
@@ -98,13 +112,12 @@ class HorizonSolution:
     weights: np.ndarray
     speeds: np.ndarray
     positions: np.ndarray
+    charge: np.ndarray
     objective: float
     energy: float
     iterations: int
     wall: float
     primal: np.ndarray
-    lam_g: np.ndarray
-    lam_x: np.ndarray
 
 
 class HorizonNlp:
@@ -131,22 +144,31 @@ class HorizonNlp:
         self.weights = weights or HorizonWeights()
         self.nc = len(model.maps)
         self.M = self.nc + 1
-        self.nxs = 2 * self.nc + self.M  # stage state: positions, previous weights, previous mean speeds
-        self.nus = self.M + 2 * self.nc + self.M  # w, v, e, s
+        nc, M = self.nc, self.M
+        # stage state: positions, charge, previous weights, previous mean speeds, previous shaft speed
+        self.ix = {"x": slice(0, nc), "c": nc, "w": slice(nc + 1, nc + 1 + M), "d": slice(nc + 1 + M, 2 * nc + 1 + M),
+                   "om": 2 * nc + 1 + M}
+        self.nxs = 2 * nc + 2 + M
+        # stage controls: weights, mean speeds, power epigraphs, switch slacks, reserve slack, shaft speed
+        self.iu = {"w": slice(0, M), "d": slice(M, M + nc), "e": slice(M + nc, M + 2 * nc),
+                   "s": slice(M + 2 * nc, 2 * M + 2 * nc), "sigma": 2 * M + 2 * nc, "om": 2 * M + 2 * nc + 1}
+        self.nus = 2 * M + 2 * nc + 2
+        self.stride = self.nxs + self.nus
         self._build()
         self._solvers: dict = {}
 
     # -- construction ---------------------------------------------------------------
     def _stage_functions(self):
         """``F(x, u) -> x+``, the path constraints ``g(x, u)`` and the stage cost ``l(x, u, r)`` [kJ]."""
-        nc, M, h, W, m = self.nc, self.M, self.h, self.weights, self.model
+        nc, h, W, m, ix, iu = self.nc, self.h, self.weights, self.model, self.ix, self.iu
         x = ca.SX.sym("x", self.nxs)
         u = ca.SX.sym("u", self.nus)
         r = ca.SX.sym("r", nc)
-        pos, wprev, dprev = x[:nc], x[nc:nc + M], x[nc + M:]
-        w, d, e, s = u[:M], u[M:M + nc], u[M + nc:M + 2 * nc], u[M + 2 * nc:]
-        nxt = ca.vertcat(pos + h * d, w, d)  # x_k+ = x_k + h w_k v_k, with d_k = w_k v_k
+        w, d, e, s, sigma, om = u[iu["w"]], u[iu["d"]], u[iu["e"]], u[iu["s"]], u[iu["sigma"]], u[iu["om"]]
+        c = x[ix["c"]]
         g = [ca.sum1(w) - 1.0]
+        draw = 0
+        spread = (om - x[ix["om"]]) ** 2  # the shaft speed's change from the last slot [(omega / n_max)^2]
         for k in range(nc):
             lo, hi = m.bounds(k)
             g += [d[k] - lo * w[k + 1], hi * w[k + 1] - d[k]]  # v_min <= v_k <= v_max while connected
@@ -154,50 +176,47 @@ class HorizonNlp:
             wk = w[k + 1] + _EPS
             pk = wk * m.power(k, d[k] / wk) / 1e3  # perspective w P(d / w) [kW]: convex if P is
             g += [e[k] - pk / m.eta_pump, e[k] - pk * m.eta_regen]
-        g += [s - (w - wprev), s + (w - wprev)]
-        cost = h * ca.sum1(e) + 1e-3 * (W.tracking * h * ca.sumsqr(nxt[:nc] - r) + 0.5 * W.switch * ca.sum1(s)
-                                        + W.speed_regularisation * ca.sumsqr(d - dprev))
+            draw += wk * m.charge_draw(k, d[k] / wk)  # w q_k(v) [m^3/s]
+            spread += wk * (m.omega(k, d[k] / wk) / m.n_max - om) ** 2  # each connected mode's speed off it
+        g += [s - (w - x[ix["w"]]), s + (w - x[ix["w"]])]
+        g += [c + sigma - m.charge.reserve]
+        c_next = c + h * (m.charge.supply(c) - draw / m.charge.v_rest)  # Eq. 3.9, explicit Euler (h / tau ~ 0.4)
+        nxt = ca.vertcat(x[ix["x"]] + h * d, c_next, w, d, om)
+        cost = h * ca.sum1(e) + _RESERVE_COST * sigma + 1e-3 * (
+            W.tracking * h * ca.sumsqr(nxt[ix["x"]] - r) + 0.5 * W.switch * ca.sum1(s)
+            + W.speed_regularisation * ca.sumsqr(d - x[ix["d"]]) + W.shaft * m.n_max**2 * spread)
         return (ca.Function("F", [x, u], [nxt]), ca.Function("g", [x, u], [ca.vertcat(*g)]),
                 ca.Function("l", [x, u, r], [cost]))
 
     def _build(self) -> None:
         N, nc, M = self.N, self.nc, self.M
         F, g, l = self._stage_functions()
-        self.F = F
         X = [ca.SX.sym(f"X{i}", self.nxs) for i in range(N + 1)]
         U = [ca.SX.sym(f"U{i}", self.nus) for i in range(N)]
         n_fix = M if self.fixed_first else 0
-        # x0 (positions, previous mode, previous speeds), references at the slot ends, the fixed first weights
-        P = ca.SX.sym("P", self.nxs + N * nc + n_fix)
+        P = ca.SX.sym("P", self.nxs + N * nc + n_fix)  # x0, references at the slot ends, the fixed first weights
         R = ca.reshape(P[self.nxs:self.nxs + N * nc], nc, N)
+        self.ng_path = int(g.size1_out(0))
         gs, lbg, ubg, eq = [], [], [], []
-        ng_path = 1 + 4 * nc + 2 * M
-        lo_path = np.concatenate([[0.0], np.zeros(4 * nc + 2 * M)])
-        hi_path = np.concatenate([[0.0], np.full(4 * nc + 2 * M, np.inf)])
-        eq_path = [True] + [False] * (ng_path - 1)
-        self.ng_path = ng_path
+
+        def rows(expr, lo, hi, equal):
+            gs.append(expr)
+            lbg.append(np.broadcast_to(lo, (expr.numel(),)))
+            ubg.append(np.broadcast_to(hi, (expr.numel(),)))
+            eq.extend([equal] * expr.numel())
+
         J = 0
         for i in range(N):
-            gs.append(X[i + 1] - F(X[i], U[i]))  # gap closing first, then the stage's path constraints
-            lbg.append(np.zeros(self.nxs))
-            ubg.append(np.zeros(self.nxs))
-            eq += [True] * self.nxs
-            if i == 0:  # the initial state (and the fixed first weights): path constraints of stage 0
-                gs.append(X[0] - P[: self.nxs])
-                lbg.append(np.zeros(self.nxs))
-                ubg.append(np.zeros(self.nxs))
-                eq += [True] * self.nxs
+            rows(X[i + 1] - F(X[i], U[i]), 0.0, 0.0, True)  # gap closing first, then the stage's path rows
+            if i == 0:  # the initial state (and the fixed first weights): path rows of stage 0
+                rows(X[0] - P[: self.nxs], 0.0, 0.0, True)
                 if n_fix:
-                    gs.append(U[0][:M] - P[self.nxs + N * nc:])
-                    lbg.append(np.zeros(M))
-                    ubg.append(np.zeros(M))
-                    eq += [True] * M
-            gs.append(g(X[i], U[i]))
-            lbg.append(lo_path)
-            ubg.append(hi_path)
-            eq += eq_path
+                    rows(U[0][self.iu["w"]] - P[self.nxs + N * nc:], 0.0, 0.0, True)
+            gi = g(X[i], U[i])
+            rows(gi[0], 0.0, 0.0, True)
+            rows(gi[1:], 0.0, np.inf, False)
             J += l(X[i], U[i], R[:, i])
-        J += 1e-3 * self.weights.terminal * ca.sumsqr(X[N][:nc] - R[:, N - 1])
+        J += 1e-3 * self.weights.terminal * ca.sumsqr(X[N][self.ix["x"]] - R[:, N - 1])
         z = []
         for i in range(N):
             z += [X[i], U[i]]
@@ -206,18 +225,15 @@ class HorizonNlp:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.equality = eq
         self.nz = int(self.nlp["x"].numel())
-        lbx, ubx = [], []
         vlo = np.array([self.model.bounds(k)[0] for k in range(nc)])
         vhi = np.array([self.model.bounds(k)[1] for k in range(nc)])
-        for _ in range(N):
-            lbx += [np.full(self.nxs, -np.inf), np.zeros(M), vlo, np.full(nc, -np.inf), np.zeros(M)]
-            ubx += [np.full(self.nxs, np.inf), np.ones(M), vhi, np.full(nc, np.inf), np.full(M, np.inf)]
-        lbx.append(np.full(self.nxs, -np.inf))
-        ubx.append(np.full(self.nxs, np.inf))
-        self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
-        self._energy = ca.Function("energy", [self.nlp["x"]], [1e3 * self.h * ca.sum1(ca.vertcat(
-            *[U[i][M + nc:M + 2 * nc] for i in range(N)]))])
-        self.stride = self.nxs + self.nus
+        ulo = np.concatenate([np.zeros(M), vlo, np.full(nc, -np.inf), np.zeros(M), [0.0, -1.0]])
+        uhi = np.concatenate([np.ones(M), vhi, np.full(nc, np.inf), np.full(M, np.inf), [np.inf, 1.0]])
+        free = np.full(self.nxs, np.inf)
+        self.lbx = np.concatenate([np.concatenate([-free, ulo])] * N + [-free])
+        self.ubx = np.concatenate([np.concatenate([free, uhi])] * N + [free])
+        e = ca.vertcat(*[U[i][self.iu["e"]] for i in range(N)])
+        self._energy = ca.Function("energy", [self.nlp["x"]], [1e3 * self.h * ca.sum1(e)])
 
     # -- indices ------------------------------------------------------------------------
     def u_index(self, i: int) -> int:
@@ -230,43 +246,40 @@ class HorizonNlp:
 
     # -- solvers --------------------------------------------------------------------------
     def solver(self, name: str = "fatrop", *, max_iter: int = 100) -> ca.Function:
-        """The solver of this NLP (built once per name)."""
+        """The solver of this NLP (built once per name and iteration limit)."""
         key = (name, max_iter)
         if key in self._solvers:
             return self._solvers[key]
         common = {"expand": True, "print_time": False, "error_on_fail": False}
+        ip = {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2, "bound_push": 1e-6,
+              "bound_frac": 1e-6}
         if name == "fatrop":
-            ng0 = self.nxs + self.ng_path + (self.M if self.fixed_first else 0)
+            ng0 = self.nxs + self.ng_path + (self.M if self.fixed_first else 0)  # x0 rows, fixed weights, path
             ng = [ng0] + [self.ng_path] * (self.N - 1) + [0]
             opts = {**common, "structure_detection": "manual", "N": self.N, "nx": [self.nxs] * (self.N + 1),
-                    "nu": [self.nus] * self.N + [0], "ng": ng, "equality": self.equality,
-                    "fatrop": {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2,
-                               "bound_push": 1e-6, "bound_frac": 1e-6}}
+                    "nu": [self.nus] * self.N + [0], "ng": ng, "equality": self.equality, "fatrop": ip}
         elif name == "ipopt":
-            opts = {**common, "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2,
-                                        "bound_push": 1e-6, "bound_frac": 1e-6, "sb": "yes",
-                                        "linear_solver": "mumps"}}
-        elif name == "sqp":
-            opts = {**common, "qpsol": "qrqp", "max_iter": max_iter, "print_header": False,
-                    "print_iteration": False, "print_status": False, "qpsol_options": {"print_iter": False,
-                                                                                      "print_header": False,
-                                                                                      "error_on_fail": False},
-                    "convexify_strategy": "regularize", "tol_pr": 1e-6, "tol_du": 1e-6}
-            name = "sqpmethod"
+            opts = {**common, "ipopt": {**ip, "sb": "yes", "linear_solver": "mumps"}}
         else:
             raise ValueError(f"solver {name!r}; allowed: {', '.join(SOLVERS)}")
         S = ca.nlpsol(f"mpc_{name}", name, self.nlp, opts)
         self._solvers[key] = S
         return S
 
-    def parameters(self, positions: np.ndarray, previous_mode: int, references: np.ndarray,
-                   previous_speeds: np.ndarray | None = None, first_mode: int | None = None) -> np.ndarray:
-        """The parameter vector: current positions [m], the mode applied last, references (N, n_cyl) [m],
-        the mean speeds of the last slot [m/s] (default 0), and for ``fixed_first`` the first slot's mode."""
+    def state(self, positions: np.ndarray, charge: float, previous_mode: int,
+              previous_speeds: np.ndarray | None = None, omega: float = 0.0) -> np.ndarray:
+        """A stage state: positions [m], stored charge oil [fraction], the last mode, its mean speeds [m/s],
+        the shaft speed [rad/s]."""
         wprev = np.zeros(self.M)
         wprev[previous_mode] = 1.0
         dprev = np.zeros(self.nc) if previous_speeds is None else np.asarray(previous_speeds, float)
-        parts = [np.asarray(positions, float), wprev, dprev, np.asarray(references, float).ravel()]
+        return np.concatenate([np.asarray(positions, float), [float(charge)], wprev, dprev,
+                               [float(np.clip(omega / self.model.n_max, -1.0, 1.0))]])
+
+    def parameters(self, x0: np.ndarray, references: np.ndarray, first_mode: int | None = None) -> np.ndarray:
+        """The parameter vector: the initial stage state (:meth:`state`), references (N, n_cyl) [m] and, for
+        ``fixed_first``, the first slot's mode."""
+        parts = [np.asarray(x0, float), np.asarray(references, float).ravel()]
         if self.fixed_first:
             if first_mode is None:
                 raise ValueError("fixed_first: the first slot's mode is needed")
@@ -275,76 +288,57 @@ class HorizonNlp:
             parts.append(w0)
         return np.concatenate(parts)
 
-    def solve(self, p: np.ndarray, z0: np.ndarray, *, solver: str = "fatrop", lam_g=None, lam_x=None,
-              lbx: np.ndarray | None = None, ubx: np.ndarray | None = None, max_iter: int = 100) -> HorizonSolution:
-        """Solve from ``z0`` with parameters ``p`` (optional bounds, e.g. fixed first-slot weights)."""
+    def solve(self, p: np.ndarray, z0: np.ndarray, *, solver: str = "fatrop", max_iter: int = 100) -> HorizonSolution:
+        """Solve from ``z0`` with parameters ``p``."""
         S = self.solver(solver, max_iter=max_iter)
-        lbx = self.lbx if lbx is None else lbx
-        ubx = self.ubx if ubx is None else ubx
-        kw = {}
-        if lam_g is not None:
-            kw["lam_g0"] = lam_g
-        if lam_x is not None:
-            kw["lam_x0"] = lam_x
         t0 = time.perf_counter()
-        r = S(x0=np.clip(z0, lbx, ubx), p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, **kw)
+        r = S(x0=np.clip(z0, self.lbx, self.ubx), p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t0
         st = S.stats()
         z = np.asarray(r["x"]).ravel()
-        return self._unpack(z, st, wall, 1e3 * float(r["f"]), np.asarray(r["lam_g"]).ravel(),
-                            np.asarray(r["lam_x"]).ravel())
-
-    def _unpack(self, z, st, wall, f, lam_g, lam_x) -> HorizonSolution:
         N, nc, M = self.N, self.nc, self.M
-        w = np.array([z[self.u_index(i):self.u_index(i) + M] for i in range(N)])
-        d = np.array([z[self.u_index(i) + M:self.u_index(i) + M + nc] for i in range(N)])
-        v = d / (w[:, 1:] + _EPS)  # the speed while connected
-        x = np.array([z[self.x_index(i):self.x_index(i) + nc] for i in range(N + 1)])
-        ok = bool(st.get("success", False)) and np.all(np.isfinite(z))
-        return HorizonSolution(ok, str(st.get("return_status", "")), w, v, x, f, float(self._energy(z)),
-                               int(st.get("iter_count", 0)), wall, z, lam_g, lam_x)
+        U = np.array([z[self.u_index(i):self.u_index(i) + self.nus] for i in range(N)])
+        Xs = np.array([z[self.x_index(i):self.x_index(i) + self.nxs] for i in range(N + 1)])
+        w, d = U[:, :M], U[:, M:M + nc]
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(z)))
+        return HorizonSolution(ok, str(st.get("return_status", "")), w, d / (w[:, 1:] + _EPS), Xs[:, :nc],
+                               Xs[:, nc], 1e3 * float(r["f"]), float(self._energy(z)), int(st.get("iter_count", 0)),
+                               wall, z)
 
-    # -- warm starts ------------------------------------------------------------------------
-    def initial_guess(self, positions: np.ndarray, previous_mode: int, references: np.ndarray) -> np.ndarray:
-        """A cold start: the previous mode held at the speeds that follow the references."""
-        N, nc, M = self.N, self.nc, self.M
+    # -- initial points ------------------------------------------------------------------------
+    def initial_guess(self, x0: np.ndarray, references: np.ndarray) -> np.ndarray:
+        """A consistent point: equal weights, the mean speeds that follow the references (half the bounds at
+        most), the charge held, slacks just off their bounds."""
+        N, nc, M, m = self.N, self.nc, self.M, self.model
         z = np.zeros(self.nz)
-        x = np.asarray(positions, float).copy()
-        wp = np.zeros(M)
-        wp[previous_mode] = 1.0
-        dp = np.zeros(nc)
+        xs = np.asarray(x0, float).copy()
+        vlo = np.array([m.bounds(k)[0] for k in range(nc)])
+        vhi = np.array([m.bounds(k)[1] for k in range(nc)])
+        w = np.full(M, 1.0 / M)
         for i in range(N):
-            z[self.x_index(i):self.x_index(i) + self.nxs] = np.concatenate([x, wp, dp])
-            w = np.full(M, 1.0 / M)
-            vlo = np.array([self.model.bounds(k)[0] for k in range(nc)])
-            vhi = np.array([self.model.bounds(k)[1] for k in range(nc)])
-            v = np.clip((references[i] - x) / (self.h * w[1:]), 0.5 * vlo, 0.5 * vhi)
-            a = self.u_index(i)
-            z[a:a + M] = w
-            z[a + M:a + M + nc] = w[1:] * v
-            e = [max((w[k + 1] + _EPS) * float(self.model.power(k, v[k])) / 1e3 / self.model.eta_pump,
-                     (w[k + 1] + _EPS) * float(self.model.power(k, v[k])) / 1e3 * self.model.eta_regen) + 1e-3
-                 for k in range(nc)]
-            z[a + M + nc:a + M + 2 * nc] = e
-            z[a + M + 2 * nc:a + 2 * M + 2 * nc] = np.abs(w - wp) + 1e-3
-            x = x + self.h * w[1:] * v
-            wp, dp = w, w[1:] * v
-        z[self.x_index(N):self.x_index(N) + self.nxs] = np.concatenate([x, wp, dp])
+            z[self.x_index(i):self.x_index(i) + self.nxs] = xs
+            v = np.clip((references[i] - xs[:nc]) / (self.h * w[1:]), 0.5 * vlo, 0.5 * vhi)
+            pw = [(w[k + 1] + _EPS) * float(m.power(k, v[k])) / 1e3 for k in range(nc)]
+            e = [max(p / m.eta_pump, p * m.eta_regen) + 1e-3 for p in pw]
+            om = xs[self.ix["om"]]
+            u = np.concatenate([w, w[1:] * v, e, np.abs(w - xs[self.ix["w"]]) + 1e-3, [1e-3, om]])
+            z[self.u_index(i):self.u_index(i) + self.nus] = u
+            xs = np.concatenate([xs[:nc] + self.h * w[1:] * v, [xs[nc]], w, w[1:] * v, [om]])
+        z[self.x_index(N):self.x_index(N) + self.nxs] = xs
         return z
 
-    def shifted(self, z: np.ndarray, positions: np.ndarray, applied_mode: int,
-                previous_speeds: np.ndarray | None = None) -> np.ndarray:
-        """The previous solution shifted by one slot (the last stage repeated), re-anchored at the measurement."""
-        N, nc, M = self.N, self.nc, self.M
+    def shifted(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """The previous solution shifted by one slot (the last stage repeated), re-anchored at ``x0``: the
+        measured positions and charge offset every stage, the first stage's memory replaced."""
+        N, nc = self.N, self.nc
+        st = self.stride
         out = np.empty_like(z)
-        out[: N * self.stride - self.stride] = z[self.stride: N * self.stride]
-        out[(N - 1) * self.stride:N * self.stride] = z[(N - 1) * self.stride:N * self.stride]
-        out[N * self.stride:] = z[N * self.stride:]
-        dx = np.asarray(positions, float) - out[:nc]
+        out[: (N - 1) * st] = z[st: N * st]
+        out[(N - 1) * st:N * st] = z[(N - 1) * st:N * st]
+        out[N * st:] = z[N * st:]
+        x0 = np.asarray(x0, float)
+        delta = x0[: nc + 1] - out[: nc + 1]
         for i in range(N + 1):
-            out[self.x_index(i):self.x_index(i) + nc] += dx
-        wp = np.zeros(M)
-        wp[applied_mode] = 1.0
-        out[nc:nc + M] = wp
-        out[nc + M:nc + M + nc] = 0.0 if previous_speeds is None else previous_speeds
+            out[self.x_index(i):self.x_index(i) + nc + 1] += delta
+        out[: self.nxs] = x0
         return out

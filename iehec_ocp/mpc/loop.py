@@ -29,9 +29,9 @@ from iehec_ocp.mpc.controller import Decision, MpcController
 from iehec_ocp.ocp.baselines import DEFAULT_GAINS
 from iehec_ocp.ocp.signals import signal_function
 from iehec_ocp.simulation.energy import energy_account
-from iehec_ocp.simulation.simulator import SimulationResult, Simulator
+from iehec_ocp.simulation.simulator import SimulationError, SimulationResult, Simulator
 
-__all__ = ["ClosedLoopRun", "run_closed_loop", "resting_state", "tracking_errors", "stroke_box"]
+__all__ = ["ClosedLoopRun", "run_closed_loop", "resting_state", "tracking_errors", "stroke_box", "STROKE_MARGIN"]
 
 
 def resting_state(plant: SystemModel, positions: dict[str, float] | None, params: np.ndarray) -> np.ndarray:
@@ -46,10 +46,16 @@ def resting_state(plant: SystemModel, positions: dict[str, float] | None, params
     return holding_point(plant, cylinder=first, position=positions[first], params=params, x_guess=x).x
 
 
+#: Distance of the reference positions from the end stops [m].
+STROKE_MARGIN = 0.005
+
+
 def stroke_box(plant: SystemModel, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper reference positions of each cylinder: its stroke."""
+    """Lower and upper reference positions of each cylinder: its stroke less :data:`STROKE_MARGIN` at
+    either end (a load driven onto its end stop leaves the model's valid range)."""
     topo = iehec_topology(plant, params)
-    return np.zeros(len(topo.cylinders)), np.array([c.stroke for c in topo.cylinders])
+    stroke = np.array([c.stroke for c in topo.cylinders])
+    return np.full(stroke.size, STROKE_MARGIN), stroke - STROKE_MARGIN
 
 
 def tracking_errors(t: np.ndarray, x: np.ndarray, r: np.ndarray) -> dict[str, np.ndarray]:
@@ -83,6 +89,9 @@ class ClosedLoopRun:
         Measured positions at ``result.t`` [m].
     shadow_times : ndarray
         Wall time of the same steps with the shadow solver [s] (empty without one).
+    aborted : str
+        Why the run stopped early (the full model left its valid range: a piston beyond its end stop's
+        compliance, the integrator gave up); empty when it ran to the end.
     """
 
     result: SimulationResult
@@ -95,6 +104,7 @@ class ClosedLoopRun:
     cylinders: tuple[str, ...]
     shadow_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     shadow_cpu: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    aborted: str = ""
 
     @property
     def energy(self) -> float:
@@ -150,6 +160,7 @@ class _Plant:
         self.xi = np.zeros(self.loop.nx - plant.nx)
         self.pump = self.topo.pump
         self.omega_index = plant.state(f"{self.pump}.omega")
+        self.charge_index = plant.state(f"{plant.topology.hydraulics.charge_nodes[0]}.p")
 
     def valves(self, mode: int) -> dict[str, float]:
         out = {n: 0.0 for n in self.topo.valve_inputs}
@@ -231,7 +242,7 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     R = references(trace, start, grid, lo, hi)
     sim = _Plant(plant, pp, gains or load_gains(DEFAULT_GAINS), rtol, dt_out)
     controller.reset(0)
-    parts, decisions, modes, shadow_t, shadow_c = [], [], [], [], []
+    parts, decisions, modes, shadow_t, shadow_c, aborted = [], [], [], [], [], ""
     q_off = np.zeros(len(plant.quadrature_names))
     for k in range(K):
         t = k * h
@@ -244,19 +255,23 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
             refs = np.column_stack([np.interp(tf, grid, R[:, j]) for j in range(len(names))])
         else:
             refs = np.clip(r_now + np.outer(h * np.arange(1, N + 1), v_cmd), lo, hi)
+        pc = float(x[sim.charge_index])
         if shadow is not None:
             shadow.last_mode, shadow.on_for = controller.last_mode, controller.on_for
-            sd = shadow.decide(pos, omega, refs)
+            sd = shadow.decide(pos, omega, refs, pc)
             shadow_t.append(sd.solve_time)
             shadow_c.append(sd.cpu_time)
-        dec = controller.decide(pos, omega, refs)
-        if dec.fallback:
-            mode = 1 + (controller.last_mode % len(names))  # the thesis alternation: the next cylinder in turn
-            tt, xx, uu, qq = sim.with_pi(t, h, x, mode, v_cmd)
-        else:
-            mode = dec.mode
-            tt, xx, uu, qq = sim.open_loop(t, h, x, mode, dec, first=(k == 0))
-            sim.xi[:] = 0.0  # a later fallback starts its PI integrators afresh
+        dec = controller.decide(pos, omega, refs, pc)
+        mode = 1 + (controller.last_mode % len(names)) if dec.fallback else dec.mode  # fallback: next in turn
+        try:
+            if dec.fallback:
+                tt, xx, uu, qq = sim.with_pi(t, h, x, mode, v_cmd)
+            else:
+                tt, xx, uu, qq = sim.open_loop(t, h, x, mode, dec, first=(k == 0))
+                sim.xi[:] = 0.0  # a later fallback starts its PI integrators afresh
+        except SimulationError as exc:  # the plant left its valid range: the run ends here, reported
+            aborted = f"t = {t:.1f} s: {exc}"
+            break
         controller.applied(mode, dec, pos)
         sl = slice(0 if k == 0 else 1, None)
         parts.append((tt[sl], xx[sl], uu[sl], qq[sl] + q_off))
@@ -266,6 +281,8 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
         modes.append(mode)
         if progress is not None:
             progress(k + 1, K)
+    if not parts:  # aborted in the first slot: the start state alone
+        parts.append((np.zeros(1), x[None, :], plant.u0[None, :], np.zeros((1, q_off.size))))
     T = np.concatenate([p[0] for p in parts])
     X = np.concatenate([p[1] for p in parts])
     res = SimulationResult(plant, T, X, np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
@@ -273,5 +290,5 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     P = np.asarray(pos_fn.map(len(T))(X.T)).T if len(names) else np.zeros((len(T), 0))
     P = P.reshape(len(T), len(names))
     Rt = np.column_stack([np.interp(T, grid, R[:, j]) for j in range(len(names))])
-    return ClosedLoopRun(res, trace, h * np.arange(K), decisions, np.array(modes, int), Rt, P, names,
-                         np.array(shadow_t), np.array(shadow_c))
+    return ClosedLoopRun(res, trace, h * np.arange(len(decisions)), decisions, np.array(modes, int), Rt, P, names,
+                         np.array(shadow_t[: len(decisions)]), np.array(shadow_c[: len(decisions)]), aborted)

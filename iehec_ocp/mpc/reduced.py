@@ -15,10 +15,17 @@ held at its resting value).  Along a grid of speeds this gives, per mode:
 * the main pressures, which bound the speed range (every pressure in ``[p_min, p_max]``) together with
   ``|v| <= v_max`` and ``|omega| <= n_max``.
 
-Cubic B-splines through the trim points (``casadi.interpolant``) are the controller model: with mode
-weights ``w_m`` and the speeds ``v_k`` while connected, ``dx_k/dt = w_k v_k`` and the electric power is
-``sum_k w_k max(P_k(v_k) / eta_pump, eta_regen P_k(v_k))`` (the 0.90 / 0.86 rule).  Every number comes
-from the model and its parameter vector; :func:`verify_reduced` replays slots on the full model.
+* ``q_k(v)``: the flow the connected cylinder draws from the charge line through the PO check valves
+  (its differential flow, ``(A_piston - A_rod) v`` in every quadrant).
+
+The slow charge circuit (:class:`ChargeCircuit`) is the one state the reduced model keeps besides the
+positions: the oil stored in the accumulator, ``dV/dt = S(V) - sum_k w_k q_k(v_k)`` with the boost pump
+minus the charge relief ``S`` (Eq. 3.9) evaluated on the model's outputs along the accumulator's
+characteristic.  Cubic B-splines through the points (``casadi.interpolant``) are the controller model:
+with mode weights ``w_m`` and the speeds ``v_k`` while connected, ``dx_k/dt = w_k v_k`` and the electric
+power is ``sum_k w_k max(P_k(v_k) / eta_pump, eta_regen P_k(v_k))`` (the 0.90 / 0.86 rule).  Every number
+comes from the model and its parameter vector; :mod:`~iehec_ocp.mpc.verification` replays slots on the
+full model.
 """
 
 from __future__ import annotations
@@ -33,7 +40,11 @@ from iehec_ocp.analysis.trim import TrimError, trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 
-__all__ = ["CylinderMap", "ReducedModel", "build_reduced_model", "main_nodes"]
+__all__ = ["CylinderMap", "ChargeCircuit", "ReducedModel", "build_reduced_model", "main_nodes", "RESERVE"]
+
+#: Reserve of the accumulator the controller keeps [fraction of its oil at rest]: below its precharge the
+#: accumulator is empty and the charge pressure, the suction line with it, collapses within a slot.
+RESERVE = 0.15
 
 
 def main_nodes(plant: SystemModel) -> tuple[str, ...]:
@@ -60,6 +71,8 @@ class CylinderMap:
         Highest and lowest main pressure [Pa].
     v_min, v_max : float
         Speed range [m/s] in which every constraint holds (piston speed, n_max, pressures).
+    q_charge : ndarray
+        Flow drawn from the charge line [m^3/s] (> 0 out of it).
     """
 
     cylinder: str
@@ -70,6 +83,47 @@ class CylinderMap:
     p_low: np.ndarray
     v_min: float
     v_max: float
+    q_charge: np.ndarray
+
+
+@dataclass
+class ChargeCircuit:
+    """The charge line as the controller sees it: stored oil against supply.
+
+    Attributes
+    ----------
+    node : str
+        The charge node.
+    pressure : ndarray
+        Pressures of the table [Pa] (the accumulator holding oil, increasing).
+    volume : ndarray
+        Oil in the accumulator(s) there [m^3].
+    net_supply : ndarray
+        Boost pump minus charge relief flow there [m^3/s] (Eq. 3.9).
+    v_rest : float
+        Oil at the resting charge pressure [m^3] (the unit of the controller's charge state).
+    reserve : float
+        Smallest stored oil the controller keeps [fraction of ``v_rest``].
+    """
+
+    node: str
+    pressure: np.ndarray
+    volume: np.ndarray
+    net_supply: np.ndarray
+    v_rest: float
+    reserve: float = RESERVE
+    _fn: dict = field(default_factory=dict, repr=False)
+
+    def fraction(self, p: float) -> float:
+        """The stored oil at the charge pressure ``p`` [fraction of ``v_rest``] (0 below the precharge)."""
+        return float(np.interp(p, self.pressure, self.volume, left=0.0)) / self.v_rest
+
+    def supply(self, c):
+        """Net supply [fraction of ``v_rest`` per s] at the stored oil ``c`` (numeric or CasADi)."""
+        if "s" not in self._fn:
+            self._fn["s"] = ca.interpolant("charge_supply", "bspline", [self.volume / self.v_rest],
+                                           self.net_supply / self.v_rest)
+        return self._fn["s"](c)
 
 
 @dataclass
@@ -88,6 +142,7 @@ class ReducedModel:
         The 0.90 / 0.86 rule, the speed limit [rad/s] and the shaft's time constant [s] (Eq. 3.1).
     p_charge : float
         The charge pressure the points were computed at [Pa].
+    charge : ChargeCircuit
     """
 
     plant: SystemModel
@@ -98,6 +153,7 @@ class ReducedModel:
     n_max: float
     tau: float
     p_charge: float
+    charge: ChargeCircuit
     _fns: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -119,6 +175,10 @@ class ReducedModel:
     def omega(self, k: int, v):
         """Shaft-speed reference ``omega_k(v)`` [rad/s] that moves cylinder ``k`` at ``v``."""
         return self._spline(k, "omega_ref")(v)
+
+    def charge_draw(self, k: int, v):
+        """Flow ``q_k(v)`` [m^3/s] cylinder ``k`` draws from the charge line while connected at ``v``."""
+        return self._spline(k, "q_charge")(v)
 
     def electric_power(self, k: int, v: float) -> float:
         """Electric power [W] with the exact 0.90 / 0.86 rule at ``v`` (numeric)."""
@@ -160,18 +220,22 @@ class ReducedModel:
 
 def _trim_branch(plant: SystemModel, cyl: str, position: float, speeds: np.ndarray, params: np.ndarray,
                  hold: dict, start) -> list:
-    """Trim points along ``speeds``, each started from its neighbour (continuation from ``start``)."""
+    """Trim points along ``speeds``: each started from its neighbour (continuation from ``start``), else from
+    the load's guesses in both quadrants of Fig. 3.2 (where the flow path changes quadrant, e.g. a light
+    lift pushed out by the charge pressure over its area difference, ``omega(v)`` jumps between the
+    chambers' areas and the neighbour is no start).  A speed where neither converges is left out (inside
+    a quadrant change there may be no steady motion); beyond n_max none does."""
     points, guess = [], start.x
     for v in speeds:
-        try:
-            op = trim(plant, cylinder=cyl, speed=float(v), position=position, params=params, x_guess=guess,
-                      hold=hold)
-        except TrimError:
-            # beyond here no steady motion on this branch: n_max, or (a gravity-driven extension) the
-            # flow path changes quadrant (Fig. 3.2) and omega(v) jumps; the map stays on the branch
+        for x_guess in (guess, None):
+            try:
+                op = trim(plant, cylinder=cyl, speed=float(v), position=position, params=params, x_guess=x_guess,
+                          hold=hold)
+            except TrimError:
+                continue
+            points.append(op)
+            guess = op.x
             break
-        points.append(op)
-        guess = op.x
     return points
 
 
@@ -189,10 +253,12 @@ def _cylinder_map(plant: SystemModel, k: int, params: np.ndarray, hold: dict, v_
     v = np.array([op.x[plant.state(c.velocity_state)] for op in pts])
     om = np.array([op.input(f"{topo.pump}.omega_ref") for op in pts])
     nodes = main_nodes(plant)
-    ph, hi, lo = [], [], []
+    charge_valves = _charge_valves(plant)
+    ph, hi, lo, qc = [], [], [], []
     for op in pts:
         y = plant.evaluate_outputs(op.x, op.u, op.p)
         ph.append(y[f"{topo.pump}.P_hyd"])
+        qc.append(sum(sign * y[f"{name}.Q"] for name, sign in charge_valves))
         pr = [op.state(f"{n}.p") for n in nodes]
         hi.append(max(pr))
         lo.append(min(pr))
@@ -205,7 +271,47 @@ def _cylinder_map(plant: SystemModel, k: int, params: np.ndarray, hold: dict, v_
     b = i0
     while b < len(pts) - 1 and ok[b + 1]:
         b += 1
-    return CylinderMap(c.name, v, om, np.array(ph), hi, lo, float(v[a]), float(v[b]))
+    return CylinderMap(c.name, v, om, np.array(ph), hi, lo, float(v[a]), float(v[b]), np.array(qc))
+
+
+_SUPPLY_KINDS = ("boost_pump", "relief_valve")
+
+
+def _on_charge(plant: SystemModel):
+    """``(component, sign)`` of every component on the charge node except accumulators: ``sign`` +1 when its
+    flow (a -> b) leaves the node."""
+    node = plant.topology.hydraulics.charge_nodes[0]
+    for comp in plant.topology.components:
+        ports = comp.ports
+        if comp.kind == "accumulator" or node not in ports.values():
+            continue
+        yield comp, (1.0 if ports.get("a") == node else -1.0)
+
+
+def _charge_valves(plant: SystemModel) -> list[tuple[str, float]]:
+    """The check valves between the charge line and the IEHEC lines (the cylinders' differential flow)."""
+    return [(c.name, s) for c, s in _on_charge(plant) if c.kind not in _SUPPLY_KINDS]
+
+
+def _charge_circuit(plant: SystemModel, rest: np.ndarray, params: np.ndarray) -> ChargeCircuit:
+    """The accumulator's oil and the net supply along the charge pressure, from the model's outputs."""
+    node = plant.topology.hydraulics.charge_nodes[0]
+    i = plant.state(f"{node}.p")
+    supply = [(c.name, -s) for c, s in _on_charge(plant) if c.kind in _SUPPLY_KINDS]  # + into the node
+    accs = [c.name for c in plant.topology.components if c.kind == "accumulator" and node in c.ports.values()]
+    p_rest = float(rest[i])
+    grid = np.linspace(0.2 * p_rest, p_rest + 3e5, 241)
+    vol, net = [], []
+    for p in grid:
+        x = rest.copy()
+        x[i] = p
+        y = plant.evaluate_outputs(x, plant.u0, params)
+        vol.append(sum(y[f"{a}.V_oil"] for a in accs))
+        net.append(sum(s * y[f"{n}.Q"] for n, s in supply))
+    vol, net = np.array(vol), np.array(net)
+    keep = np.concatenate([[False], np.diff(vol) > 1e-12]) & (vol > 0)
+    v_rest = float(np.interp(p_rest, grid, vol))
+    return ChargeCircuit(node, grid[keep], vol[keep], net[keep], v_rest)
 
 
 def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *, v_max: float = 0.15,
@@ -238,4 +344,4 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
     p_max = float(hyd.relief_setting) - relief_margin
     maps = tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max) for k in range(len(topo.cylinders)))
     return ReducedModel(plant, p, maps, float(topo.eta_pump), float(topo.eta_regen), float(topo.n_max),
-                        float(topo.tau), float(next(iter(hold.values()), math.nan)))
+                        float(topo.tau), float(next(iter(hold.values()), math.nan)), _charge_circuit(plant, rest.x, p))
