@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.io.interrupts import raise_if_interrupted, watch_interrupts
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import CylinderRole, IehecTopology, iehec_topology
 
@@ -363,9 +364,11 @@ def _solve_steady(system: SystemModel, x: np.ndarray, u: np.ndarray, p: np.ndarr
                          ("kinsol", {"abstol": 1e-12, "strategy": "linesearch", "verbose": False,
                                      "disable_internal_warnings": True, **quiet})):
         try:
-            G = ca.rootfinder("trim_rf", solver, rf, opts)
-            cand = np.asarray(G(z0)).ravel()
+            with watch_interrupts() as watch:
+                G = ca.rootfinder("trim_rf", solver, rf, opts)
+                cand = np.asarray(G(z0)).ravel()
         except RuntimeError:
+            raise_if_interrupted(watch)  # a Ctrl-C, not a failed solver: stop
             continue
         r = np.asarray(rf(cand)).ravel()
         if np.all(np.isfinite(r)) and np.max(np.abs(r)) <= tol:

@@ -28,6 +28,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.io.interrupts import raise_if_interrupted, watch_interrupts
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.models import ConvexifiedModel, relief_setting
@@ -320,7 +321,13 @@ class TranscribedNlp:
         if lam_x0 is not None:
             kw["lam_x0"] = lam_x0
         t0 = time.perf_counter()
-        r = S(x0=x_init, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg, **kw)
+        with watch_interrupts() as watch:  # IPOPT takes a Ctrl-C for a failed iteration and stops quietly
+            try:
+                r = S(x0=x_init, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg, **kw)
+            except RuntimeError:
+                raise_if_interrupted(watch)
+                raise
+        raise_if_interrupted(watch)
         wall = time.perf_counter() - t0
         return self.unpack(np.asarray(r["x"]).ravel(), S.stats(), wall, np.asarray(r["lam_g"]).ravel(),
                            np.asarray(r["lam_x"]).ravel())

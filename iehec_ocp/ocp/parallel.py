@@ -17,6 +17,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import TypeVar
 
+from iehec_ocp.io.interrupts import quiet_worker_interrupts
+
 __all__ = ["run_parallel", "race", "available_workers"]
 
 T = TypeVar("T")
@@ -63,7 +65,8 @@ def run_parallel(tasks: Sequence[Callable[[], T]]) -> list[T]:
         return [t() for t in tasks]
     _TASKS = tasks
     try:
-        with ProcessPoolExecutor(max_workers=workers - 1, mp_context=mp.get_context("fork")) as pool:
+        with ProcessPoolExecutor(max_workers=workers - 1, mp_context=mp.get_context("fork"),
+                                 initializer=quiet_worker_interrupts) as pool:
             futures = [pool.submit(_run_task, k) for k in range(1, len(tasks))]
             first = tasks[0]()
             return [first] + [f.result() for f in futures]
@@ -102,7 +105,7 @@ def race(tasks: Sequence[Callable[[], T]], *, done: Callable[[T], bool], grace: 
         return [t() for t in tasks]
     _TASKS = tasks
     t0 = time.perf_counter()
-    pool = mp.get_context("fork").Pool(processes=workers)
+    pool = mp.get_context("fork").Pool(processes=workers, initializer=quiet_worker_interrupts)
     try:
         pending = {k: pool.apply_async(_run_task, (k,)) for k in range(len(tasks))}
         results: list[T | None] = [None] * len(tasks)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.io.interrupts import Interrupted, watch_interrupts
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.io.validation import validate_run
 from iehec_ocp.model.load import MechanicalLoad
@@ -56,7 +57,12 @@ def recommended_tolerance(system: SystemModel) -> float:
 
 
 class SimulationError(RuntimeError):
-    """The integrator failed, or a piston left its stroke; the message says when and in which state."""
+    """The integrator failed, or a piston left its stroke; the message says when and in which state.
+
+    A Ctrl-C during a run is not one: it raises :class:`~iehec_ocp.io.interrupts.Interrupted` (a
+    :class:`KeyboardInterrupt`) with the time of the interval being integrated, also when it
+    arrives inside CVODES (which reports it as a failed right-hand side).
+    """
 
 
 class Simulator:
@@ -181,6 +187,8 @@ class Simulator:
         SimulationError
             When the integrator fails or a piston leaves its stroke by more than the end
             stop's modelled compliance (naming the cylinder, the time and the forces).
+        Interrupted
+            On Ctrl-C (a :class:`KeyboardInterrupt`), with the time of the interval being integrated.
         """
         s = self.system
         if schedule is None:
@@ -236,31 +244,37 @@ class Simulator:
 
             bar = tqdm(total=duration, unit="s sim", bar_format="{l_bar}{bar}| {n:.2f}/"
                        "{total:.2f} s [{elapsed}<{remaining}]")
-        nsteps, a = 0, 1
+        nsteps, a, ta = 0, 1, t0
         try:
-            for (ta, tb, u), n_out in zip(segs, n_outs, strict=True):
-                h, b = tb - ta, a + n_out
-                integ, buf, run, xa, pa = self._evaluator(n_out)
-                xa[:] = x / self._nom
-                pa[: s.nu], pa[s.nu: -1], pa[-1] = u, p, h
-                buf.set_res(integ.index_out("xf"), memoryview(X[a:b]))
-                if Q.shape[1]:
-                    buf.set_res(integ.index_out("qf"), memoryview(Q[a:b]))
-                try:
-                    run()
-                except RuntimeError as exc:
-                    raise SimulationError(self._diagnose(ta, h, x, u, p, exc)) from None
-                X[a:b] *= self._nom
-                T[a:b] = ta + h * np.arange(1, n_out + 1) / n_out
-                problem = self._strokes.violation(T[a:b], X[a:b], u[None, :], p)
-                if problem:
-                    raise SimulationError(problem)
-                Q[a:b] += Q[a - 1]
-                U[a:b] = u
-                nsteps += int(buf.stats().get("nsteps", 0))
-                x, a = X[b - 1], b
-                if bar is not None:
-                    bar.update(h)
+            with watch_interrupts() as watch:
+                for (ta, tb, u), n_out in zip(segs, n_outs, strict=True):
+                    h, b = tb - ta, a + n_out
+                    integ, buf, run, xa, pa = self._evaluator(n_out)
+                    xa[:] = x / self._nom
+                    pa[: s.nu], pa[s.nu: -1], pa[-1] = u, p, h
+                    buf.set_res(integ.index_out("xf"), memoryview(X[a:b]))
+                    if Q.shape[1]:
+                        buf.set_res(integ.index_out("qf"), memoryview(Q[a:b]))
+                    try:
+                        run()
+                    except RuntimeError as exc:  # CasADi reports a Ctrl-C in its callbacks as a failure
+                        raise (Interrupted(ta) if watch.triggered else
+                               SimulationError(self._diagnose(ta, h, x, u, p, exc))) from None
+                    X[a:b] *= self._nom
+                    T[a:b] = ta + h * np.arange(1, n_out + 1) / n_out
+                    problem = self._strokes.violation(T[a:b], X[a:b], u[None, :], p)
+                    if problem:
+                        raise SimulationError(problem)
+                    Q[a:b] += Q[a - 1]
+                    U[a:b] = u
+                    nsteps += int(buf.stats().get("nsteps", 0))
+                    x, a = X[b - 1], b
+                    if bar is not None:
+                        bar.update(h)
+        except Interrupted:
+            raise
+        except KeyboardInterrupt:
+            raise Interrupted(ta) from None
         finally:
             if bar is not None:
                 bar.close()

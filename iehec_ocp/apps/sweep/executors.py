@@ -85,8 +85,11 @@ def make_executor(scheduler: str | None = None, max_workers: int | None = None) 
     if max_workers is not None and (not isinstance(max_workers, int) or max_workers < 1):
         raise ValueError(f"max_workers must be a positive int or None, got {max_workers!r}")
     if scheduler is None or scheduler == "process":
+        from iehec_ocp.io.interrupts import quiet_worker_interrupts
+
         return cf.ProcessPoolExecutor(
-            max_workers=max_workers, mp_context=multiprocessing.get_context("spawn")
+            max_workers=max_workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=quiet_worker_interrupts,  # Ctrl-C: the workers end silently, the parent reports
         )
     if scheduler == "local":
         distributed = _import_distributed()
