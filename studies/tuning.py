@@ -20,7 +20,6 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     """Tune over the grid of ``design/tune_velocity_pi.toml`` (a 4-point grid when quick)."""
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(MODELS[0])
-    spec = dataclasses.replace(spec, output=out / "velocity_pi_tuned.toml")  # paths: relative to the spec file
     if quick:
         # cycle_duration: the chapter-7 study's quick cycle, so that its run with the hand gains is shared (memo)
         spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=10.0, step_duration=0.4)

@@ -116,13 +116,34 @@ def test_cli_tune_and_linearize(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "tune", str(spec.source), "--no-verify",
                            "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "pm_gains.toml").exists()
+    assert (tmp_path / "o" / "pm_gains.toml").exists()
+    assert not (tmp_path / "pm_gains.toml").exists()  # the spec's output only with --write-gains
     assert (tmp_path / "o" / "figures" / "pm_bode.png").stat().st_size > 0
     proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "linearize", "models/iehec_mass.toml",
                            "--out", str(tmp_path / "l")], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "hydraulic natural frequency" in proc.stdout
     assert (tmp_path / "l" / "nyquist.pdf").stat().st_size > 0
+
+
+def test_tune_writes_the_spec_output_only_when_told(tmp_path, capsys):
+    """--write-gains writes the spec's [tuning] output (relative to the spec), whole; without an output key
+    it is refused before the run; --out is replaced whole."""
+    from iehec_ocp.apps.cli import main
+
+    spec = _spec(tmp_path, "phase_margin", name="pm")
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "stale.txt").write_text("from an earlier run")
+    (tmp_path / "o" / ".iehec-ocp-output").write_text("")
+    assert main(["tune", str(spec.source), "--no-verify", "--write-gains", "--out", str(tmp_path / "o")]) == 0
+    assert load_gains(tmp_path / "pm_gains.toml").kp == pytest.approx(load_gains(tmp_path / "o" / "pm_gains.toml").kp)
+    assert not (tmp_path / "o" / "stale.txt").exists()
+    assert "(--write-gains)" in capsys.readouterr().out
+    bare = tmp_path / "bare.toml"
+    bare.write_text(spec.source.read_text().replace(f'output = "{tmp_path}/pm_gains.toml"\n', ""))
+    assert main(["tune", str(bare), "--write-gains", "--out", str(tmp_path / "o2")]) == 2
+    assert "has no [tuning] output" in capsys.readouterr().err
+    assert not (tmp_path / "o2").exists()
 
 
 def test_trim_and_loop_plant_on_the_crane():

@@ -16,30 +16,31 @@ import time
 from pathlib import Path
 
 from iehec_ocp.apps.fmu.cli import add_fmu_parsers
-from iehec_ocp.apps.simulate_cli import DEFAULT_GAINS, add_simulate_parser, number_option
+from iehec_ocp.apps.simulate_cli import add_simulate_parser, gains_option, number_option, output_folder_option
+from iehec_ocp.io.bundled import DEFAULT_CONVENTIONAL_MODEL, DEFAULT_MODEL, bundled_file
 
 __all__ = ["main", "build_parser"]
 
 
 def _cmd_compare(args) -> int:
     from iehec_ocp.apps.comparison import run_comparison
-
-    out = Path(args.out)
     from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.io.files import write_atomic
     from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.io.output_folder import OutputFolder
 
+    folder = OutputFolder(args.out, command="compare")
     res = run_comparison(load_model(args.iehec_model).system, load_model(args.conventional_model).system,
                          load_gains(args.gains), progress=not args.quiet)
-    res.to_csv(out / "comparison_energy.csv")
     table = res.table()
-    from iehec_ocp.io.files import write_atomic
-
-    write_atomic(out / "comparison.txt", table + "\n")
-    figs = {} if args.no_figures else res.figures(out / "figures")
+    with folder as tmp:
+        res.to_csv(tmp / "comparison_energy.csv")
+        write_atomic(tmp / "comparison.txt", table + "\n")
+        figs = {} if args.no_figures else res.figures(tmp / "figures")
     if not args.quiet:
         print(table)
-        print(f"wrote {out}/comparison_energy.csv, comparison.txt" + (f" and {2 * len(figs)} figure files"
-                                                                    if figs else ""))
+        print(f"wrote {folder.dest}/comparison_energy.csv, comparison.txt"
+              + (f" and {2 * len(figs)} figure files" if figs else ""))
     return 0
 
 
@@ -60,18 +61,15 @@ def _check_operating_point(args, system) -> None:
 def _cmd_linearize(args) -> int:
     import warnings
 
-    import control
     import numpy as np
 
-    from iehec_ocp.analysis.frequency import loop_metrics
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
     from iehec_ocp.analysis.loop_states import held_states
-    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
-    from iehec_ocp.apps.plotting import save_figure
-    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.io.output_folder import OutputFolder
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    folder = OutputFolder(args.out, command="linearize")
     system = load_model(args.model).system
     _check_operating_point(args, system)
     op = trim(system, cylinder=args.cylinder, speed=args.speed, position=args.position)
@@ -95,7 +93,20 @@ def _cmd_linearize(args) -> int:
               f"{hf.wn_analytic:.1f} rad/s analytic sqrt(beta (A_A^2/V_A + A_B^2/V_B) / m)")
     except ValueError as exc:  # the analytic formula needs a point mass (not the crane's booms)
         print(f"hydraulic natural frequency: not computed ({exc})")
-    out = Path(args.out)
+    with folder as out:
+        files = _linearize_figures(args, system, G, inputs, outputs, out)
+    print(f"wrote {sum(len(v) for v in files.values())} figure files in {folder.dest}")
+    return 0
+
+
+def _linearize_figures(args, system, G, inputs: list[str], outputs: list[str], out: Path) -> dict:
+    """The Bode figure, and for the speed reference the loop margins with the gains and the Nyquist figure."""
+    from iehec_ocp.analysis.frequency import loop_metrics
+    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
+    from iehec_ocp.apps.plotting import save_figure
+    from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.model.topology import iehec_topology
+
     files = {}
     siso = G.nstates and len(inputs) == 1 and len(outputs) == 1
     files["bode"] = save_figure(bode_figure({f"{inputs[0]} -> {outputs[0]}": G[0, 0]},
@@ -103,8 +114,6 @@ def _cmd_linearize(args) -> int:
                                 out / "bode")
     if siso and inputs == ["iehec.omega_ref"]:
         g = load_gains(args.gains)
-        from iehec_ocp.model.topology import iehec_topology
-
         sign = iehec_topology(system).cylinder(args.cylinder).sign
         L = sign * G * g.controller()
         m = loop_metrics(sign * G, g)
@@ -112,37 +121,56 @@ def _cmd_linearize(args) -> int:
               f"Ms {m.Ms:.3f}, bandwidth {m.bandwidth:.1f} rad/s, stable {m.stable}")
         files["nyquist"] = save_figure(nyquist_figure(L, Ms_circle=1.4, xlim=(-3, 2), ylim=(-3, 2),
                                                       title="Nyquist of the velocity loop"), out / "nyquist")
-        del control
-    print(f"wrote {sum(len(v) for v in files.values())} figure files in {out}")
-    return 0
+    return files
 
 
 def _cmd_tune(args) -> int:
     import warnings
 
     from iehec_ocp.apps.tuning_figures import tuning_figures
+    from iehec_ocp.io.output_folder import OutputFolder
     from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    folder = OutputFolder(args.out, command="tune")
     spec = load_tuning_spec(args.spec)
+    gains_file = _gains_target(args, spec)
     print(f"tuning {spec.name}: {len(spec.grid())} grid points, method {spec.method}")
     res = run_tuning(spec, verify=not args.no_verify, progress=True)
-    out = Path(args.out)
-    files = res.write(out)
-    figs = tuning_figures(res, out / "figures")
+    with folder as tmp:
+        files = {k: folder.final(v) for k, v in res.write(tmp).items()}
+        figs = tuning_figures(res, tmp / "figures")
     print(res.table())
     print(f"wrote gains {files['gains']}, table {files['csv']} and {2 * len(figs)} figure files")
+    if gains_file is not None:
+        print(f"wrote gains {res.write_gains(gains_file)} (--write-gains)")
     return 0
+
+
+def _gains_target(args, spec) -> Path | None:
+    """The gains file ``--write-gains`` names (the spec's ``[tuning] output`` without a FILE), or None."""
+    if args.write_gains is None:
+        return None
+    if args.write_gains:
+        return Path(args.write_gains)
+    if spec.output is None:
+        raise ValueError(f"--write-gains: {args.spec} has no [tuning] output (the gains file to update); "
+                         "allowed: --write-gains FILE, or an output key in the spec")
+    return Path(spec.output)
 
 
 def _cmd_report(args) -> int:
     import warnings
 
     from iehec_ocp.apps.report import run_report
+    from iehec_ocp.io.output_folder import OutputFolder
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    folder = OutputFolder(args.out, command="report")
     t0 = time.perf_counter()
-    index, outcomes = run_report(args.out, quick=args.quick, studies_dir=args.studies, only=args.only)
+    with folder as tmp:  # a complete report (failed studies named in it) replaces --out; an interrupted one not
+        index, outcomes = run_report(tmp, quick=args.quick, studies_dir=args.studies, only=args.only)
+        index = folder.final(index)
     failed = [o.name for o in outcomes if o.error]
     print(f"wrote {index} in {time.perf_counter() - t0:.1f} s wall ({'quick' if args.quick else 'full'} settings)"
           + (f"; failed studies: {failed}" if failed else ""))
@@ -151,7 +179,9 @@ def _cmd_report(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from iehec_ocp.apps.sweep.engine import SweepSpec, make_executor, run_sweep
+    from iehec_ocp.io.output_folder import OutputFolder
 
+    folder = OutputFolder(args.out, command="sweep")
     spec = SweepSpec.from_toml(args.spec)
     executor = make_executor(args.scheduler, args.workers) if args.scheduler else None
     try:
@@ -159,13 +189,13 @@ def _cmd_sweep(args) -> int:
     finally:
         if executor is not None:
             executor.shutdown()
-    out = Path(args.out)
-    path = res.to_csv(out / f"{spec.name}.csv")
-    msg = f"wrote {path}"
-    try:
-        msg += f" and {res.to_parquet(out / f'{spec.name}.parquet')}"
-    except ImportError:
-        pass
+    with folder as tmp:  # every row, failed cases with their errors: the run completed
+        path = folder.final(res.to_csv(tmp / f"{spec.name}.csv"))
+        msg = f"wrote {path}"
+        try:
+            msg += f" and {folder.final(res.to_parquet(tmp / f'{spec.name}.parquet'))}"
+        except ImportError:
+            pass
     print(f"{len(res.rows)} cases, {len(res.failed)} failed; {msg}")
     for r in res.failed:
         print(f"  case {r['case_id']} failed: {r['error']}")
@@ -190,10 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "and back), print and save the energy per phase with its breakdown, the ratio, the "
                     "physical bound, the reached targets, and the Fig. 7.7-7.12 analogues.")
     c.add_argument("--cycle", default="comparison", choices=["comparison"], help="work cycle")
-    c.add_argument("--iehec-model", default="models/iehec_mass.toml", metavar="FILE")
-    c.add_argument("--conventional-model", default="models/conventional_mass.toml", metavar="FILE")
-    c.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
-    c.add_argument("--out", default="out/compare", metavar="DIR")
+    c.add_argument("--iehec-model", default=str(bundled_file(DEFAULT_MODEL)), metavar="FILE",
+                   help=f"IEHEC model file (default: the bundled {DEFAULT_MODEL})")
+    c.add_argument("--conventional-model", default=str(bundled_file(DEFAULT_CONVENTIONAL_MODEL)), metavar="FILE",
+                   help=f"valve-controlled model file (default: the bundled {DEFAULT_CONVENTIONAL_MODEL})")
+    gains_option(c)
+    c.add_argument("--out", default="out/compare", type=output_folder_option, metavar="DIR",
+                   help="output folder, replaced whole when the run completes (default: out/compare)")
     c.add_argument("--no-figures", action="store_true")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_cmd_compare)
@@ -215,8 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     lz.add_argument("--full", action="store_true", help="keep every state (no quasi-static positions)")
     lz.add_argument("--reduce", type=number_option("an integer >= 1", 1, closed=True, integer=True), metavar="N",
                     help="balanced truncation to N states")
-    lz.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
-    lz.add_argument("--out", default="out/linearize", metavar="DIR")
+    gains_option(lz, "PI gains file of the loop margins")
+    lz.add_argument("--out", default="out/linearize", type=output_folder_option, metavar="DIR",
+                    help="output folder of the figures, replaced whole when the run completes (default: out/linearize)")
     lz.set_defaults(func=_cmd_linearize)
 
     tu = sub.add_parser(
@@ -224,16 +258,23 @@ def build_parser() -> argparse.ArgumentParser:
         description="Trim and linearise at every grid point, tune (MIGO / phase margin / SIMC / "
                     "cycle IAE), verify on the nonlinear model, write gains, tables and figures.")
     tu.add_argument("spec", help="tuning spec, e.g. design/tune_velocity_pi.toml")
-    tu.add_argument("--out", default="out/tune", metavar="DIR")
+    tu.add_argument("--out", default="out/tune", type=output_folder_option, metavar="DIR",
+                    help="output folder (gains <name>_gains.toml, tables, figures), replaced whole when the run "
+                         "completes (default: out/tune)")
+    tu.add_argument("--write-gains", nargs="?", const="", metavar="FILE",
+                    help="also write the tuned gains to FILE, or without FILE to the spec's [tuning] output "
+                         "(relative to the spec, e.g. design/velocity_pi_tuned.toml); without this option no "
+                         "file outside --out is written")
     tu.add_argument("--no-verify", action="store_true", help="skip the nonlinear verification")
     tu.set_defaults(func=_cmd_tune)
 
     rp = sub.add_parser("report", help="run every study and write a self-contained report",
                         description="Run every study under studies/ (progress per study) and write PNG/PDF "
                                     "figures, CSV tables and index.html into DIR.")
-    rp.add_argument("--out", default="report", metavar="DIR")
+    rp.add_argument("--out", default="report", type=output_folder_option, metavar="DIR",
+                    help="report folder, replaced whole when the report is complete (default: report)")
     rp.add_argument("--quick", action="store_true", help="coarse settings (a few minutes)")
-    rp.add_argument("--studies", metavar="DIR", help="folder of the study files (default: studies/)")
+    rp.add_argument("--studies", metavar="DIR", help="folder of the study files (default: the bundled studies/)")
     rp.add_argument("--only", action="append", metavar="STUDY", help="run only this study; repeatable")
     rp.set_defaults(func=_cmd_report)
 
@@ -245,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", metavar="ADDRESS", help="'local' or a dask scheduler address tcp://host:port")
     sw.add_argument("--workers", type=number_option("an integer >= 1", 1, closed=True, integer=True),
                     help="number of local worker processes")
-    sw.add_argument("--out", default="out/sweep", metavar="DIR")
+    sw.add_argument("--out", default="out/sweep", type=output_folder_option, metavar="DIR",
+                    help="output folder, replaced whole when every case has run (default: out/sweep)")
     sw.set_defaults(func=_cmd_sweep)
 
     from iehec_ocp.apps.optimize_cli import add_optimize_parser
@@ -260,8 +302,11 @@ def main(argv: list[str] | None = None) -> int:
 
     Exit status: 0 done; 2 a bad input (file, option, value out of range: nothing was run);
     1 the inputs were accepted but the run failed (the integrator gave up, or a piston left its
-    stroke: the model left its valid range) or, for ``sweep`` and ``report``, some cases failed.
-    Every error is one line on stderr; a :class:`~iehec_ocp.io.validation.RangeWarning` too.
+    stroke: the model left its valid range) or, for ``sweep`` and ``report``, some cases failed;
+    130 interrupted (Ctrl-C).  Every error is one line on stderr; a
+    :class:`~iehec_ocp.io.validation.RangeWarning` too.  A command's output folder is replaced
+    only when its run completed (:mod:`iehec_ocp.io.output_folder`): after exit status 2, 130 or
+    a failed run, ``--out`` is as it was.
     """
     args = build_parser().parse_args(argv)  # before the imports below: --help needs neither numpy nor casadi
     if args.command == "simulate" and "numpy" not in sys.modules:
@@ -270,27 +315,46 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import warnings
 
-    from iehec_ocp.io.errors import InputFileError
+    from iehec_ocp.io.interrupts import watch_interrupts
     from iehec_ocp.io.validation import RangeWarning
-    from iehec_ocp.simulation.simulator import SimulationError
 
     prefix = f"iehec-ocp {args.command}"
 
     def one_line(message, category, *rest, **kw):
         print(f"{prefix}: warning: {message}", file=sys.stderr)
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), watch_interrupts() as watch:
         warnings.simplefilter("always", RangeWarning)
         warnings.showwarning = one_line
         try:
             return args.func(args)
-        except SimulationError as exc:
-            print(f"{prefix}: error: {exc}", file=sys.stderr)
-            return 1
-        except (InputFileError, ValueError, KeyError, FileNotFoundError, ImportError) as exc:
-            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            print(f"{prefix}: error: {msg}", file=sys.stderr)
-            return 2
+        except BaseException as exc:  # noqa: BLE001 - sorted into one line and an exit status, or re-raised
+            status = _exit_status(exc, interrupted=watch.triggered)
+            if status is None:
+                raise
+            code, message = status
+            print(f"{prefix}: {message}", file=sys.stderr)
+            return code
+
+
+def _exit_status(exc: BaseException, *, interrupted: bool) -> tuple[int, str] | None:
+    """``(exit status, message)`` of an exception that ended a command, or None for a bug (a traceback).
+
+    A Ctrl-C is 130, also when CasADi turned it into a failed integration or solve (``interrupted``).
+    """
+    from iehec_ocp.io.errors import InputFileError
+    from iehec_ocp.simulation.simulator import SimulationError
+
+    if isinstance(exc, KeyboardInterrupt) or (interrupted and isinstance(exc, Exception)):
+        at = getattr(exc, "at", None)
+        return 130, "interrupted" + (f" at t = {at:.6g} s" if at is not None else "") + "; nothing written"
+    if isinstance(exc, SimulationError):
+        return 1, f"error: {exc}"
+    if isinstance(exc, InputFileError | ValueError | KeyError | FileNotFoundError | ImportError):
+        return 2, f"error: {exc.args[0] if isinstance(exc, KeyError) and exc.args else exc}"
+    if isinstance(exc, OSError):  # writing failed: a full disk, a permission taken away during the run
+        return 1, f"error: {exc}"
+    return None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -66,9 +66,11 @@ class StudyOutcome:
 
 
 def default_studies_dir() -> Path:
-    """``studies/`` of the source tree (next to the package), else of the working directory."""
-    here = Path(__file__).resolve().parents[1] / "studies"
-    return here if here.is_dir() else Path.cwd() / "studies"
+    """The bundled ``studies/`` (:func:`~iehec_ocp.io.bundled.bundled_file`: installed with the package, or
+    the source tree's), never the working directory's."""
+    from iehec_ocp.io.bundled import bundled_file
+
+    return bundled_file("studies")
 
 
 def discover_studies(folder: str | Path):

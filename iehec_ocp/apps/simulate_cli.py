@@ -12,10 +12,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["add_simulate_parser", "cmd_simulate", "build_run", "write_simulation_outputs", "number_option",
-           "DEFAULT_GAINS", "JIT_HELP", "SIMULATION_DT"]
+from iehec_ocp.io.bundled import DEFAULT_GAINS, DEFAULT_MODEL, bundled_file
 
-DEFAULT_GAINS = "design/thesis_pi.toml"
+__all__ = ["add_simulate_parser", "cmd_simulate", "build_run", "write_simulation_outputs", "number_option",
+           "output_folder_option", "gains_option", "DEFAULT_GAINS", "JIT_HELP", "SIMULATION_DT"]
 
 #: ``--jit`` help: what the compile cache buys end to end (measured by benchmarks/bench_simulate.py).
 JIT_HELP = ("use the model compiled to C, compiled once per model and compiler flags into the per-user cache "
@@ -46,6 +46,27 @@ def number_option(allowed: str, lo: float | None = None, hi: float | None = None
 
     parse.__name__ = "number"  # argparse names the type in its messages
     return parse
+
+
+def output_folder_option(text: str) -> str:
+    """An argparse ``type`` for ``--out``: a folder a run may replace whole
+    (:func:`~iehec_ocp.io.output_folder.check_output_folder`); a bad one is an argparse error (exit 2)."""
+    from iehec_ocp.io.output_folder import check_output_folder
+
+    try:
+        check_output_folder(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+output_folder_option.__name__ = "folder"
+
+
+def gains_option(parser: argparse.ArgumentParser, help: str = "PI gains file") -> None:
+    """Add ``--gains FILE`` with the bundled thesis gains as its default (found beside the package)."""
+    parser.add_argument("--gains", default=str(bundled_file(DEFAULT_GAINS)), metavar="FILE",
+                        help=f"{help} (default: the bundled {DEFAULT_GAINS})")
 
 
 def build_run(args):
@@ -205,7 +226,9 @@ def cmd_simulate(args) -> int:
 
     select_columns(system, args.columns)  # a bad --columns is refused before the run, not after it
     cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
-    out = Path(args.out)
+    from iehec_ocp.io.output_folder import OutputFolder
+
+    folder = OutputFolder(args.out, command="simulate")
     if not args.quiet:
         print(f"model {model.name} ({args.model}): {system.nx} states, {system.nu} inputs; "
               f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if system is not model.system else ""))
@@ -215,9 +238,12 @@ def cmd_simulate(args) -> int:
     result = sim.run(schedule, duration, progress=not args.quiet, validate=not args.schedule)
     wall = time.perf_counter() - t0
     acc = energy_account(result)
-    files = write_simulation_outputs(out, result, acc, formats=formats, columns=args.columns, dt=args.dt_out,
-                                     compress=args.compress)
-    figs = {} if args.no_figures else _simulation_figures(args, system, model, result, cycle, out)
+    with folder as tmp:  # the whole folder or nothing: replaces --out only when everything is written
+        files = write_simulation_outputs(tmp, result, acc, formats=formats, columns=args.columns, dt=args.dt_out,
+                                         compress=args.compress)
+        figs = {} if args.no_figures else _simulation_figures(args, system, model, result, cycle, tmp)
+        files = [folder.final(f) for f in files]
+    out = folder.dest
     if not args.quiet:
         jit = ""
         if sim.library is not None:
@@ -237,8 +263,10 @@ def add_simulate_parser(sub) -> None:
         "simulate", help="simulate a model file on a work cycle or a schedule file",
         description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "
                     "schedule file, write results (CSV, NPZ), the energy account and the "
-                    "thesis Fig. 7.1-7.6 analogues.")
-    s.add_argument("model", help="model file (TOML), e.g. models/iehec_mass.toml")
+                    "thesis Fig. 7.1-7.6 analogues into a new folder that replaces --out when the run "
+                    "completed (a failed or interrupted run leaves --out as it was).")
+    s.add_argument("model", nargs="?", default=str(bundled_file(DEFAULT_MODEL)),
+                   help=f"model file (TOML); default: the bundled {DEFAULT_MODEL}")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--cycle", default="thesis", choices=["thesis", "comparison", "joystick"],
                    help="built-in work cycle: thesis (20 s, IEHEC), comparison (thesis 7.4, 10 s, both "
@@ -249,9 +277,9 @@ def add_simulate_parser(sub) -> None:
                         "<cyl>.v_ref columns the velocity PI is closed around the plant")
     s.add_argument("--duration", type=number_option("a number of seconds > 0", 0.0), metavar="S",
                    help="simulated time [s]")
-    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    s.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
-                   help=f"PI gains file (default: {DEFAULT_GAINS})")
+    s.add_argument("--out", default="out", type=output_folder_option, metavar="DIR",
+                   help="output folder, replaced whole when the run completes (default: out)")
+    gains_option(s)
     s.add_argument("--rtol", type=number_option("a number in (0, 0.1)", 0.0, 0.1), default=None,
                    help="integrator relative tolerance (default: the model's converged one, "
                         "see the README's benchmarks)")

@@ -29,6 +29,8 @@ from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.position import close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
+from iehec_ocp.io.bundled import DEFAULT_GAINS as BUNDLED_GAINS
+from iehec_ocp.io.bundled import bundled_file
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology, proportional_roles
@@ -42,7 +44,7 @@ from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 __all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes", "straight_paths",
            "ConventionalRun", "conventional_baseline"]
 
-DEFAULT_GAINS = Path(__file__).resolve().parents[2] / "design" / "thesis_pi.toml"
+DEFAULT_GAINS = bundled_file(BUNDLED_GAINS)  #: the bundled thesis gains (beside the package, not the working folder)
 
 
 def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,

@@ -141,25 +141,36 @@ class TuningResult:
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
-        """Write the gains file (``[pi]`` table), the per-point CSV and the table."""
+        """Write the gains file (``<name>_gains.toml``, a ``[pi]`` table), the per-point CSV and the table.
+
+        Everything goes into ``out_dir``; the spec's ``[tuning] output`` is written only by
+        :meth:`write_gains` (``iehec-ocp tune --write-gains``), so that a run never overwrites a
+        tracked gains file unless told to.
+
+        Returns
+        -------
+        dict
+            ``{"csv": ..., "table": ..., "gains": ...}``: the paths written.
+        """
         out_dir = Path(out_dir)
         rows = self.rows()
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n", restval="")
         w.writeheader()
         w.writerows(rows)
-        files = {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
-                 "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n")}
+        return {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
+                "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n"),
+                "gains": self.write_gains(out_dir / f"{self.spec.name}_gains.toml")}
+
+    def write_gains(self, path: str | Path) -> Path:
+        """Write the tuned gains (a gains file: ``[pi]`` table with a header naming the run) to ``path``, whole."""
         base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
         g = self.gains(base)
         doc = {"pi": {"kp": g.kp, "ki": g.ki, "feedforward": g.feedforward, "tracking_time": g.tracking_time}}
         header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` ({self.design.method}, "
                   f"Ms_max = {self.spec.Ms_max}); worst Ms over the grid = "
                   f"{max(m.Ms for m in self.metrics):.3f}\n")
-        target = self.spec.output or out_dir / f"{self.spec.name}_gains.toml"
-        files["gains"] = write_atomic(target, header + tomli_w.dumps(doc))
-        return files
-
+        return write_atomic(path, header + tomli_w.dumps(doc))
 
 
 def _tune(spec: TuningSpec, plants: list[control.StateSpace], system: SystemModel,

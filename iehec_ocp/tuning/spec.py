@@ -3,6 +3,8 @@ and its constraints, and the verification settings.
 
 The paths of a spec (``model``, ``hand_gains``, ``output``) are relative to the spec file, like
 those of a problem file; its layout is validated by :func:`iehec_ocp.io.specs.load_spec`.
+``output`` is the gains file that ``iehec-ocp tune --write-gains`` updates; without that flag the
+gains are written only into the run's ``--out`` folder.
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ class _TuningTable(SpecModel):
     Ms_max: float = Field(1.4, gt=1)
     phase_margin_deg: float = Field(60.0, gt=0, lt=90)
     hand_gains: RelativePath | None = None
-    output: RelativePath | None = None
+    output: RelativePath | None = Field(None, description="the gains file that tune --write-gains writes")
     max_evaluations: int = Field(60, ge=1)
 
 

@@ -8,12 +8,12 @@ import shlex
 import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
 from iehec_ocp.apps.fmu.codegen import GeneratedSources
 from iehec_ocp.apps.fmu.errors import FmuExportError
+from iehec_ocp.io.files import atomic_path
 
 __all__ = ["find_compiler", "platform_folder", "compile_binary", "pack_fmu", "COMPILER_CANDIDATES"]
 
@@ -127,10 +127,7 @@ def pack_fmu(path: str | Path, model_description: str, sources: GeneratedSources
         Text of ``documentation/index.html``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".fmu.tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:  # whole or not at all, with the permissions of a new file
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", model_description)
             if binary is not None:
@@ -139,8 +136,4 @@ def pack_fmu(path: str | Path, model_description: str, sources: GeneratedSources
                 z.write(sources.directory / name, f"sources/{name}")
             if documentation:
                 z.writestr("documentation/index.html", documentation)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

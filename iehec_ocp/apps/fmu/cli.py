@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["add_fmu_parsers", "run_export_fmu", "run_export_controller", "DEFAULT_GAINS"]
+from iehec_ocp.io.bundled import DEFAULT_GAINS, bundled_file
 
-DEFAULT_GAINS = "design/thesis_pi.toml"
+__all__ = ["add_fmu_parsers", "run_export_fmu", "run_export_controller", "DEFAULT_GAINS"]
 
 
 def run_export_fmu(args) -> int:
@@ -39,15 +39,25 @@ def run_export_controller(args) -> int:
     from iehec_ocp.apps.fmu.controller import build_example, export_velocity_pi_c
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.io.output_folder import OutputFolder
 
+    folder = OutputFolder(args.out, command="export-controller")
     plant = load_model(args.model).system
-    code = export_velocity_pi_c(plant, load_gains(args.gains), args.out, name=args.name, source=args.model)
-    print(f"wrote {', '.join(code.files)} in {code.directory} (cylinders {', '.join(code.law.cylinders)}; "
+    gains = load_gains(args.gains)
+    with folder as tmp:  # the sources (and the example built from them) whole, or --out as it was
+        code = export_velocity_pi_c(plant, gains, tmp, name=args.name, source=args.model)
+        exe = folder.final(build_example(code)) if args.build else None
+    print(f"wrote {', '.join(code.files)} in {folder.dest} (cylinders {', '.join(code.law.cylinders)}; "
           f"valves {', '.join(code.law.valves)})")
-    if args.build:
-        exe = build_example(code)
+    if exe is not None:
         print(f"built {exe} with -Wall -Werror")
     return 0
+
+
+def _output_folder(text: str) -> str:
+    from iehec_ocp.apps.simulate_cli import output_folder_option
+
+    return output_folder_option(text)
 
 
 def add_fmu_parsers(sub) -> None:
@@ -66,8 +76,8 @@ def add_fmu_parsers(sub) -> None:
                    help="none: the circuit (inputs shaft speed reference, valve commands); velocity-pi: the "
                         "velocity PI with flow feed-forward closed (inputs <cyl>.v_ref and valve commands); "
                         "position: the position loop on top (inputs <cyl>.v_avg); default none")
-    e.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
-                   help=f"PI gains file for the closed loops (default: {DEFAULT_GAINS})")
+    e.add_argument("--gains", default=str(bundled_file(DEFAULT_GAINS)), metavar="FILE",
+                   help=f"PI gains file for the closed loops (default: the bundled {DEFAULT_GAINS})")
     e.add_argument("--kind", default="me", choices=list(KIND_CHOICES),
                    help="me: Model Exchange; cs: Co-Simulation (embedded Rodas3); both (default: me)")
     e.add_argument("--out", metavar="NAME.fmu", help="FMU to write; its stem is the model identifier "
@@ -85,8 +95,10 @@ def add_fmu_parsers(sub) -> None:
         description="Write the IEHEC velocity PI with flow feed-forward of MODEL as plain C (CasADi code "
                     "generation) with a header, an example main and a Makefile (-Wall -Werror).")
     c.add_argument("model", help="model file of an IEHEC circuit")
-    c.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE", help=f"PI gains (default: {DEFAULT_GAINS})")
-    c.add_argument("--out", default="out/controller", metavar="DIR", help="output folder (default out/controller)")
+    c.add_argument("--gains", default=str(bundled_file(DEFAULT_GAINS)), metavar="FILE",
+                   help=f"PI gains (default: the bundled {DEFAULT_GAINS})")
+    c.add_argument("--out", default="out/controller", type=_output_folder, metavar="DIR",
+                   help="output folder, replaced whole when everything is written (default out/controller)")
     c.add_argument("--name", default="iehec_velocity_pi", help="C prefix of every symbol")
     c.add_argument("--build", action="store_true", help="compile the example with -Wall -Werror")
     c.set_defaults(func=run_export_controller)

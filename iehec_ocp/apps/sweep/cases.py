@@ -11,12 +11,12 @@ from pathlib import Path
 
 __all__ = ["comparison_energy"]
 
-_ROOT = Path(__file__).resolve().parents[1]
-
-
 def _resolve(path: str) -> str:
+    """A path as given if it exists, else the bundled file of that name (``models/iehec_mass.toml``)."""
+    from iehec_ocp.io.bundled import bundled_file
+
     p = Path(path)
-    return str(p if p.is_absolute() or p.exists() else _ROOT / p)
+    return str(p if p.is_absolute() or p.exists() else bundled_file(path))
 
 
 def comparison_energy(mass: float = 500.0, onoff_q_nom_lpm: float = 30.0, valve_period: float = 0.1,
