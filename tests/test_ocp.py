@@ -362,15 +362,15 @@ def test_transcriptions_are_chosen_by_name(tiny_problem):
 def test_problem_file_selects_the_transcription(tmp_path):
     """``[solver] transcription`` picks the strategy; a wrong name is refused with the allowed ones."""
     text = (ROOT / "design" / "ocp_tiny.toml").read_text().replace("../models/", str(ROOT / "models") + "/")
-    assert isinstance(transcription_for(load_problem(_write(tmp_path, text))), Collocation)
+    assert isinstance(transcription_for(load_problem(_write_problem(tmp_path, text))), Collocation)
     shoot = text.replace("[solver]", '[solver]\ntranscription = "shooting"', 1)
-    assert isinstance(transcription_for(load_problem(_write(tmp_path, shoot))), MultipleShooting)
+    assert isinstance(transcription_for(load_problem(_write_problem(tmp_path, shoot))), MultipleShooting)
     bad = text.replace("[solver]", '[solver]\ntranscription = "shoting"', 1)
     with pytest.raises(ProblemError, match=r"\[solver\] transcription.*shoting.*collocation"):
-        load_problem(_write(tmp_path, bad))
+        load_problem(_write_problem(tmp_path, bad))
 
 
-def _write(folder, text):
+def _write_problem(folder, text):
     path = folder / "problem.toml"
     path.write_text(text)
     return path

@@ -38,6 +38,8 @@ def test_a_new_folder_appears_whole_with_its_marker(tmp_path):
         assert not dest.exists() and tmp.parent == dest.parent
         (tmp / "results.csv").write_text("t\n")
         assert folder.final(tmp / "results.csv") == dest / "results.csv"
+        assert folder.final((tmp / "figures" / "a.png").resolve()) == dest / "figures" / "a.png"
+        assert folder.final(tmp_path / "elsewhere.txt") == tmp_path / "elsewhere.txt"
     assert sorted(p.name for p in dest.iterdir()) == [MARKER, "results.csv"]
     assert "iehec-ocp simulate" in (dest / MARKER).read_text()
     assert _siblings(dest) == []  # no temporary folder left

@@ -137,10 +137,10 @@ class OutputFolder:
     def final(self, path: str | os.PathLike) -> Path:
         """Where ``path`` (a file in the temporary folder) is once the folder is in place."""
         path = Path(path)
-        tmp = self.path
-        if tmp is not None and path.is_relative_to(tmp):
-            return self.dest / path.relative_to(tmp)
-        return path
+        if self.path is None:
+            return path
+        real, tmp = Path(os.path.realpath(path)), Path(os.path.realpath(self.path))
+        return self.dest / real.relative_to(tmp) if real.is_relative_to(tmp) else path
 
 
 def _replace(tmp: Path, dest: Path) -> None:
