@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from iehec_ocp.io.bundled import bundled_file
 from iehec_ocp.io.errors import did_you_mean
 from iehec_ocp.io.schedule import Schedule, ScheduleError
 from iehec_ocp.model.system import SystemModel
@@ -35,7 +36,7 @@ __all__ = ["CommandTrace", "load_commands", "commands_from_schedule", "compariso
            "references", "COMPARISON_PROBLEM", "TIP_COLUMNS"]
 
 #: The problem file of the comparison cycle (targets, horizon).
-COMPARISON_PROBLEM = Path(__file__).resolve().parents[2] / "design" / "ocp_comparison.toml"
+COMPARISON_PROBLEM = bundled_file("design/ocp_comparison.toml")
 #: Tip-velocity columns of a crane command file [m/s] (base frame, z up).
 TIP_COLUMNS = ("tip.vx", "tip.vz")
 
@@ -155,14 +156,16 @@ def comparison_commands(plant: SystemModel,
 def references(trace: CommandTrace, start: np.ndarray, t: np.ndarray, lower: np.ndarray,
                upper: np.ndarray) -> np.ndarray:
     """The positions the commands integrate to at the times ``t`` (from ``start`` at 0, clipped to
-    ``[lower, upper]`` as they integrate), shape (len(t), n_cyl)."""
+    ``[lower, upper]`` as they integrate; a start outside the box stays until a command moves it
+    inwards), shape (len(t), n_cyl)."""
     t = np.asarray(t, float)
     edges = np.union1d(trace.times, t)
     edges = edges[(edges >= 0) & (edges <= max(float(t.max(initial=0.0)), 0.0) + 1e-12)]
     r = np.asarray(start, float).copy()
     out_t, out_r = [0.0], [r.copy()]
     for a, b in zip(edges[:-1], edges[1:], strict=True):
-        r = np.clip(r + trace.at(a) * (b - a), lower, upper)
+        # a start outside the box (a piston resting on its end stop) is not moved onto the box's edge
+        r = np.clip(r + trace.at(a) * (b - a), np.minimum(lower, r), np.maximum(upper, r))
         out_t.append(b)
         out_r.append(r.copy())
     out_t, out_r = np.array(out_t), np.array(out_r)

@@ -254,7 +254,8 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
             tf = t + h * np.arange(1, N + 1)
             refs = np.column_stack([np.interp(tf, grid, R[:, j]) for j in range(len(names))])
         else:
-            refs = np.clip(r_now + np.outer(h * np.arange(1, N + 1), v_cmd), lo, hi)
+            refs = np.clip(r_now + np.outer(h * np.arange(1, N + 1), v_cmd), np.minimum(lo, r_now),
+                           np.maximum(hi, r_now))
         pc = float(x[sim.charge_index])
         if shadow is not None:
             shadow.last_mode, shadow.on_for = controller.last_mode, controller.on_for

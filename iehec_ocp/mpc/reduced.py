@@ -30,6 +30,8 @@ full model.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 from dataclasses import dataclass, field
 
@@ -315,7 +317,8 @@ def _charge_circuit(plant: SystemModel, rest: np.ndarray, params: np.ndarray) ->
 
 
 def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *, v_max: float = 0.15,
-                        p_min: float = 2e5, relief_margin: float = 20e5, n_points: int = 31) -> ReducedModel:
+                        p_min: float = 2e5, relief_margin: float = 20e5, n_points: int = 31,
+                        verbose: bool = False) -> ReducedModel:
     """Derive the controller model from the full open-loop plant (see the module docstring).
 
     Parameters
@@ -330,6 +333,9 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
         Pressure bounds [Pa]: every main pressure in ``[p_min, relief setting - relief_margin]``.
     n_points : int
         Grid points per direction (0 included).
+    verbose : bool
+        Print the root finders' messages (captured otherwise: a trim start failing across a quadrant
+        change is expected, the next start or the next speed is tried).
 
     Returns
     -------
@@ -342,6 +348,11 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
     charge = [n for n in hyd.charge_nodes if f"{n}.p" in plant.state_index]
     hold = {f"{n}.p": rest.state(f"{n}.p") for n in charge}
     p_max = float(hyd.relief_setting) - relief_margin
-    maps = tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max) for k in range(len(topo.cylinders)))
+    chatter = io.StringIO()  # KINSOL's warnings of the starts that fail where the flow path changes quadrant
+    with contextlib.redirect_stderr(chatter), contextlib.redirect_stdout(chatter):
+        maps = tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max)
+                     for k in range(len(topo.cylinders)))
+    if verbose:
+        print(chatter.getvalue(), end="")
     return ReducedModel(plant, p, maps, float(topo.eta_pump), float(topo.eta_regen), float(topo.n_max),
                         float(topo.tau), float(next(iter(hold.values()), math.nan)), _charge_circuit(plant, rest.x, p))
