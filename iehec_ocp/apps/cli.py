@@ -293,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
     from iehec_ocp.apps.optimize_cli import add_optimize_parser
 
     add_optimize_parser(sub)
+    from iehec_ocp.apps.mpc_cli import add_mpc_parser
+
+    add_mpc_parser(sub)
     add_fmu_parsers(sub)
     return p
 

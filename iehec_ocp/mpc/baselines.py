@@ -52,6 +52,8 @@ class BaselineRun:
         Measured and reference positions at ``result.t`` [m].
     switches : int
         Valve mode changes.
+    cylinders : tuple of str
+        The columns of ``positions``.
     """
 
     name: str
@@ -60,6 +62,7 @@ class BaselineRun:
     positions: np.ndarray
     reference: np.ndarray
     switches: int
+    cylinders: tuple[str, ...] = ()
 
     def tracking(self) -> dict[str, np.ndarray]:
         """RMS and largest tracking error per cylinder [m]."""
@@ -75,7 +78,7 @@ def evaluate_run(name: str, result: SimulationResult, plant: SystemModel, trace:
     P = np.asarray(fn.map(len(result.t))(result.x.T)).reshape(n, len(result.t)).T
     lo, hi = stroke_box(plant, params)
     R = references(trace, P[0], result.t, lo, hi)
-    return BaselineRun(name, result, energy_account(result).electric.get("iehec", 0.0), P, R, switches)
+    return BaselineRun(name, result, energy_account(result).electric.get("iehec", 0.0), P, R, switches, topo.names)
 
 
 def _pi_run(plant: SystemModel, trace: CommandTrace, valves: Schedule, refs: Schedule, x0: np.ndarray,

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from iehec_ocp.io.interrupts import raise_if_interrupted, watch_interrupts
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.mpc.horizon import HorizonNlp, HorizonSolution, HorizonWeights
@@ -280,12 +281,17 @@ class MpcController:
         t0, c0 = time.perf_counter(), time.process_time()
         s = self.settings
         self._learn(np.asarray(positions, float))
-        try:
-            pc = self.model.p_charge if charge_pressure is None else float(charge_pressure)
-            dec = self._decide(np.asarray(positions, float), float(omega), np.asarray(references, float),
-                               self.model.charge.fraction(pc))
-        except (RuntimeError, ValueError, ArithmeticError) as exc:  # a solver error is a fallback, not a crash
-            dec = Decision(-1, 0.0, 0.0, fallback=True, reason=f"error: {str(exc).splitlines()[0][:120]}")
+        with watch_interrupts() as watch:
+            try:
+                pc = self.model.p_charge if charge_pressure is None else float(charge_pressure)
+                dec = self._decide(np.asarray(positions, float), float(omega), np.asarray(references, float),
+                                   self.model.charge.fraction(pc))
+            except Exception as exc:  # noqa: BLE001 - any failure of the step is a fallback slot, not a crash
+                raise_if_interrupted(watch)  # a Ctrl-C that CasADi turned into a failed solve: stop the run
+                text = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+                dec = Decision(-1, 0.0, 0.0, fallback=True, reason=f"error: {text}")
+            if dec.fallback:
+                raise_if_interrupted(watch)
         dec.solve_time = time.perf_counter() - t0
         dec.cpu_time = time.process_time() - c0
         budget = s.budget if s.budget is not None else s.slot
