@@ -1,0 +1,69 @@
+"""``iehec-ocp mpc``: a short command file in closed loop, its files and summary; bad inputs refused
+before any work (exit 2, one line naming the file, --out untouched)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from iehec_ocp.apps.cli import main
+from iehec_ocp.io.bundled import DEFAULT_MODEL, bundled_file
+
+MODEL = str(bundled_file(DEFAULT_MODEL))
+
+
+def _commands(tmp_path, text: str):
+    f = tmp_path / "cmd.csv"
+    f.write_text(text)
+    return str(f)
+
+
+def test_mpc_command_writes_results_decisions_and_summary(tmp_path, capsys):
+    cmd = _commands(tmp_path, "t,lift.v_ref,tilt.v_ref\n0,0.04,-0.03\n0.6,0,-0.03\n1.0,0,0\n")
+    out = tmp_path / "run"
+    assert main(["mpc", MODEL, "--commands", cmd, "--out", str(out), "--horizon", "1.0", "--budget", "10"]) == 0
+    for name in ("results.csv", "results.npz", "energy.csv", "energy.txt", "decisions.csv", "summary.json",
+                 "summary.txt", "figures/mpc_positions.png", "figures/mpc_solve_times.pdf"):
+        assert (out / name).is_file(), name
+    s = json.loads((out / "summary.json").read_text())
+    assert s["slots"] == 10 and s["fallbacks"] == 0 and s["aborted"] == ""
+    st = s["solve_time_s"]
+    assert 0 < st["median"] <= st["p95"] <= st["max"]
+    assert set(s["tracking_m"]) == {"lift", "tilt"}
+    assert all(v["rms"] < 6e-3 for v in s["tracking_m"].values())
+    names = [b["name"] for b in s["baselines"]]
+    assert names == ["thesis alternation + PI", "flow-proportional sharing + PI"]
+    assert s["energy_J"] > 0 and all(b["energy_J"] > 0 for b in s["baselines"])
+    rows = (out / "decisions.csv").read_text().splitlines()
+    assert rows[0].startswith("t,mode,mode_name,fallback,reason,solve_time") and len(rows) == 11
+    modes = {r.split(",")[2] for r in rows[1:]}
+    assert modes <= {"none", "lift", "tilt"} and "lift" in modes and "tilt" in modes
+    text = capsys.readouterr().out
+    assert "solve time per step: median" in text and "thesis alternation + PI" in text
+    res = np.load(out / "results.npz")
+    assert res["t"][-1] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("text, args, words", [
+    ("t,lift.v_ref\n0,0.05\n1,0.5\n2,0\n", [], ["cmd.csv", "speed limit", "lift.v_ref"]),
+    ("t,lift.v_ref,boom.v_ref\n0,0.05,0\n1,0,0\n", [], ["cmd.csv", "unknown column", "boom.v_ref"]),
+    ("t,lift.v_ref\n0,0.05\n1,0\n", ["--offline"], ["--offline", "--cycle comparison"]),
+])
+def test_bad_inputs_exit_2_and_leave_out_alone(tmp_path, capsys, text, args, words):
+    cmd = _commands(tmp_path, text)
+    out = tmp_path / "kept"
+    out.mkdir()
+    assert main(["mpc", MODEL, "--commands", cmd, "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("iehec-ocp mpc: error:")
+    for w in words:
+        assert w in err[0], err[0]
+    assert list(out.iterdir()) == []
+
+
+def test_crane_model_refused_clearly(tmp_path, capsys):
+    crane = str(bundled_file("models/iehec_crane.toml"))
+    assert main(["mpc", crane, "--cycle", "comparison", "--out", str(tmp_path / "c")]) == 2
+    assert "mass loads only" in capsys.readouterr().err
