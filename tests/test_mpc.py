@@ -77,7 +77,7 @@ def test_closed_loop_tracks(short_run):
 
 
 def test_forced_solver_failure_falls_back_and_completes(plant, controller):
-    failing = MpcController(plant, SETTINGS.with_(max_iter=1), model=controller.model)
+    failing = MpcController(plant, SETTINGS.with_(max_iter=1, accept_feasible=False), model=controller.model)
     run = run_closed_loop(plant, failing, _trace(plant, 1.0))
     assert run.aborted == ""
     assert run.fallbacks == len(run.decisions) == 10

@@ -45,7 +45,7 @@ def _settings(args):
         raise ValueError(f"--horizon {args.horizon:g} s is shorter than the slot ({args.slot:g} s); allowed: "
                          f"a horizon of at least one slot")
     return MpcSettings(slot=args.slot, horizon=args.horizon, min_dwell=args.min_dwell, solver=args.solver,
-                       budget=args.budget, preview=args.preview)
+                       budget=args.budget, preview=args.preview, jit=args.jit)
 
 
 def _progress(quiet: bool):
@@ -188,6 +188,9 @@ def add_mpc_parser(sub) -> None:
                    help="also time this solver on the same steps (not applied)")
     s.add_argument("--budget", type=number_option("a number of seconds > 0", 0.0), metavar="S",
                    help="time budget of a step [s], beyond it the slot falls back (default: the slot)")
+    s.add_argument("--jit", action="store_true",
+                   help="compile the horizon problem to C first (gcc, ~8 s per solver): about half the time per "
+                        "step (benchmarks/bench_mpc.py)")
     s.add_argument("--preview", action="store_true", help="the future commands are known (a planned cycle); "
                                                           "default: the current command held over the horizon")
     s.add_argument("--no-baselines", action="store_true", help="skip the baselines")

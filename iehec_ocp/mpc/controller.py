@@ -73,6 +73,12 @@ class MpcSettings:
         ``fatrop`` (default), ``ipopt`` or ``sqp`` (:data:`~iehec_ocp.mpc.horizon.SOLVERS`).
     max_iter : int
         Iteration limit of one solve.
+    accept_feasible : bool
+        At the iteration limit, use the last iterate if it satisfies every constraint
+        (:attr:`~iehec_ocp.mpc.horizon.HorizonSolution.feasible`): a suboptimal plan rather than a
+        fallback, as a real-time iteration scheme does.
+    jit : bool
+        Compile the horizon NLP to C before the run (~8 s per solver; about half the time per iteration).
     budget : float or None
         Time budget of one step [s] (default: the slot); a step beyond it falls back.
     refine : bool
@@ -95,6 +101,8 @@ class MpcSettings:
     weights: HorizonWeights = field(default_factory=HorizonWeights)
     solver: str = "fatrop"
     max_iter: int = 100
+    accept_feasible: bool = True
+    jit: bool = False
     budget: float | None = None
     refine: bool = False
     lag_compensation: bool = True
@@ -145,6 +153,8 @@ class Decision:
         Shaft-speed reference for the first ``t_shape`` of the slot [rad/s] (the lag's inversion).
     t_shape : float
         [s]; 0 without lag compensation.
+    suboptimal : bool
+        The relaxed solve stopped at its iteration limit on an admissible iterate, which was used.
     """
 
     mode: int
@@ -161,6 +171,7 @@ class Decision:
     applied_speed: float = 0.0
     omega_first: float = 0.0
     t_shape: float = 0.0
+    suboptimal: bool = False
 
 
 class SlotEstimator:
@@ -217,9 +228,9 @@ class MpcController:
         self.nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights)
         self.fixed_nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights, fixed_first=True) if s.refine else None
         self.modes: tuple[Mode, ...] = build_modes(iehec_topology(plant, p), "two")
-        self.nlp.solver(s.solver, max_iter=s.max_iter)  # build now, not in the first step
+        self.nlp.solver(s.solver, max_iter=s.max_iter, jit=s.jit)  # build now, not in the first step
         if self.fixed_nlp is not None:
-            self.fixed_nlp.solver(s.solver, max_iter=s.max_iter)
+            self.fixed_nlp.solver(s.solver, max_iter=s.max_iter, jit=s.jit)
         self.reset()
 
     @property
@@ -309,12 +320,15 @@ class MpcController:
         # warm start: the previous solution shifted by one slot, half-way to the consistent guess (an
         # interior-point method started on the shifted solution's active bounds needs ~50 % more iterations)
         z0 = cold if self._z is None else WARM_BLEND * nlp.shifted(self._z, x0) + (1.0 - WARM_BLEND) * cold
-        relaxed = nlp.solve(p, z0, solver=s.solver, max_iter=s.max_iter)
+        relaxed = nlp.solve(p, z0, solver=s.solver, max_iter=s.max_iter, jit=s.jit)
         iters = relaxed.iterations
-        if not relaxed.success and self._z is not None:  # retry from the consistent guess
-            relaxed = nlp.solve(p, cold, solver=s.solver, max_iter=s.max_iter)
+        usable = relaxed.success or (s.accept_feasible and relaxed.feasible)
+        budget = s.budget if s.budget is not None else s.slot
+        if not usable and self._z is not None and relaxed.wall < 0.4 * budget:  # retry from the consistent guess
+            relaxed = nlp.solve(p, cold, solver=s.solver, max_iter=s.max_iter, jit=s.jit)
             iters += relaxed.iterations
-        if not relaxed.success:
+            usable = relaxed.success or (s.accept_feasible and relaxed.feasible)
+        if not usable:
             return Decision(-1, 0.0, 0.0, fallback=True, reason=f"relaxed solve failed ({relaxed.status})",
                             iterations=iters, weights=relaxed.weights[0])
         proposal = self._round(relaxed.weights)
@@ -340,7 +354,8 @@ class MpcController:
         r1, r2, tb = self._omega_ref(mode, applied, omega)
         self._z = chosen.primal
         return Decision(mode, r2, speed, iterations=iters, proposal=proposal, weights=relaxed.weights[0],
-                        predicted_energy=chosen.energy, applied_speed=applied, omega_first=r1, t_shape=tb)
+                        predicted_energy=chosen.energy, applied_speed=applied, omega_first=r1, t_shape=tb,
+                        suboptimal=not relaxed.success)
 
     def _round(self, weights: np.ndarray) -> int:
         """CIA on the horizon with the dwell time and the last applied mode: the first slot's mode."""
@@ -357,7 +372,8 @@ class MpcController:
         from the relaxed solution."""
         nlp = self.fixed_nlp
         p = nlp.parameters(x0, references, first_mode=mode)
-        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter)
+        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter,
+                         jit=self.settings.jit)
 
     def _omega_ref(self, mode: int, speed: float, omega: float) -> tuple[float, float, float]:
         """The speed reference of the decision, ``omega_k(v)``: ``(first level, second level, switch time)``."""

@@ -37,12 +37,17 @@ import numpy as np
 
 from iehec_ocp.mpc.reduced import ReducedModel
 
-__all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS", "TOL"]
+__all__ = ["HorizonWeights", "HorizonNlp", "HorizonSolution", "SOLVERS", "TOL", "FEASIBLE_TOL"]
 
 #: Convergence tolerance (objective in kJ).  Measured on an operator trace (75 steps, fatrop): at 1e-6
 #: 17 solves end at the iteration limit, crawling under inertia corrections where the B-splines of the
 #: power maps bend slightly concave (Stribeck region, quadrant corners); at 1e-5 none (median 22, max 41).
-TOL = 1e-5
+#: On the 30 s operator trace ``operator_0_0`` (300 steps, compiled): 1e-4 takes a median of 14.7 ms per
+#: step instead of 23.6 ms (p95 41 against 53 ms) for +1 % energy and +0.2 mm RMS tracking error.
+TOL = 1e-4
+#: Largest constraint violation of an iterate accepted at the iteration limit (positions in m, weights, the
+#: charge as a fraction of its resting oil, powers in kW): 1e-6 m of position, 1e-6 of a slot.
+FEASIBLE_TOL = 1e-6
 #: Regularisation of the perspective ``(w + eps) P(d / (w + eps))`` at ``w = 0`` (a mode not used).
 _EPS = 1e-3
 #: Cost of a charge-reserve violation [kJ per unit of the resting volume]: an exact penalty.
@@ -105,6 +110,8 @@ class HorizonSolution:
         Solve time [s].
     primal : ndarray
         For the warm start.
+    violation : float
+        Largest violation of a constraint or bound at ``primal`` (scaled units of the NLP).
     """
 
     success: bool
@@ -118,6 +125,13 @@ class HorizonSolution:
     iterations: int
     wall: float
     primal: np.ndarray
+    violation: float = 0.0
+
+    @property
+    def feasible(self) -> bool:
+        """The iterate satisfies every constraint to :data:`FEASIBLE_TOL` (also when the solver stopped at its
+        iteration limit: a suboptimal but admissible plan, as a real-time iteration's)."""
+        return bool(np.isfinite(self.violation) and self.violation <= FEASIBLE_TOL and np.all(np.isfinite(self.primal)))
 
 
 class HorizonNlp:
@@ -245,12 +259,29 @@ class HorizonNlp:
         return i * self.stride
 
     # -- solvers --------------------------------------------------------------------------
-    def solver(self, name: str = "fatrop", *, max_iter: int = 100) -> ca.Function:
-        """The solver of this NLP (built once per name and iteration limit)."""
-        key = (name, max_iter)
+    def solver(self, name: str = "fatrop", *, max_iter: int = 100, jit: bool = False) -> ca.Function:
+        """The solver of this NLP (built once per name, iteration limit and ``jit``).
+
+        Parameters
+        ----------
+        name : str
+            One of :data:`SOLVERS`.
+        max_iter : int
+            Iteration limit.
+        jit : bool
+            Compile the NLP's functions to C first (``gcc -O1``, ~8 s): about half the time per iteration.
+
+        Returns
+        -------
+        casadi.Function
+            The ``nlpsol``.
+        """
+        key = (name, max_iter, jit)
         if key in self._solvers:
             return self._solvers[key]
         common = {"expand": True, "print_time": False, "error_on_fail": False}
+        if jit:
+            common.update(jit=True, compiler="shell", jit_options={"flags": ["-O1"], "verbose": False})
         ip = {"print_level": 0, "max_iter": max_iter, "tol": TOL, "mu_init": 1e-2, "bound_push": 1e-6,
               "bound_frac": 1e-6}
         if name == "fatrop":
@@ -288,9 +319,30 @@ class HorizonNlp:
             parts.append(w0)
         return np.concatenate(parts)
 
-    def solve(self, p: np.ndarray, z0: np.ndarray, *, solver: str = "fatrop", max_iter: int = 100) -> HorizonSolution:
-        """Solve from ``z0`` with parameters ``p``."""
-        S = self.solver(solver, max_iter=max_iter)
+    def solve(self, p: np.ndarray, z0: np.ndarray, *, solver: str = "fatrop", max_iter: int = 100,
+              jit: bool = False) -> HorizonSolution:
+        """Solve from ``z0`` with parameters ``p``.
+
+        Parameters
+        ----------
+        p : ndarray
+            :meth:`parameters`.
+        z0 : ndarray
+            Initial point (clipped to the bounds).
+        solver : str
+            One of :data:`SOLVERS`.
+        max_iter : int
+            Iteration limit.
+        jit : bool
+            The compiled solver (:meth:`solver`).
+
+        Returns
+        -------
+        HorizonSolution
+            Also when the solver failed (``success`` False; ``feasible`` tells whether the iterate is
+            admissible).
+        """
+        S = self.solver(solver, max_iter=max_iter, jit=jit)
         t0 = time.perf_counter()
         r = S(x0=np.clip(z0, self.lbx, self.ubx), p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         wall = time.perf_counter() - t0
@@ -301,9 +353,11 @@ class HorizonNlp:
         Xs = np.array([z[self.x_index(i):self.x_index(i) + self.nxs] for i in range(N + 1)])
         w, d = U[:, :M], U[:, M:M + nc]
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(z)))
+        gv = np.asarray(r["g"]).ravel()
+        viol = float(np.max(np.concatenate([[0.0], self.lbg - gv, gv - self.ubg, self.lbx - z, z - self.ubx])))
         return HorizonSolution(ok, str(st.get("return_status", "")), w, d / (w[:, 1:] + _EPS), Xs[:, :nc],
                                Xs[:, nc], 1e3 * float(r["f"]), float(self._energy(z)), int(st.get("iter_count", 0)),
-                               wall, z)
+                               wall, z, viol if np.isfinite(viol) else np.inf)
 
     # -- initial points ------------------------------------------------------------------------
     def initial_guess(self, x0: np.ndarray, references: np.ndarray) -> np.ndarray:
