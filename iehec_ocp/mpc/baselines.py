@@ -65,13 +65,40 @@ class BaselineRun:
     cylinders: tuple[str, ...] = ()
 
     def tracking(self) -> dict[str, np.ndarray]:
-        """RMS and largest tracking error per cylinder [m]."""
+        """RMS and largest tracking error per cylinder [m].
+
+        Returns
+        -------
+        dict
+            ``rms`` and ``max`` [m] per cylinder.
+        """
         return tracking_errors(self.result.t, self.positions, self.reference)
 
 
 def evaluate_run(name: str, result: SimulationResult, plant: SystemModel, trace: CommandTrace, params: np.ndarray,
                  switches: int) -> BaselineRun:
-    """Energy and tracking of a simulation of ``plant`` (or a closed loop on it) on ``trace``."""
+    """Energy and tracking of a simulation of ``plant`` (or a closed loop on it) on ``trace``.
+
+    Parameters
+    ----------
+    name : str
+        Label of the run.
+    result : SimulationResult
+        The simulation.
+    plant : SystemModel
+        The open-loop circuit.
+    trace : CommandTrace
+        The commands the references integrate.
+    params : ndarray
+        Plant parameters.
+    switches : int
+        Valve mode changes.
+
+    Returns
+    -------
+    BaselineRun
+        Energy, positions and references.
+    """
     topo = iehec_topology(plant, params)
     fn = signal_function(result.system, tuple(c.position for c in topo.cylinders), params)
     n = len(topo.cylinders)
@@ -92,7 +119,32 @@ def _pi_run(plant: SystemModel, trace: CommandTrace, valves: Schedule, refs: Sch
 def thesis_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, params: np.ndarray, *,
                        gains: PIGains | None = None, period: float = 0.1, rtol: float = 1e-4,
                        dt_out: float = 2e-3) -> BaselineRun:
-    """The thesis's alternation every ``period`` with the velocity PI (module docstring)."""
+    """The thesis's alternation every ``period`` with the velocity PI (module docstring).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full open-loop circuit.
+    trace : CommandTrace
+        The commands.
+    x0 : ndarray
+        Plant start state.
+    params : ndarray
+        Plant parameters.
+    gains : PIGains, optional
+        Velocity-PI gains (default ``design/thesis_pi.toml``).
+    period : float
+        Valve period [s].
+    rtol : float
+        Integration tolerance.
+    dt_out : float
+        Sample spacing of the result [s].
+
+    Returns
+    -------
+    BaselineRun
+        The run, its energy and tracking.
+    """
     topo = iehec_topology(plant, params)
     n = len(topo.cylinders)
     times, modes = alternating_modes(trace.duration, period, n)
@@ -104,7 +156,34 @@ def thesis_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, 
 def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, params: np.ndarray, *,
                              gains: PIGains | None = None, period: float = 0.1, min_duty: float = 0.15,
                              rtol: float = 1e-4, dt_out: float = 2e-3) -> BaselineRun:
-    """The joystick controller's flow-proportional time sharing with the velocity PI (module docstring)."""
+    """The joystick controller's flow-proportional time sharing with the velocity PI (module docstring).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full open-loop circuit.
+    trace : CommandTrace
+        The commands.
+    x0 : ndarray
+        Plant start state.
+    params : ndarray
+        Plant parameters.
+    gains : PIGains, optional
+        Velocity-PI gains (default ``design/thesis_pi.toml``).
+    period : float
+        Valve period [s].
+    min_duty : float
+        Smallest duty of a commanded cylinder.
+    rtol : float
+        Integration tolerance.
+    dt_out : float
+        Sample spacing of the result [s].
+
+    Returns
+    -------
+    BaselineRun
+        The run, its energy and tracking.
+    """
     topo = iehec_topology(plant, params)
     n = len(topo.cylinders)
     grid = np.arange(0.0, trace.duration - 1e-9, period)
@@ -128,7 +207,24 @@ def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.nda
 
 def offline_optimum(plant: SystemModel, problem, *, conventional: SystemModel | None = None, log=None):
     """The offline optimum of a problem (:class:`~iehec_ocp.ocp.ocp.Ocp`; the whole cycle known):
-    its :class:`~iehec_ocp.ocp.solution.OcpSolution` (``verification.energy_iehec`` is the verified energy)."""
+    its :class:`~iehec_ocp.ocp.solution.OcpSolution` (``verification.energy_iehec`` is the verified energy).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full circuit.
+    problem : OcpProblem
+        The problem (targets, horizon, constraints).
+    conventional : SystemModel, optional
+        The valve-controlled circuit for its comparison row.
+    log : callable, optional
+        Progress lines.
+
+    Returns
+    -------
+    OcpSolution
+        The verified solution.
+    """
     from iehec_ocp.ocp.ocp import Ocp
 
     return Ocp(plant, problem, conventional=conventional).solve(log=log or (lambda m: None))

@@ -70,12 +70,34 @@ class CommandTrace:
     start: tuple[float, ...] | None = None
 
     def at(self, t: float) -> np.ndarray:
-        """The commands in force at ``t`` (the last row with ``times <= t``) [m/s]."""
+        """The commands in force at ``t`` (the last row with ``times <= t``) [m/s].
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        ndarray (n_cyl,)
+            Piston-velocity commands [m/s].
+        """
         k = max(int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1, 0)
         return self.velocities[k].copy()
 
     def schedule(self, scale: float = 1.0) -> Schedule:
-        """The commands as a schedule of ``<cylinder>.v_ref`` inputs, times ``scale`` (the velocity PI's input)."""
+        """The commands as a schedule of ``<cylinder>.v_ref`` inputs, times ``scale`` (the velocity PI's input).
+
+        Parameters
+        ----------
+        scale : float
+            Factor on every command.
+
+        Returns
+        -------
+        Schedule
+            Columns ``<cylinder>.v_ref`` [m/s].
+        """
         return Schedule(self.times, {f"{c}.v_ref": scale * self.velocities[:, k] for k, c in enumerate(self.cylinders)})
 
 
@@ -99,6 +121,26 @@ def commands_from_schedule(plant: SystemModel, sched: Schedule, *, v_max: float 
     ScheduleError
         For an unknown column (with a suggestion), a first row not at ``t = 0``, a command beyond
         ``v_max``; each names ``path``, the row and the column.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The circuit (its cylinders name the allowed columns).
+    sched : Schedule
+        Columns ``<cylinder>.v_ref`` [m/s].
+    v_max : float
+        Speed limit [m/s].
+    duration : float, optional
+        Length of the run [s] (default: the last row's time).
+    name : str
+        Name of the trace.
+    path : str or Path, optional
+        The file, for messages.
+
+    Returns
+    -------
+    CommandTrace
+        The validated commands.
     """
     cyls = iehec_topology(plant).names
     allowed_cols = [f"{c}.v_ref" for c in cyls]
@@ -133,6 +175,22 @@ def load_commands(path: str | Path, plant: SystemModel, *, v_max: float = 0.15,
     ScheduleError
         A missing ``t`` column, a non-number or non-finite value (NaN), an unknown column, a command
         beyond ``v_max``: the message names the file, the row, the column, the value and what is allowed.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    plant : SystemModel
+        The circuit.
+    v_max : float
+        Speed limit [m/s].
+    duration : float, optional
+        Length of the run [s] (default: the last row's time).
+
+    Returns
+    -------
+    CommandTrace
+        The validated commands.
     """
     sched = Schedule.from_csv(path)
     return commands_from_schedule(plant, sched, v_max=v_max, duration=duration, name=Path(path).stem, path=path)
@@ -142,7 +200,20 @@ def comparison_commands(plant: SystemModel,
                         problem_file: str | Path = COMPARISON_PROBLEM) -> tuple[CommandTrace, OcpProblem]:
     """The comparison cycle as velocity commands: the straight paths between the problem's targets from the
     plant's initial positions (:func:`~iehec_ocp.ocp.baselines.straight_paths`); returns the trace and the
-    problem (its targets and horizon)."""
+    problem (its targets and horizon).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The circuit.
+    problem_file : str or Path
+        The problem file (default the bundled comparison cycle).
+
+    Returns
+    -------
+    tuple
+        ``(CommandTrace, OcpProblem)``.
+    """
     problem = load_problem(problem_file)
     params = plant.params_with(problem.params)
     topo = iehec_topology(plant, params)
@@ -157,7 +228,24 @@ def references(trace: CommandTrace, start: np.ndarray, t: np.ndarray, lower: np.
                upper: np.ndarray) -> np.ndarray:
     """The positions the commands integrate to at the times ``t`` (from ``start`` at 0, clipped to
     ``[lower, upper]`` as they integrate; a start outside the box stays until a command moves it
-    inwards), shape (len(t), n_cyl)."""
+    inwards), shape (len(t), n_cyl).
+
+    Parameters
+    ----------
+    trace : CommandTrace
+        The commands.
+    start : ndarray (n_cyl,)
+        Positions at ``t = 0`` [m].
+    t : ndarray
+        Times [s].
+    lower, upper : ndarray (n_cyl,)
+        The box [m].
+
+    Returns
+    -------
+    ndarray (len(t), n_cyl)
+        Reference positions [m].
+    """
     t = np.asarray(t, float)
     edges = np.union1d(trace.times, t)
     edges = edges[(edges >= 0) & (edges <= max(float(t.max(initial=0.0)), 0.0) + 1e-12)]
@@ -220,6 +308,7 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
     plant : SystemModel
         The circuit (cylinder names, strokes and initial positions).
     seed : int
+        Seed of the random generator.
     n : int
         Number of traces.
     duration : float
@@ -234,6 +323,11 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         Row spacing of the traces [s] (20 Hz: a joystick's sample rate).
     start : mapping, optional
         Cylinder -> start position [m] (default: mid-stroke); stored in each trace's ``start``.
+
+    Returns
+    -------
+    list of CommandTrace
+        ``n`` traces, each with its start positions.
     """
     topo = iehec_topology(plant)
     rng = np.random.default_rng(seed)

@@ -70,7 +70,7 @@ class MpcSettings:
         Piston speed limit [m/s], pressure floor [Pa] and the margin below the relief setting [Pa].
     weights : HorizonWeights
     solver : str
-        ``fatrop`` (default), ``ipopt`` or ``sqp`` (:data:`~iehec_ocp.mpc.horizon.SOLVERS`).
+        ``fatrop`` (default) or ``ipopt`` (:data:`~iehec_ocp.mpc.horizon.SOLVERS`).
     max_iter : int
         Iteration limit of one solve.
     accept_feasible : bool
@@ -115,7 +115,18 @@ class MpcSettings:
         return max(1, int(round(self.horizon / self.slot)))
 
     def with_(self, **changes) -> MpcSettings:
-        """A copy with some fields replaced."""
+        """A copy with some fields replaced.
+
+        Parameters
+        ----------
+        **changes
+            Fields and their new values.
+
+        Returns
+        -------
+        MpcSettings
+            The copy.
+        """
         return replace(self, **changes)
 
 
@@ -193,11 +204,38 @@ class SlotEstimator:
         self.offsets: dict[tuple[int, int, bool], float] = {}
 
     def correction(self, k: int, v: float, switched_in: bool) -> float:
-        """The estimated shortfall of cylinder ``k`` moving at ``v`` [m]."""
+        """The estimated shortfall of cylinder ``k`` moving at ``v`` [m].
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index.
+        v : float
+            Planned speed [m/s] (its sign is the key's direction).
+        switched_in : bool
+            The cylinder is connected at the start of the slot.
+
+        Returns
+        -------
+        float
+            [m].
+        """
         return self.offsets.get((k, int(np.sign(v)), bool(switched_in)), 0.0)
 
     def update(self, k: int, v: float, switched_in: bool, predicted: float, measured: float) -> None:
-        """Learn from one slot: predicted and measured displacement [m]."""
+        """Learn from one slot: predicted and measured displacement [m].
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index.
+        v : float
+            Applied speed [m/s].
+        switched_in : bool
+            The cylinder was connected at the start of the slot.
+        predicted, measured : float
+            Displacement over the slot [m].
+        """
         key = (k, int(np.sign(v)), bool(switched_in))
         old = self.offsets.get(key, 0.0)
         self.offsets[key] = float(np.clip(old + self.gain * (predicted - measured - old), -self.limit, self.limit))
@@ -239,7 +277,15 @@ class MpcController:
         return len(self.modes)
 
     def reset(self, mode: int = 0, on_for: float = math.inf) -> None:
-        """Forget the warm start and the estimates; ``mode`` has been applied for ``on_for`` seconds."""
+        """Forget the warm start and the estimates; ``mode`` has been applied for ``on_for`` seconds.
+
+        Parameters
+        ----------
+        mode : int
+            The mode applied before the run.
+        on_for : float
+            How long it has been applied [s].
+        """
         self.last_mode, self.on_for = int(mode), float(on_for)
         self._z: np.ndarray | None = None
         self.estimator = SlotEstimator()
@@ -248,7 +294,17 @@ class MpcController:
 
     def applied(self, mode: int, decision: Decision | None = None, positions: np.ndarray | None = None) -> None:
         """Record the mode applied in the slot just decided (also after a fallback), and for the estimator
-        the decision and the positions it was taken at."""
+        the decision and the positions it was taken at.
+
+        Parameters
+        ----------
+        mode : int
+            The mode applied.
+        decision : Decision, optional
+            The decision it came from.
+        positions : ndarray, optional
+            The positions the decision was taken at [m].
+        """
         switched = mode != self.last_mode
         if mode == self.last_mode:
             self.on_for += self.settings.slot

@@ -251,11 +251,33 @@ class HorizonNlp:
 
     # -- indices ------------------------------------------------------------------------
     def u_index(self, i: int) -> int:
-        """Offset of stage ``i``'s controls in the primal vector."""
+        """Offset of stage ``i``'s controls in the primal vector.
+
+        Parameters
+        ----------
+        i : int
+            Stage.
+
+        Returns
+        -------
+        int
+            Index into the primal vector.
+        """
         return i * self.stride + self.nxs
 
     def x_index(self, i: int) -> int:
-        """Offset of stage ``i``'s state in the primal vector."""
+        """Offset of stage ``i``'s state in the primal vector.
+
+        Parameters
+        ----------
+        i : int
+            Stage.
+
+        Returns
+        -------
+        int
+            Index into the primal vector.
+        """
         return i * self.stride
 
     # -- solvers --------------------------------------------------------------------------
@@ -300,7 +322,26 @@ class HorizonNlp:
     def state(self, positions: np.ndarray, charge: float, previous_mode: int,
               previous_speeds: np.ndarray | None = None, omega: float = 0.0) -> np.ndarray:
         """A stage state: positions [m], stored charge oil [fraction], the last mode, its mean speeds [m/s],
-        the shaft speed [rad/s]."""
+        the shaft speed [rad/s].
+
+        Parameters
+        ----------
+        positions : ndarray (n_cyl,)
+            Piston positions [m].
+        charge : float
+            Stored charge oil [fraction of the resting volume].
+        previous_mode : int
+            The mode applied last.
+        previous_speeds : ndarray, optional
+            Mean speeds of the last slot [m/s] (default 0).
+        omega : float
+            Shaft speed [rad/s].
+
+        Returns
+        -------
+        ndarray
+            The stage state.
+        """
         wprev = np.zeros(self.M)
         wprev[previous_mode] = 1.0
         dprev = np.zeros(self.nc) if previous_speeds is None else np.asarray(previous_speeds, float)
@@ -309,7 +350,22 @@ class HorizonNlp:
 
     def parameters(self, x0: np.ndarray, references: np.ndarray, first_mode: int | None = None) -> np.ndarray:
         """The parameter vector: the initial stage state (:meth:`state`), references (N, n_cyl) [m] and, for
-        ``fixed_first``, the first slot's mode."""
+        ``fixed_first``, the first slot's mode.
+
+        Parameters
+        ----------
+        x0 : ndarray
+            The initial stage state.
+        references : ndarray (N, n_cyl)
+            Reference positions at the slots' ends [m].
+        first_mode : int, optional
+            The first slot's mode (``fixed_first`` only).
+
+        Returns
+        -------
+        ndarray
+            The parameter vector.
+        """
         parts = [np.asarray(x0, float), np.asarray(references, float).ravel()]
         if self.fixed_first:
             if first_mode is None:
@@ -362,7 +418,20 @@ class HorizonNlp:
     # -- initial points ------------------------------------------------------------------------
     def initial_guess(self, x0: np.ndarray, references: np.ndarray) -> np.ndarray:
         """A consistent point: equal weights, the mean speeds that follow the references (half the bounds at
-        most), the charge held, slacks just off their bounds."""
+        most), the charge held, slacks just off their bounds.
+
+        Parameters
+        ----------
+        x0 : ndarray
+            The initial stage state.
+        references : ndarray (N, n_cyl)
+            Reference positions [m].
+
+        Returns
+        -------
+        ndarray
+            A primal point.
+        """
         N, nc, M, m = self.N, self.nc, self.M, self.model
         z = np.zeros(self.nz)
         xs = np.asarray(x0, float).copy()
@@ -383,7 +452,20 @@ class HorizonNlp:
 
     def shifted(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """The previous solution shifted by one slot (the last stage repeated), re-anchored at ``x0``: the
-        measured positions and charge offset every stage, the first stage's memory replaced."""
+        measured positions and charge offset every stage, the first stage's memory replaced.
+
+        Parameters
+        ----------
+        z : ndarray
+            The previous primal solution.
+        x0 : ndarray
+            The new initial stage state.
+
+        Returns
+        -------
+        ndarray
+            A primal point.
+        """
         N, nc = self.N, self.nc
         st = self.stride
         out = np.empty_like(z)

@@ -36,7 +36,22 @@ __all__ = ["ClosedLoopRun", "run_closed_loop", "resting_state", "tracking_errors
 
 def resting_state(plant: SystemModel, positions: dict[str, float] | None, params: np.ndarray) -> np.ndarray:
     """The plant at rest at the given positions, every load held by its closed chambers (a holding point
-    of :func:`~iehec_ocp.analysis.trim.holding_point`); ``None``: the model's initial state."""
+    of :func:`~iehec_ocp.analysis.trim.holding_point`); ``None``: the model's initial state.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full circuit.
+    positions : dict or None
+        Cylinder -> position [m].
+    params : ndarray
+        Its parameter vector.
+
+    Returns
+    -------
+    ndarray
+        The state vector.
+    """
     if not positions:
         return plant.x0.copy()
     from iehec_ocp.analysis.trim import holding_point
@@ -52,14 +67,42 @@ STROKE_MARGIN = 0.005
 
 def stroke_box(plant: SystemModel, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper reference positions of each cylinder: its stroke less :data:`STROKE_MARGIN` at
-    either end (a load driven onto its end stop leaves the model's valid range)."""
+    either end (a load driven onto its end stop leaves the model's valid range).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The circuit.
+    params : ndarray
+        Its parameter vector.
+
+    Returns
+    -------
+    tuple of ndarray
+        Lower and upper bounds per cylinder [m].
+    """
     topo = iehec_topology(plant, params)
     stroke = np.array([c.stroke for c in topo.cylinders])
     return np.full(stroke.size, STROKE_MARGIN), stroke - STROKE_MARGIN
 
 
 def tracking_errors(t: np.ndarray, x: np.ndarray, r: np.ndarray) -> dict[str, np.ndarray]:
-    """RMS and largest position-tracking error per cylinder (uniform weight in time, trapezoidal)."""
+    """RMS and largest position-tracking error per cylinder (uniform weight in time, trapezoidal).
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Sample times [s].
+    x : ndarray (n, n_cyl)
+        Measured positions [m].
+    r : ndarray (n, n_cyl)
+        Reference positions [m].
+
+    Returns
+    -------
+    dict
+        ``rms`` and ``max`` [m], one entry per cylinder each.
+    """
     e = x - r
     dt = np.diff(t)
     w = np.zeros_like(t)
@@ -132,11 +175,30 @@ class ClosedLoopRun:
         return np.array([d.cpu_time for d in self.decisions])
 
     def tracking(self) -> dict[str, np.ndarray]:
-        """RMS and largest tracking error per cylinder [m]."""
+        """RMS and largest tracking error per cylinder [m].
+
+        Returns
+        -------
+        dict
+            ``rms`` and ``max`` [m] (:func:`tracking_errors`).
+        """
         return tracking_errors(self.result.t, self.positions, self.reference)
 
     def dwell_violations(self, min_dwell: float, slot: float) -> int:
-        """Runs (but the last) shorter than ``min_dwell``."""
+        """Runs (but the last) shorter than ``min_dwell``.
+
+        Parameters
+        ----------
+        min_dwell : float
+            Minimum time between two switches [s].
+        slot : float
+            Slot length [s].
+
+        Returns
+        -------
+        int
+            Number of runs of one mode shorter than ``min_dwell``.
+        """
         runs, n = [], 1
         for a, b in zip(self.modes[:-1], self.modes[1:], strict=True):
             if a == b:

@@ -50,7 +50,18 @@ RESERVE = 0.15
 
 
 def main_nodes(plant: SystemModel) -> tuple[str, ...]:
-    """The pressure nodes the OCP bounds: both lines and every cylinder chamber."""
+    """The pressure nodes the OCP bounds: both lines and every cylinder chamber.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The IEHEC circuit.
+
+    Returns
+    -------
+    tuple of str
+        The main nodes (IEHEC lines and cylinder chambers).
+    """
     topo = iehec_topology(plant, symbolic=True)
     nodes = [topo.line1, topo.line2] + [n for c in topo.cylinders for n in (c.chamber_A, c.chamber_B)]
     return tuple(dict.fromkeys(nodes))
@@ -117,11 +128,33 @@ class ChargeCircuit:
     _fn: dict = field(default_factory=dict, repr=False)
 
     def fraction(self, p: float) -> float:
-        """The stored oil at the charge pressure ``p`` [fraction of ``v_rest``] (0 below the precharge)."""
+        """The stored oil at the charge pressure ``p`` [fraction of ``v_rest``] (0 below the precharge).
+
+        Parameters
+        ----------
+        p : float
+            Charge pressure [Pa].
+
+        Returns
+        -------
+        float
+            Stored oil [fraction of ``v_rest``].
+        """
         return float(np.interp(p, self.pressure, self.volume, left=0.0)) / self.v_rest
 
     def supply(self, c):
-        """Net supply [fraction of ``v_rest`` per s] at the stored oil ``c`` (numeric or CasADi)."""
+        """Net supply [fraction of ``v_rest`` per s] at the stored oil ``c`` (numeric or CasADi).
+
+        Parameters
+        ----------
+        c : float or casadi.SX
+            Stored oil [fraction of ``v_rest``].
+
+        Returns
+        -------
+        float or casadi.SX
+            Net supply [fraction of ``v_rest`` per s].
+        """
         if "s" not in self._fn:
             self._fn["s"] = ca.interpolant("charge_supply", "bspline", [self.volume / self.v_rest],
                                            self.net_supply / self.v_rest)
@@ -171,30 +204,106 @@ class ReducedModel:
         return self._fns[key]
 
     def power(self, k: int, v):
-        """Hydraulic power ``P_k(v)`` [W] of cylinder ``k`` connected at ``v`` (numeric or CasADi)."""
+        """Hydraulic power ``P_k(v)`` [W] of cylinder ``k`` connected at ``v`` (numeric or CasADi).
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index (netlist order).
+        v : float or casadi.SX
+            Piston speed while connected [m/s] (numeric or CasADi).
+
+        Returns
+        -------
+        float or casadi.SX
+            [W].
+        """
         return self._spline(k, "p_hyd")(v)
 
     def omega(self, k: int, v):
-        """Shaft-speed reference ``omega_k(v)`` [rad/s] that moves cylinder ``k`` at ``v``."""
+        """Shaft-speed reference ``omega_k(v)`` [rad/s] that moves cylinder ``k`` at ``v``.
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index (netlist order).
+        v : float or casadi.SX
+            Piston speed while connected [m/s] (numeric or CasADi).
+
+        Returns
+        -------
+        float or casadi.SX
+            [rad/s].
+        """
         return self._spline(k, "omega_ref")(v)
 
     def charge_draw(self, k: int, v):
-        """Flow ``q_k(v)`` [m^3/s] cylinder ``k`` draws from the charge line while connected at ``v``."""
+        """Flow ``q_k(v)`` [m^3/s] cylinder ``k`` draws from the charge line while connected at ``v``.
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index (netlist order).
+        v : float or casadi.SX
+            Piston speed while connected [m/s] (numeric or CasADi).
+
+        Returns
+        -------
+        float or casadi.SX
+            [m^3/s].
+        """
         return self._spline(k, "q_charge")(v)
 
     def electric_power(self, k: int, v: float) -> float:
-        """Electric power [W] with the exact 0.90 / 0.86 rule at ``v`` (numeric)."""
+        """Electric power [W] with the exact 0.90 / 0.86 rule at ``v`` (numeric).
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index (netlist order).
+        v : float or casadi.SX
+            Piston speed while connected [m/s].
+
+        Returns
+        -------
+        float
+            [W].
+        """
         ph = float(self.power(k, v))
         return max(ph / self.eta_pump, ph * self.eta_regen)
 
     def speed_of(self, k: int, omega: float) -> float:
-        """The piston speed [m/s] at which cylinder ``k`` moves at the steady shaft speed ``omega`` (inverse map)."""
+        """The piston speed [m/s] at which cylinder ``k`` moves at the steady shaft speed ``omega`` (inverse map).
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index.
+        omega : float
+            Shaft speed [rad/s].
+
+        Returns
+        -------
+        float
+            [m/s].
+        """
         m = self.maps[k]
         order = np.argsort(m.omega_ref)
         return float(np.interp(omega, m.omega_ref[order], m.v[order]))
 
     def bounds(self, k: int) -> tuple[float, float]:
-        """Admissible piston speeds ``(v_min, v_max)`` of cylinder ``k`` while it is connected [m/s]."""
+        """Admissible piston speeds ``(v_min, v_max)`` of cylinder ``k`` while it is connected [m/s].
+
+        Parameters
+        ----------
+        k : int
+            Cylinder index.
+
+        Returns
+        -------
+        tuple of float
+            ``(v_min, v_max)`` [m/s].
+        """
         return self.maps[k].v_min, self.maps[k].v_max
 
     def shaped_reference(self, omega_target: float, omega_now: float, slot: float) -> tuple[float, float, float]:
@@ -204,6 +313,15 @@ class ReducedModel:
         (no transient after it) and its mean over the slot is ``omega_target``: with ``a = exp(-t_b/tau)``,
         ``omega(t_b) = r1 (1 - a) + omega_now a = r2`` and
         ``r1 t_b + (omega_now - r1) tau (1 - a) + r2 (slot - t_b) = omega_target slot``.
+
+        Parameters
+        ----------
+        omega_target : float
+            Mean shaft speed wanted over the slot [rad/s].
+        omega_now : float
+            Measured shaft speed at its start [rad/s].
+        slot : float
+            Slot length [s].
 
         Returns
         -------
