@@ -24,6 +24,7 @@ The baselines run on the same commands and the same full model (plant start at r
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -34,6 +35,7 @@ from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.mpc.baselines import flow_sharing_on_commands, offline_optimum, thesis_on_commands
 from iehec_ocp.mpc.commands import comparison_commands, operator_traces
 from iehec_ocp.mpc.controller import MpcController, MpcSettings
+from iehec_ocp.mpc.horizon import HorizonWeights
 from iehec_ocp.mpc.loop import run_closed_loop
 from iehec_ocp.mpc.reduced import build_reduced_model
 from iehec_ocp.mpc.summary import time_stats
@@ -68,7 +70,8 @@ def _target_errors(run, problem) -> dict[str, float]:
     return out
 
 
-def comparison(plant, settings, skip_offline: bool, fatrop_t: list, ipopt_t: list) -> tuple[dict, bool]:
+def comparison(plant, settings, skip_offline: bool, fatrop_t: list, ipopt_t: list, cpu_t: list,
+               ipopt_c: list) -> tuple[dict, bool]:
     """The comparison cycle: controller (IPOPT beside it), baselines, offline optimum."""
     print("\n== comparison cycle as velocity commands (10 s) ==")
     trace, problem = comparison_commands(plant)
@@ -80,6 +83,8 @@ def comparison(plant, settings, skip_offline: bool, fatrop_t: list, ipopt_t: lis
           f"{run.fallbacks}, switches {run.switches}")
     fatrop_t.append(run.solve_times)
     ipopt_t.append(run.shadow_times)
+    cpu_t.append(run.cpu_times)
+    ipopt_c.append(run.shadow_cpu)
     x0 = run.result.x[0]
     th = thesis_on_commands(plant, trace, x0, params)
     fs = flow_sharing_on_commands(plant, trace, x0, params)
@@ -89,6 +94,13 @@ def comparison(plant, settings, skip_offline: bool, fatrop_t: list, ipopt_t: lis
           f"{np.round(1e3 * th.tracking()['rms'], 2)}, flow sharing {np.round(1e3 * fs.tracking()['rms'], 2)}")
     print("   target errors [mm]: " + ", ".join(f"{k} {1e3 * v:+.1f}" for k, v in err.items()))
     ok = _check("targets reached within 5 mm", max(abs(v) for v in err.values()) <= 5e-3)
+    tight = settings.with_(weights=HorizonWeights(tracking=5e6, terminal=5e5))
+    run_t = run_closed_loop(plant, _controllers(plant, params, tight, shadow=False)[0], trace, params=params)
+    err_t = _target_errors(run_t, problem)
+    print(f"   tracking weight 5e6 (terminal 5e5) instead of {settings.weights.tracking:g}: MPC {run_t.energy:.0f} J, "
+          f"RMS [mm] {np.round(1e3 * run_t.tracking()['rms'], 2)}, target errors [mm]: "
+          + ", ".join(f"{k} {1e3 * v:+.1f}" for k, v in err_t.items()))
+    _check("  (tighter tracking) targets reached within 5 mm", max(abs(v) for v in err_t.values()) <= 5e-3)
     res = {"run": run, "energy": run.energy, "rms": run.tracking()["rms"]}
     if not skip_offline:
         t0 = time.perf_counter()
@@ -97,10 +109,12 @@ def comparison(plant, settings, skip_offline: bool, fatrop_t: list, ipopt_t: lis
         print(f"   offline optimum (cycle known, verified on the full model): {e_off:.0f} J in "
               f"{time.perf_counter() - t0:.0f} s; MPC / offline = {run.energy / e_off:.3f}")
         ok &= _check("MPC energy <= 1.15 x the offline optimum", run.energy <= 1.15 * e_off)
+        print(f"   (tighter tracking: MPC / offline = {run_t.energy / e_off:.3f})")
     return res, ok
 
 
-def operator(plant, settings, n: int, duration: float, fatrop_t: list, ipopt_t: list) -> bool:
+def operator(plant, settings, n: int, duration: float, fatrop_t: list, ipopt_t: list, cpu_t: list,
+             ipopt_c: list) -> bool:
     """The seeded operator traces against the thesis alternation with the PI."""
     print(f"\n== {n} operator traces (seed 0, {duration:g} s each) ==")
     ctl, ip = _controllers(plant, plant.p0, settings, shadow=True)
@@ -112,12 +126,17 @@ def operator(plant, settings, n: int, duration: float, fatrop_t: list, ipopt_t: 
         wall = time.perf_counter() - t0
         fatrop_t.append(run.solve_times)
         ipopt_t.append(run.shadow_times)
+        cpu_t.append(run.cpu_times)
+        ipopt_c.append(run.shadow_cpu)
         th = thesis_on_commands(plant, tr, run.result.x[0], plant.p0)
         rms_m, rms_t = run.tracking()["rms"], th.tracking()["rms"]
         ratios.append(run.energy / th.energy)
         print(f"   {tr.name}: MPC {run.energy:.0f} J vs thesis + PI {th.energy:.0f} J ({100 * (1 - ratios[-1]):.0f} % "
               f"less); RMS [mm] MPC {np.round(1e3 * rms_m, 2)} vs {np.round(1e3 * rms_t, 2)}; fallbacks "
               f"{run.fallbacks}; {wall:.0f} s wall{'; ABORTED ' + run.aborted if run.aborted else ''}")
+        if np.any(rms_t > 0.05):
+            print(f"   note: the thesis alternation + PI did not follow {tr.name} (RMS > 50 mm: the commands need more "
+                  f"than half the time for one cylinder), so it spent less energy on a smaller motion")
         ok &= _check(f"{tr.name}: >= 30 % less energy", ratios[-1] <= 0.70)
         ok &= _check(f"{tr.name}: tracking RMS no worse (every cylinder)", bool(np.all(rms_m <= rms_t)))
     print(f"   energy MPC / thesis: mean {np.mean(ratios):.3f}, worst {np.max(ratios):.3f}")
@@ -160,10 +179,11 @@ def main() -> None:
     settings = MpcSettings(jit=True)  # the horizon NLP compiled to C (gcc -O1)
     print(f"plant {plant.name}: {plant.nx} states, cylinders {iehec_topology(plant).names}; slot "
           f"{settings.slot * 1e3:.0f} ms, horizon {settings.horizon:g} s, fatrop (IPOPT beside it), both compiled")
-    fatrop_t, ipopt_t = [], []
+    print(f"load average at the start (1, 5, 15 min): {np.round(os.getloadavg(), 2)} on {os.cpu_count()} cores")
+    fatrop_t, ipopt_t, cpu_t, ipopt_c = [], [], [], []
     t_all = time.perf_counter()
-    matched, ok = comparison(plant, settings, a.skip_offline, fatrop_t, ipopt_t)
-    ok &= operator(plant, settings, a.traces, a.duration, fatrop_t, ipopt_t)
+    matched, ok = comparison(plant, settings, a.skip_offline, fatrop_t, ipopt_t, cpu_t, ipopt_c)
+    ok &= operator(plant, settings, a.traces, a.duration, fatrop_t, ipopt_t, cpu_t, ipopt_c)
     if not a.skip_mismatch:
         ok &= mismatch(plant, settings, matched)
     f, i = np.concatenate(fatrop_t), np.concatenate(ipopt_t)
@@ -173,8 +193,14 @@ def main() -> None:
     print(f"   IPOPT (same steps): {_ms(si)}")
     print(f"   ratio IPOPT / fatrop: median {si['median'] / sf['median']:.2f}, p95 {si['p95'] / sf['p95']:.2f}, "
           f"max {si['max'] / sf['max']:.2f}")
-    ok &= _check("p95 <= 50 ms", sf["p95"] <= 0.050)
-    ok &= _check("max <= 100 ms", sf["max"] <= 0.100)
+    cf, ci = time_stats(np.concatenate(cpu_t)), time_stats(np.concatenate(ipopt_c))
+    print(f"   process CPU time of the same steps (what a core of its own would take): fatrop {_ms(cf)}; "
+          f"IPOPT {_ms(ci)}")
+    print(f"   load average at the end: {np.round(os.getloadavg(), 2)} (other processes share the cores: wall > CPU)")
+    ok &= _check("p95 <= 50 ms (wall)", sf["p95"] <= 0.050)
+    ok &= _check("max <= 100 ms (wall)", sf["max"] <= 0.100)
+    _check("p95 <= 50 ms (CPU)", cf["p95"] <= 0.050)
+    _check("max <= 100 ms (CPU)", cf["max"] <= 0.100)
     print(f"\nall checks {'passed' if ok else 'NOT all passed'}; {time.perf_counter() - t_all:.0f} s wall on this "
           f"machine")
 
