@@ -198,8 +198,8 @@ def add_mpc_parser(sub) -> None:
     gains_option(s, "velocity-PI gains of the fallback and the baselines")
     s.add_argument("--out", default="out/mpc", type=output_folder_option, metavar="DIR",
                    help="output folder, replaced whole when the run completes (default: out/mpc)")
-    s.add_argument("--format", default="csv,npz", choices=["csv", "npz", "csv,npz", "npz,csv"],
-                   help="results files (default csv,npz)")
+    s.add_argument("--format", default="csv,npz", choices=["csv", "npz", "csv,npz", "npz,csv"], metavar="LIST",
+                   help="results files: csv, npz or csv,npz (default)")
     s.add_argument("--dt-out", type=number_option("a number of seconds > 0", 0.0), default=0.01, metavar="S",
                    help="sample spacing of the results files [s] (default 0.01)")
     s.add_argument("--no-figures", action="store_true", help="skip the figures")
