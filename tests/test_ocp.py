@@ -188,12 +188,13 @@ def test_integer_optimum_equals_brute_force(tiny, tiny_problem, plant, topology)
     assert tiny.integer.energy <= min(energies.values()) * (1 + 5e-3)
 
 
-def test_cli_writes_a_replayable_schedule(tmp_path, capsys, plant):
+def test_cli_writes_a_replayable_schedule(tmp_path, capfd, plant):
     out = tmp_path / "ocp"
     code = optimize_command(str(TINY), str(out), quick=True)
-    text = capsys.readouterr().out
+    text = capfd.readouterr().out  # file-descriptor level: IPOPT writes from C, worker processes too
     assert code == 0, text
     assert "relaxed optimum" in text and "thesis schedule" in text
+    assert "inf_pr" not in text, "IPOPT's iteration log is shown only with --verbose"
     for name in ("schedule.csv", "thesis_schedule.csv", "result.txt", "summary.json", "verification.csv"):
         assert (out / name).is_file()
     assert len(list((out / "figures").glob("*.png"))) == 2

@@ -2,6 +2,8 @@
 
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -9,7 +11,9 @@ from .conftest import ROOT
 
 
 def test_ruff_clean():
-    ruff = shutil.which("ruff")
+    # the venv's own ruff first (a venv's python run without activating it has no ruff on PATH)
+    beside = Path(sys.executable).parent / "ruff"
+    ruff = str(beside) if beside.is_file() else shutil.which("ruff")
     if ruff is None:
         pytest.fail("ruff is part of the test extras: pip install -e '.[test]'")
     proc = subprocess.run([ruff, "check", "."], cwd=ROOT, capture_output=True, text=True)

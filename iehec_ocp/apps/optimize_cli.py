@@ -20,7 +20,7 @@ from pathlib import Path
 __all__ = ["optimize_command", "add_optimize_parser", "run_from_args"]
 
 
-def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> int:
+def optimize_command(problem_path: str, out_dir: str, quick: bool = False, verbose: bool = False) -> int:
     """Solve a problem file, verify on the full model and write the results.
 
     Writes to ``out_dir``: ``schedule.csv`` (replay with ``iehec-ocp simulate
@@ -36,6 +36,10 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
         Output directory (created).
     quick : bool
         Looser iteration limits (smoke runs).
+    verbose : bool
+        Show IPOPT's iteration log (every 10th iteration) of every solve; by
+        default each solve is summarised in one line (status, iterations,
+        time, energy).
 
     Returns
     -------
@@ -52,7 +56,8 @@ def optimize_command(problem_path: str, out_dir: str, quick: bool = False) -> in
         problem = load_problem(problem_path)
         print(f"problem {problem.name} ({problem_path}): horizon {problem.horizon:g} s, {problem.n_slots} slots, "
               f"{len(problem.targets)} targets, valves {problem.valves!r}, {problem.hessian} Hessian", flush=True)
-        sol = solve_problem(problem, quick=quick, log=lambda m: print(m, flush=True), print_level=5)
+        sol = solve_problem(problem, quick=quick, log=lambda m: print(m, flush=True),
+                             print_level=5 if verbose else 0)
     except (InputFileError, ValueError) as exc:  # a bad problem, model or schedule file, or an infeasible problem
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -98,12 +103,14 @@ def add_optimize_parser(sub) -> None:
     p.add_argument("--out", default="out/ocp", type=output_folder_option, metavar="DIR",
                    help="output folder, replaced whole when the run completes (default out/ocp)")
     p.add_argument("--quick", action="store_true", help="looser iteration limits")
+    p.add_argument("--verbose", action="store_true",
+                   help="show IPOPT's iteration log of every solve (default: one line per solve)")
     p.set_defaults(func=run_from_args)
 
 
 def run_from_args(args) -> int:
     """Entry point for parsed ``argparse`` arguments."""
-    return optimize_command(args.problem, args.out, quick=args.quick)
+    return optimize_command(args.problem, args.out, quick=args.quick, verbose=args.verbose)
 
 
 if __name__ == "__main__":  # pragma: no cover
