@@ -89,7 +89,21 @@ def as_siso(sys: object, name: str = "system") -> control.LTI:
 
 
 def check_positive(name: str, value: float, allow_zero: bool = False) -> float:
-    """``value`` as a float, checked to be finite and > 0 (>= 0 with ``allow_zero``).
+    """Check that a value is a finite positive real number and return it as a float.
+
+    Parameters
+    ----------
+    name : str
+        Name of the quantity, used in the error message.
+    value : float
+        Value to check.
+    allow_zero : bool, optional
+        Accept ``0`` as well (check ``>= 0`` instead of ``> 0``).
+
+    Returns
+    -------
+    float
+        ``value`` converted to ``float``.
 
     Raises
     ------

@@ -59,7 +59,18 @@ class FOPTDFit:
         return iter((self.K, self.T, self.L))
 
     def step(self, t: np.ndarray) -> np.ndarray:
-        """Unit-step response of the model at times ``t`` [s]."""
+        """Unit-step response of the model at times ``t`` [s].
+
+        Parameters
+        ----------
+        t : numpy.ndarray
+            Times [s] at which to evaluate the response, any shape.
+
+        Returns
+        -------
+        numpy.ndarray
+            Unit-step response of the fitted model at ``t``, same shape as ``t`` (in the units of ``K``).
+        """
         t = np.asarray(t, dtype=float)
         return _foptd_step(t, self.K, self.T, self.L)
 

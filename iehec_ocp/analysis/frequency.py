@@ -325,7 +325,13 @@ class LoopMetrics:
         return self.bandwidth / (2.0 * np.pi)
 
     def as_dict(self) -> dict[str, float | bool]:
-        """Scalar metrics as a plain dict (poles omitted), e.g. for tables."""
+        """Scalar metrics as a plain dict (poles omitted), e.g. for tables.
+
+        Returns
+        -------
+        dict[str, float | bool]
+            Each scalar metric by field name (the closed-loop poles omitted), e.g. for tables.
+        """
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "closed_loop_poles"}
 
 

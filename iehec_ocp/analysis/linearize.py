@@ -65,12 +65,34 @@ LABEL_SEP = ":"
 
 
 def signal_label(name: str) -> str:
-    """python-control signal label of a model name (``"lift.v"`` -> ``"lift:v"``)."""
+    """Python-control signal label of a model name (``"lift.v"`` -> ``"lift:v"``).
+
+    Parameters
+    ----------
+    name : str
+        Model signal name, e.g. ``"lift.v"``.
+
+    Returns
+    -------
+    str
+        The label with ``.`` replaced by ``:``.
+    """
     return name.replace(".", LABEL_SEP)
 
 
 def model_name(label: str) -> str:
-    """Model name of a python-control signal label (``"lift:v"`` -> ``"lift.v"``)."""
+    """Model name of a python-control signal label (``"lift:v"`` -> ``"lift.v"``).
+
+    Parameters
+    ----------
+    label : str
+        Python-control signal label, e.g. ``"lift:v"``.
+
+    Returns
+    -------
+    str
+        The model name with ``:`` replaced by ``.``.
+    """
     return label.replace(LABEL_SEP, ".")
 
 
@@ -263,6 +285,7 @@ def reduce(sys: control.StateSpace, order: int, *, stability_margin: float = 1e-
     Returns
     -------
     ReducedModel
+        The reduced state-space model with its Hankel singular values, error bound and number of unstable states kept.
 
     Raises
     ------
@@ -342,9 +365,20 @@ def hydraulic_natural_frequency(system: SystemModel, op: OperatingPoint,
     ``wn_poles = sqrt(p1 p2)`` of the two non-zero poles (the undamped
     frequency of that second-order factor) and ``zeta > 1``.
 
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant.
+    op : OperatingPoint
+        Operating point (e.g. from :func:`iehec_ocp.analysis.trim.trim`) giving the pressures, position and parameters.
+    cylinder : str
+        Cylinder name (e.g. ``"lift"``).
+
     Returns
     -------
     HydraulicFrequency
+        Natural frequency [rad/s] and damping from the poles, the analytic frequency [rad/s] and the numbers that enter
+        the formula (``beta_e`` [Pa], ``V_A``, ``V_B`` [m^3], mass [kg]).
     """
     from iehec_ocp.analysis.frequency import dominant_resonance
 

@@ -67,15 +67,43 @@ class OperatingPoint:
     info: dict = field(default_factory=dict)
 
     def state(self, name: str) -> float:
-        """Value of one state by name."""
+        """Value of one state by name.
+
+        Parameters
+        ----------
+        name : str
+            State name, e.g. ``"lift.x"``.
+
+        Returns
+        -------
+        float
+            The state's value at the operating point (SI units of that state).
+        """
         return float(self.x[self.names["states"].index(name)])
 
     def input(self, name: str) -> float:
-        """Value of one input by name."""
+        """Value of one input by name.
+
+        Parameters
+        ----------
+        name : str
+            Input name, e.g. ``"pump.omega_ref"``.
+
+        Returns
+        -------
+        float
+            The input's value at the operating point (SI units of that input).
+        """
         return float(self.u[self.names["inputs"].index(name)])
 
     def table(self) -> str:
-        """Plain-text table of states (with their derivatives) and non-zero inputs."""
+        """Plain-text table of states (with their derivatives) and non-zero inputs.
+
+        Returns
+        -------
+        str
+            One line per state (value and derivative) and per non-zero input, with a header line.
+        """
         lines = [f"{'state':<18}{'value':>14}{'d/dt':>14}"]
         xdot = self.xdot if self.xdot.size == self.x.size else np.full(self.x.size, np.nan)
         for n, v, d in zip(self.names["states"], self.x, xdot, strict=True):
@@ -234,6 +262,7 @@ def trim(
     Returns
     -------
     OperatingPoint
+        The steady state ``x``, inputs ``u``, parameters ``p`` and the scaled residual of the solve.
 
     Raises
     ------
@@ -429,12 +458,19 @@ def holding_point(system: SystemModel, *, cylinder: str, position: float,
         positions).
     position : float
         Piston position [m].
-    params, x_guess, inputs, tol
-        As in :func:`trim`.
+    params : Mapping[str, float] | numpy.ndarray, optional
+        As in :func:`trim`: parameter overrides by name, or a whole parameter vector.
+    x_guess : numpy.ndarray | Mapping[str, float], optional
+        As in :func:`trim`: initial guess / fixed values of the states.
+    inputs : Mapping[str, float], optional
+        As in :func:`trim`: other input values held.
+    tol : float, optional
+        As in :func:`trim`: largest accepted scaled residual [1/s].
 
     Returns
     -------
     OperatingPoint
+        The holding state ``x``, inputs ``u``, parameters ``p`` and the scaled residual of the solve.
 
     Raises
     ------

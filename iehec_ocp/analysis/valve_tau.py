@@ -231,7 +231,13 @@ class FirstOrderFit:
         return 1.0 / (2.0 * math.pi * self.tau)
 
     def transfer_function(self) -> control.TransferFunction:
-        """The fitted model as ``control.tf([gain], [tau, 1])``."""
+        """The fitted model as ``control.tf([gain], [tau, 1])``.
+
+        Returns
+        -------
+        control.TransferFunction
+            ``gain / (tau s + 1)`` with ``tau`` [s].
+        """
         return control.tf([self.gain], [self.tau, 1.0])
 
 
