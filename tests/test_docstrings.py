@@ -28,7 +28,9 @@ constructor's signature for the class and reports the fields as undocumented par
 out of order (PR03); here the class's parameters count as documented when they appear under
 ``Parameters`` or ``Attributes``, in the signature's order.  A class with a hand-written
 ``__init__`` documents its arguments under ``Parameters`` in the class docstring, as numpydoc
-expects.
+expects; a class that inherits its constructor unchanged (a component subclass of
+:class:`~iehec_ocp.model.component.Component`, an exception) is not asked to repeat the base
+class's ``Parameters``, and an enum's "constructor" (a value lookup) is not checked.
 """
 
 from __future__ import annotations
@@ -77,6 +79,11 @@ def _has_generated_init(cls: type) -> bool:
         code = getattr(getattr(cls, "__init__", None), "__code__", None)
         return code is not None and code.co_filename.startswith("<")
     return issubclass(cls, tuple) and hasattr(cls, "_fields")
+
+
+def _inherits_init(cls: type) -> bool:
+    """Whether the constructor comes unchanged from a base class (documented there)."""
+    return not any(name in vars(cls) for name in ("__init__", "__new__", "__signature__"))
 
 
 def _member_function(cls: type, name: str, value: object) -> object | None:
@@ -141,8 +148,8 @@ def _errors(qualified: str, obj: object) -> list[tuple[str, str]]:
     errs = [(code, msg) for code, msg in result["errors"] if code in CHECKS]
     if inspect.isclass(obj) and _has_generated_init(obj):
         errs = [e for e in errs if e[0] not in SIGNATURE_CHECKS] + _field_signature_errors(obj)
-    elif inspect.isclass(obj) and issubclass(obj, (enum.Enum, BaseException)) and "__init__" not in vars(obj):
-        # an enum's "constructor" is a value lookup; an exception without its own __init__ takes *args
+    elif inspect.isclass(obj) and (issubclass(obj, enum.Enum) or _inherits_init(obj)):
+        # an enum's "constructor" is a value lookup; an inherited constructor is documented by its class
         errs = [e for e in errs if e[0] not in SIGNATURE_CHECKS]
     return errs
 

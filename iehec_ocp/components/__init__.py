@@ -19,7 +19,13 @@ COMPONENT_TYPES: dict[str, type[Component]] = {
 
 
 def register_component(cls: type[Component]) -> type[Component]:
-    """Register a component class under its ``kind`` (usable as a decorator)."""
+    """Register a component class ``cls`` under its ``kind`` (usable as a decorator).
+
+    Returns
+    -------
+    type
+        The component class itself, so that the function works as a class decorator.
+    """
     COMPONENT_TYPES[cls.kind] = cls
     return cls
 

@@ -31,6 +31,11 @@ def accumulator_oil_volume(p, v_gas0, p_pre, n, p_atm):
         Polytropic exponent [-].
     p_atm : expression
         Atmospheric pressure [Pa].
+
+    Returns
+    -------
+    expression
+        Oil volume stored in the accumulator [m^3].
     """
     p_pre_abs = p_pre + p_atm
     p_eff = p_pre_abs + softplus(p - p_pre, 5e3)
@@ -56,6 +61,18 @@ class GasAccumulator(Component):
     )
 
     def equations(self, ctx: Context) -> Equations:
+        """Capacitance ``dV_oil/dp`` and stored oil volume added to the port node.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the pressure of node ``a``.
+
+        Returns
+        -------
+        Equations
+            Capacitance and stored volume at ``a``, and the output ``V_oil`` [m^3].
+        """
         p = ctx.pressure["a"]
         v_oil = accumulator_oil_volume(p, ctx.p["gas_volume"], ctx.p["precharge"],
                                        ctx.p["polytropic_n"], ctx.fluid["p_atm"])

@@ -14,7 +14,22 @@ __all__ = ["Cylinder", "stribeck_friction", "end_stop_force", "cylinder_areas"]
 
 
 def cylinder_areas(bore, rod):
-    """Piston-side and rod-side (annulus) areas [m^2] from diameters [m]."""
+    """Piston-side and rod-side (annulus) areas [m^2] from diameters [m].
+
+    Parameters
+    ----------
+    bore : float or expression
+        Piston diameter [m].
+    rod : float or expression
+        Rod diameter [m].
+
+    Returns
+    -------
+    area_A : float or expression
+        Piston-side area ``pi bore^2 / 4`` [m^2].
+    area_B : float or expression
+        Rod-side (annulus) area ``pi (bore^2 - rod^2) / 4`` [m^2].
+    """
     a_a = math.pi / 4 * bore**2
     return a_a, a_a - math.pi / 4 * rod**2
 
@@ -25,6 +40,26 @@ def stribeck_friction(v, f_coulomb, f_static, b_viscous, v_stribeck, v_smooth):
     ``F = (F_C + (F_S - F_C) exp(-(v / v_S)^2)) tanh(v / v_smooth) + b v``
     (Armstrong-Hélouvry's Stribeck curve, with the sign function replaced by
     ``tanh`` of width ``v_smooth`` so that the force is smooth in ``v``).
+
+    Parameters
+    ----------
+    v : expression
+        Piston velocity [m/s].
+    f_coulomb : expression
+        Coulomb friction force ``F_C`` [N].
+    f_static : expression
+        Static (breakaway) friction force ``F_S`` [N].
+    b_viscous : expression
+        Viscous friction coefficient ``b`` [N s/m].
+    v_stribeck : expression
+        Stribeck velocity ``v_S`` [m/s].
+    v_smooth : expression
+        Width of the ``tanh`` that replaces the sign of ``v`` [m/s].
+
+    Returns
+    -------
+    expression
+        Friction force [N], with the sign of ``v``.
     """
     return (f_coulomb + (f_static - f_coulomb) * ca.exp(-((v / v_stribeck) ** 2))) * ca.tanh(
         v / v_smooth
@@ -37,6 +72,26 @@ def end_stop_force(x, v, stroke, k, c, width):
     A spring ``k`` and a damper ``c`` act on the penetration beyond either end
     of the stroke ``[0, stroke]``; the penetration is a softplus of width
     ``width`` [m], the damper is faded in with the logistic of the same width.
+
+    Parameters
+    ----------
+    x : expression
+        Piston position [m].
+    v : expression
+        Piston velocity [m/s].
+    stroke : expression
+        Stroke length [m].
+    k : expression
+        End-stop spring stiffness [N/m].
+    c : expression
+        End-stop damping [N s/m].
+    width : expression
+        Smoothing width of the contact [m].
+
+    Returns
+    -------
+    expression
+        End-stop force on the piston [N] (positive extends).
     """
     pen_lo = softplus(-x, width)
     pen_hi = softplus(x - stroke, width)
@@ -77,11 +132,34 @@ class Cylinder(Component):
     )
 
     def quantities(self, p):
-        """Piston and annulus areas (Eq. 2.15), the stroke and the end-stop spring."""
+        """Piston and annulus areas (Eq. 2.15), the stroke and the end-stop spring.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            ``area_A``, ``area_B`` [m^2], ``stroke`` [m] and ``endstop_stiffness`` [N/m] as expressions of ``p``.
+        """
         a_a, a_b = cylinder_areas(p["bore"], p["rod"])
         return {"area_A": a_a, "area_B": a_b, "stroke": p["stroke"], "endstop_stiffness": p["endstop_stiffness"]}
 
     def equations(self, ctx: Context) -> Equations:
+        """Chamber volumes and rates, piston force, friction and end-stop losses (Eq. 2.16, 3.6, 3.7).
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, chamber pressures and the body's position and velocity.
+
+        Returns
+        -------
+        Equations
+            Volumes and volume rates of nodes ``A`` / ``B``, the force on the body, outputs and loss classes.
+        """
         p = ctx.p
         x, v = ctx.position["body"], ctx.velocity["body"]
         a_a, a_b = cylinder_areas(p["bore"], p["rod"])

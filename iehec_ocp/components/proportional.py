@@ -62,6 +62,11 @@ def edge_opening(signed_u, overlap, u_max, eps=OPENING_EPS, eps_full=FULL_OPENIN
     eps_full : float
         Smoothing width of the clamp at full opening (``eps_full <= eps`` keeps
         the opening increasing up to full signal).
+
+    Returns
+    -------
+    expression
+        Equivalent opening signal of the edge [V], in ``[0, u_max]``.
     """
     return u_max * smooth_opening((signed_u - overlap) / (u_max - overlap), eps, eps_full)
 
@@ -104,20 +109,69 @@ class ProportionalValve43(Component):
     )
 
     def states(self):
+        """The spool signal ``U`` [V] (first-order lag, Eq. 3.3 / 6.1).
+
+        Returns
+        -------
+        tuple of StateSpec
+            One state, ``U``.
+        """
         return (StateSpec("U", "V", 10.0, "spool signal after the first-order lag, Eq. 3.3 / 6.1"),)
 
     def quantities(self, p):
-        """Full-opening signal and the nominal flow across the whole valve (Eq. 2.13)."""
+        """Full-opening signal and the nominal flow across the whole valve (Eq. 2.13).
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            ``u_max`` [V] and ``q_nom`` [m^3/s] as expressions of ``p``.
+        """
         return {"u_max": p["u_max"], "q_nom": p["q_nom"]}
 
     def inputs(self):
+        """The spool command ``U_in`` [V].
+
+        Returns
+        -------
+        tuple of InputSpec
+            One input, ``U_in``.
+        """
         return (InputSpec("U_in", "V", "valve command (+ opens P-A and B-T, - opens P-B and A-T)"),)
 
     def input_ranges(self, p):
-        """The command ``U_in`` in ``[-u_max, u_max]``."""
+        """The command ``U_in`` in ``[-u_max, u_max]``.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            ``{"U_in": (-u_max, u_max)}`` [V].
+        """
         return {"U_in": (-p["u_max"], p["u_max"])}
 
     def equations(self, ctx: Context) -> Equations:
+        """Spool lag and the four metering-edge flows with their throttling losses (Eq. 3.3, 3.4, 2.14).
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, the spool state, the command and the port pressures.
+
+        Returns
+        -------
+        Equations
+            Flows between ``P``, ``T``, ``A``, ``B``, the spool derivative, per-edge loss outputs and the
+            ``"throttling"`` loss.
+        """
         p, u_spool = ctx.p, ctx.x["U"]
         tau = 1.0 / (2.0 * math.pi * p["f45_hz"])  # Eq. 6.1
         cv = flow_coefficient(p["q_nom"], p["dp_nom"], p["u_max"], edges_in_series=2)  # Eq. 2.13
@@ -184,10 +238,33 @@ class ConstantPressurePump(Component):
     )
 
     def quantities(self, p):
-        """Electric -> hydraulic efficiency ``eta eta_drive``; no regeneration (spec section 2)."""
+        """Electric -> hydraulic efficiency ``eta eta_drive``; no regeneration (spec section 2).
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            The electric-to-hydraulic efficiency ``eta eta_drive`` [-] and zero regeneration efficiency.
+        """
         return {"eta_pump": p["eta"] * p["eta_drive"], "eta_regen": 0.0 * p["eta"], "p_set": p["p_set"]}
 
     def equations(self, ctx: Context) -> Equations:
+        """Compensated flow from ``a`` to ``b``, hydraulic, shaft and electric power.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s], power outputs [W] and the ``"conversion"`` loss.
+        """
         p = ctx.p
         dp = ctx.pressure["b"] - ctx.pressure["a"]
         stroke = smooth_clamp01((p["p_set"] - dp) / p["dp_band"], COMPENSATOR_EPS)

@@ -24,8 +24,15 @@ def electric_power(p_hyd, eta_pump, eta_regen):
     ----------
     p_hyd : expression
         Hydraulic power delivered into the circuit [W].
-    eta_pump, eta_regen : expression
-        Efficiencies in pumping and regenerating [-].
+    eta_pump : expression
+        Efficiency when pumping [-].
+    eta_regen : expression
+        Efficiency when regenerating [-].
+
+    Returns
+    -------
+    expression
+        Electric power drawn from the supply [W] (negative when regenerating).
     """
     return ca.fmax(p_hyd, 0) / eta_pump + ca.fmin(p_hyd, 0) * eta_regen
 
@@ -55,17 +62,54 @@ class IEHEC(Component):
     )
 
     def states(self):
+        """The shaft speed ``omega`` [rad/s] (first-order response, Eq. 3.1).
+
+        Returns
+        -------
+        tuple of StateSpec
+            One state, ``omega``.
+        """
         return (StateSpec("omega", "rad/s", 300.0, "shaft angular speed"),)
 
     def quantities(self, p):
-        """Radian volume ``V_p = D / 2 pi`` (Eq. 3.2), efficiencies, speed limit and time constant."""
+        """Radian volume ``V_p = D / 2 pi`` (Eq. 3.2), efficiencies, speed limit and time constant.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            Radian volume [m^3/rad], efficiencies [-], speed limit ``n_max`` [rad/s] and time constant [s].
+        """
         return {"radian_volume": p["displacement"] / (2 * math.pi), "eta_vol": p["eta_vol"],
                 "eta_pump": p["eta_pump"], "eta_regen": p["eta_regen"], "n_max": p["n_max"], "tau": p["tau"]}
 
     def inputs(self):
+        """The shaft-speed reference ``omega_ref`` [rad/s].
+
+        Returns
+        -------
+        tuple of InputSpec
+            One input, ``omega_ref``.
+        """
         return (InputSpec("omega_ref", "rad/s", "shaft speed reference (saturated at n_max)"),)
 
     def equations(self, ctx: Context) -> Equations:
+        """Shaft-speed lag, pump flow ``a -> b`` and hydraulic and electric power (Eq. 3.1, 3.2).
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, the shaft speed, its reference and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s], the speed derivative, power outputs [W] and the conversion loss.
+        """
         p, omega = ctx.p, ctx.x["omega"]
         v_p = p["displacement"] / (2 * math.pi)  # radian volume [m^3/rad]
         omega_in = smooth_saturate(ctx.u["omega_ref"], p["n_max"], 0.01 * p["n_max"])
@@ -103,10 +147,33 @@ class BoostPump(Component):
     )
 
     def quantities(self, p):
-        """Delivered flow and efficiency."""
+        """Delivered flow and efficiency.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            Delivered flow [m^3/s] and efficiency [-].
+        """
         return {"q": p["q"], "eta": p["eta"]}
 
     def equations(self, ctx: Context) -> Equations:
+        """Constant flow ``a -> b`` and its hydraulic and electric power.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s] and power outputs [W].
+        """
         q = ctx.p["q"]
         dp = ctx.pressure["b"] - ctx.pressure["a"]
         p_h = dp * q

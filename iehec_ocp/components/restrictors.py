@@ -53,12 +53,30 @@ def orifice_flow(k, dp, dp_lin):
         Pressure drop from inlet to outlet [Pa].
     dp_lin : expression
         Laminar transition drop [Pa].
+
+    Returns
+    -------
+    expression
+        Flow from inlet to outlet [m^3/s].
     """
     return k * signed_sqrt(dp, dp_lin)
 
 
 def throttling_loss(q, dp):
-    """Power dissipated in a restriction, Eq. 2.14: ``P_loss = Q dp`` [W]."""
+    """Power dissipated in a restriction, Eq. 2.14: ``P_loss = Q dp`` [W].
+
+    Parameters
+    ----------
+    q : expression
+        Flow through the restriction [m^3/s].
+    dp : expression
+        Pressure drop across it, in the direction of ``q`` [Pa].
+
+    Returns
+    -------
+    expression
+        Dissipated power [W].
+    """
     return q * dp
 
 
@@ -74,6 +92,18 @@ class Orifice(Component):
     )
 
     def equations(self, ctx: Context) -> Equations:
+        """Orifice flow ``a -> b`` (Eq. 2.10) and its throttling loss (Eq. 2.14).
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s] and the ``"throttling"`` loss [W].
+        """
         k = ctx.p["q_nom"] / ca.sqrt(ctx.p["dp_nom"])
         dp = ctx.pressure["a"] - ctx.pressure["b"]
         q = orifice_flow(k, dp, ctx.fluid["dp_lin"])

@@ -31,6 +31,13 @@ def check_opening(dp, crack, dp_full, eps=0.02):
         Cracking pressure [Pa].
     dp_full : expression
         Pressure difference at which the valve is fully open [Pa] (> crack).
+    eps : float, optional
+        Smoothing width of the corners, as a fraction of the opening span.
+
+    Returns
+    -------
+    expression
+        Opening in ``[0, 1]``.
     """
     return smooth_clamp01((1 + 4 * eps) * (dp - crack) / (dp_full - crack), eps)
 
@@ -64,21 +71,69 @@ class OnOffValve(Component):
     )
 
     def states(self):
+        """The valve signal ``U`` [V] (first-order lag, Eq. 3.3).
+
+        Returns
+        -------
+        tuple of StateSpec
+            One state, ``U``.
+        """
         return (StateSpec("U", "V", 10.0, "valve signal after first-order lag, Eq. 3.3"),)
 
     def quantities(self, p):
-        """Full-opening signal, nominal flow of one poppet and ``C_v`` (Eq. 2.13)."""
+        """Full-opening signal, nominal flow of one poppet and ``C_v`` (Eq. 2.13).
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            ``u_max`` [V], ``q_nom`` [m^3/s] and ``flow_coefficient`` ``C_v`` [m^3/s/(V Pa^0.5)].
+        """
         return {"u_max": p["u_max"], "q_nom": p["q_nom"],
                 "flow_coefficient": p["q_nom"] / (p["u_max"] * ca.sqrt(p["dp_nom"]))}
 
     def inputs(self):
+        """The valve command ``U_in`` [V].
+
+        Returns
+        -------
+        tuple of InputSpec
+            One input, ``U_in``.
+        """
         return (InputSpec("U_in", "V", "valve command signal (0 = closed, u_max = open)", 0.0),)
 
     def input_ranges(self, p):
-        """The command ``U_in`` in ``[0, u_max]``."""
+        """The command ``U_in`` in ``[0, u_max]``.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            ``{"U_in": (0, u_max)}`` [V].
+        """
         return {"U_in": (0.0, p["u_max"])}
 
     def equations(self, ctx: Context) -> Equations:
+        """Signal lag and poppet flow ``a -> b`` with its throttling loss (Eq. 3.3, 3.4).
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, the signal state, the command and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s], the signal derivative, outputs and the ``"throttling"`` loss.
+        """
         p, x = ctx.p, ctx.x
         cv = p["q_nom"] / (p["u_max"] * ca.sqrt(p["dp_nom"]))  # Eq. 2.13 (one poppet)
         dp = ctx.pressure["a"] - ctx.pressure["b"]
@@ -110,6 +165,18 @@ class CheckValve(Component):
     )
 
     def equations(self, ctx: Context) -> Equations:
+        """Check-valve flow ``a -> b`` through its pressure-dependent opening, and its loss.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s] and the throttling loss [W].
+        """
         p = ctx.p
         dp = ctx.pressure["a"] - ctx.pressure["b"]
         k = p["q_nom"] / ca.sqrt(p["dp_nom"])
@@ -144,6 +211,18 @@ class PilotCheckValve(Component):
     )
 
     def equations(self, ctx: Context) -> Equations:
+        """Free and piloted flow between charge line ``a`` and main line ``b``, and its loss.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters and the pressures at ``a``, ``b`` and ``pilot``.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s] and the throttling loss [W].
+        """
         p = ctx.p
         pa, pb, pp = ctx.pressure["a"], ctx.pressure["b"], ctx.pressure["pilot"]
         dp = pa - pb
@@ -200,23 +279,61 @@ class ReliefValve(Component):
     )
 
     def quantities(self, p):
-        """Cracking pressure."""
+        """Cracking pressure.
+
+        Parameters
+        ----------
+        p : dict
+            The component's parameter symbols by SI key.
+
+        Returns
+        -------
+        dict
+            The cracking pressure [Pa].
+        """
         return {"crack": p["crack"]}
 
     @property
     def dynamic(self) -> bool:
+        """Whether the poppet dynamics are simulated (option ``dynamic = true``)."""
         return bool(self.options.get("dynamic", False))
 
     def parameter_specs(self):
+        """Parameters of this instance: the static ones, plus the poppet's when ``dynamic``.
+
+        Returns
+        -------
+        tuple of ParamSpec
+            The declared parameters.
+        """
         return self.static_params + (self.dynamic_params if self.dynamic else ())
 
     def states(self):
+        """Poppet lift ``x`` [m] and velocity ``v`` [m/s] when ``dynamic``, else none.
+
+        Returns
+        -------
+        tuple of StateSpec
+            The declared states.
+        """
         if not self.dynamic:
             return ()
         return (StateSpec("x", "m", 1e-3, "poppet lift"),
                 StateSpec("v", "m/s", 1e-1, "poppet velocity"))
 
     def equations(self, ctx: Context) -> Equations:
+        """Relief flow ``a -> b`` (static characteristic or poppet, Eq. 3.10-3.15) and its loss.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, the poppet states (dynamic) and the port pressures.
+
+        Returns
+        -------
+        Equations
+            The flow ``a -> b`` [m^3/s], the poppet derivatives (dynamic) and the throttling loss [W].
+        """
         p = ctx.p
         dp = ctx.pressure["a"] - ctx.pressure["b"]
         if not self.dynamic:
@@ -248,4 +365,16 @@ class ReliefValve(Component):
         )
 
     def initial_state(self, values):
+        """Poppet closed and at rest (dynamic), else no state.
+
+        Parameters
+        ----------
+        values : dict
+            SI parameter values by key (unused: the initial poppet state is fixed).
+
+        Returns
+        -------
+        dict
+            State name -> initial value.
+        """
         return {"x": 0.0, "v": 0.0} if self.dynamic else {}
