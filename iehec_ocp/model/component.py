@@ -72,7 +72,19 @@ class ParamSpec:
 
 @dataclass(frozen=True)
 class StateSpec:
-    """A state of a component: local name, SI unit, nominal magnitude (scaling)."""
+    """A state of a component: local name, SI unit, nominal magnitude (scaling).
+
+    Attributes
+    ----------
+    name : str
+        Local state name (prefixed with the component name on assembly), e.g. ``"U"``.
+    unit : str
+        SI unit, e.g. ``"V"``, ``"rad/s"``.
+    nominal : float, optional
+        Typical magnitude, used to scale the state for the integrator and the optimiser.
+    description : str, optional
+        One-line meaning of the state.
+    """
 
     name: str
     unit: str
@@ -82,7 +94,21 @@ class StateSpec:
 
 @dataclass(frozen=True)
 class InputSpec:
-    """An input of a component: local name, SI unit, description, bounds."""
+    """An input of a component: local name, SI unit, description, bounds.
+
+    Attributes
+    ----------
+    name : str
+        Local input name, e.g. ``"U_in"``.
+    unit : str
+        SI unit.
+    description : str, optional
+        One-line meaning of the input.
+    lower : float, optional
+        Lower bound of the input (``-inf`` when unbounded).
+    upper : float, optional
+        Upper bound of the input (``inf`` when unbounded).
+    """
 
     name: str
     unit: str
@@ -104,6 +130,33 @@ class Equations:
     when returned); ``hydraulic_sources`` is the hydraulic power the
     component delivers into the circuit [W]; ``forces`` maps a mechanical slot
     to the force the component exerts on it [N].
+
+    Attributes
+    ----------
+    flows : dict[str, Any], optional
+        Port name -> volume flow out of that port's node into the component [m^3/s] (positive ``a -> b``).
+    volumes : dict[str, Any], optional
+        Port name -> volume the component adds to that node [m^3] (e.g. a cylinder chamber).
+    volume_rates : dict[str, Any], optional
+        Port name -> rate of that volume [m^3/s].
+    capacitances : dict[str, Any], optional
+        Port name -> extra capacitance at that node [m^3/Pa] (e.g. an accumulator).
+    stored_volumes : dict[str, Any], optional
+        Port name -> oil volume stored in the component [m^3] (energy account).
+    derivatives : dict[str, Any], optional
+        Own state name -> its time derivative.
+    outputs : dict[str, Any], optional
+        Local output name -> expression.
+    losses : dict[str, Any], optional
+        Loss class of :data:`LOSS_CLASSES` -> dissipated power [W].
+    electric : dict[str, Any], optional
+        Supply name -> electric power drawn [W] (negative when returned).
+    hydraulic_sources : dict[str, Any], optional
+        Name -> hydraulic power delivered into the circuit [W].
+    stored_energy : dict[str, Any], optional
+        Name -> energy stored in the component [J].
+    forces : dict[str, Any], optional
+        Mechanical slot -> force the component exerts on it [N].
     """
 
     flows: dict[str, Any] = field(default_factory=dict)
@@ -182,23 +235,63 @@ class Component:
 
     # -- declarations that may depend on options ---------------------------
     def parameter_specs(self) -> tuple[ParamSpec, ...]:
-        """Parameters of this instance (may depend on options)."""
+        """Parameters of this instance (may depend on options).
+
+        Returns
+        -------
+        tuple[ParamSpec, ...]
+            The declared parameters (name, description, check, SI unit, default).
+        """
         return self.params
 
     def states(self) -> tuple[StateSpec, ...]:
-        """States of this instance."""
+        """States of this instance.
+
+        Returns
+        -------
+        tuple[StateSpec, ...]
+            The declared states (empty for a stateless component).
+        """
         return ()
 
     def inputs(self) -> tuple[InputSpec, ...]:
-        """Inputs of this instance."""
+        """Inputs of this instance.
+
+        Returns
+        -------
+        tuple[InputSpec, ...]
+            The declared inputs (empty when the component has none).
+        """
         return ()
 
     def initial_state(self, values: dict[str, float]) -> dict[str, float]:
-        """Initial values of the states, from the SI parameter values."""
+        """Initial values of the states, from the SI parameter values.
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI parameter values of this component by key.
+
+        Returns
+        -------
+        dict[str, float]
+            Local state name -> initial value (zero by default).
+        """
         return {s.name: 0.0 for s in self.states()}
 
     def equations(self, ctx: Context) -> Equations:  # pragma: no cover - abstract
-        """Return the component's equations; see :class:`Equations`."""
+        """Return the component's equations.
+
+        Parameters
+        ----------
+        ctx : Context
+            Symbols of this instance: parameters, states, inputs and port pressures.
+
+        Returns
+        -------
+        Equations
+            Flows, volumes, derivatives, outputs, losses and forces; see :class:`Equations`.
+        """
         raise NotImplementedError
 
     def input_ranges(self, p: dict[str, Any]) -> dict[str, tuple[Any, Any]]:

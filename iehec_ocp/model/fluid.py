@@ -65,6 +65,11 @@ def bulk_modulus_with_cavitation(p, beta_e, p_atm, p_cav):
         Atmospheric pressure [Pa] (gauge -> absolute).
     p_cav : float or expression
         Absolute-pressure scale of the floor [Pa].
+
+    Returns
+    -------
+    casadi expression
+        Effective bulk modulus [Pa].
     """
     q = softplus(p + p_atm, 0.1 * p_cav) / p_cav
     return beta_e * (q**2 / (1.0 + q**2) + 1e-6)  # floor: finite capacitance in vapour
@@ -83,11 +88,31 @@ def pressure_rate(net_inflow, volume_rate, capacitance):
         Rate of change of the node volume dV/dt [m^3/s] (pistons, Eq. 3.6).
     capacitance : expression
         Hydraulic capacitance ``V / beta + C_acc`` [m^3/Pa].
+
+    Returns
+    -------
+    expression
+        Pressure derivative ``dp/dt`` [Pa/s].
     """
     return (net_inflow - volume_rate) / capacitance
 
 
 def compression_energy_rate(p, net_inflow, volume_rate):
-    """Power stored by compression in a node: ``p (sum Q - dV/dt)`` [W]."""
+    """Power stored by compression in a node: ``p (sum Q - dV/dt)`` [W].
+
+    Parameters
+    ----------
+    p : expression
+        Node gauge pressure [Pa].
+    net_inflow : expression
+        Net volume flow into the node [m^3/s].
+    volume_rate : expression
+        Rate of change of the node volume [m^3/s].
+
+    Returns
+    -------
+    expression
+        Power stored by compression [W].
+    """
     return p * (net_inflow - volume_rate)
 

@@ -80,7 +80,13 @@ class MechanicalLoad:
         self.options = dict(options or {})
 
     def parameter_specs(self) -> tuple[ParamSpec, ...]:
-        """All parameters with their full keys."""
+        """All parameters with their full keys.
+
+        Returns
+        -------
+        tuple[ParamSpec, ...]
+            The load's parameters, keys prefixed as they appear in the model file.
+        """
         specs = list(self.global_params)
         for slot in self.slots:
             for s in self.slot_params:
@@ -93,35 +99,126 @@ class MechanicalLoad:
         raise NotImplementedError
 
     def inputs(self) -> tuple[InputSpec, ...]:
-        """External inputs (forces)."""
+        """External inputs (forces).
+
+        Returns
+        -------
+        tuple[InputSpec, ...]
+            External inputs (forces [N]); none by default.
+        """
         return ()
 
     def kinematics(self, p: dict, x: dict) -> dict[str, tuple[Any, Any]]:
-        """Slot -> (stroke position [m], stroke velocity [m/s])."""
+        """Slot -> (stroke position [m], stroke velocity [m/s]).
+
+        Parameters
+        ----------
+        p : dict
+            The load's parameter symbols by SI key.
+        x : dict
+            The load's state symbols by local name.
+
+        Returns
+        -------
+        dict[str, tuple[Any, Any]]
+            Slot -> (stroke position [m], stroke velocity [m/s]) as expressions.
+        """
         raise NotImplementedError
 
     def dynamics(self, p: dict, x: dict, u: dict, forces: dict) -> MechanicsEquations:
-        """Equations of motion under the cylinder forces ``forces[slot]`` [N]."""
+        """Equations of motion under the cylinder forces ``forces[slot]`` [N].
+
+        Parameters
+        ----------
+        p : dict
+            The load's parameter symbols by SI key.
+        x : dict
+            The load's state symbols by local name.
+        u : dict
+            The load's input symbols by local name.
+        forces : dict
+            Slot -> cylinder force on it [N] (positive extends).
+
+        Returns
+        -------
+        MechanicsEquations
+            State derivatives and outputs of the load.
+        """
         raise NotImplementedError
 
     def initial_state(self, values: dict[str, float]) -> dict[str, float]:
-        """Initial state from the SI parameter values (keys as in ``p``)."""
+        """Initial state from the SI parameter values (keys as in ``p``).
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI parameter values of the load by key.
+
+        Returns
+        -------
+        dict[str, float]
+            Local state name -> initial value.
+        """
         raise NotImplementedError
 
     def payload_parameter(self, slot: str) -> str | None:
-        """SI key (without the ``load.`` prefix) of the load mass acting on a slot, if any."""
+        """SI key (without the ``load.`` prefix) of the load mass acting on a slot, if any.
+
+        Parameters
+        ----------
+        slot : str
+            Mechanical slot (cylinder) name.
+
+        Returns
+        -------
+        str | None
+            The key, or None when no load mass acts on the slot.
+        """
         return None
 
     def gravity_output(self, slot: str) -> str | None:
-        """Local output name (without ``load.``) of the gravity force on a slot's rod [N], if any."""
+        """Local output name (without ``load.``) of the gravity force on a slot's rod [N], if any.
+
+        Parameters
+        ----------
+        slot : str
+            Mechanical slot (cylinder) name.
+
+        Returns
+        -------
+        str | None
+            The output name, or None when the load has no gravity force on the slot.
+        """
         return None
 
     def force_input(self, slot: str) -> str | None:
-        """Input name of an external force along a slot's rod [N] (+ pushes it out), if any."""
+        """Input name of an external force along a slot's rod [N] (+ pushes it out), if any.
+
+        Parameters
+        ----------
+        slot : str
+            Mechanical slot (cylinder) name.
+
+        Returns
+        -------
+        str | None
+            The input name, or None when the load has no external force on the slot.
+        """
         return None
 
     def slot_states(self, slot: str) -> tuple[str, str]:
-        """Names of the (position-like, velocity-like) states that carry a slot's motion."""
+        """Names of the (position-like, velocity-like) states that carry a slot's motion.
+
+        Parameters
+        ----------
+        slot : str
+            Mechanical slot (cylinder) name.
+
+        Returns
+        -------
+        tuple[str, str]
+            Local names of the position-like and velocity-like states.
+        """
         raise NotImplementedError
 
     def slot_state_values(self, values: dict[str, float], slot: str, position: float,
@@ -129,5 +226,21 @@ class MechanicalLoad:
         """State values that put a slot's stroke at ``position`` [m] moving at ``velocity`` [m/s].
 
         Used to fix the mechanical states of an operating point (trim).
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI parameter values of the load by key (the geometry maps strokes to states).
+        slot : str
+            Mechanical slot (cylinder) name.
+        position : float
+            Stroke position [m] (0 = retracted).
+        velocity : float
+            Stroke velocity [m/s] (positive extends).
+
+        Returns
+        -------
+        dict[str, float]
+            Local state name -> value.
         """
         raise NotImplementedError

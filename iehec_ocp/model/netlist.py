@@ -63,6 +63,8 @@ class Circuit:
         SI parameter values of the load (keys as the load declares them).
     initial_pressure : dict
         Node name -> initial gauge pressure [Pa].
+    metadata : dict, optional
+        Free-form information carried into the built model (e.g. the model file's name).
     """
 
     name: str
@@ -109,7 +111,14 @@ class Circuit:
 
     # ------------------------------------------------------------------
     def build(self) -> SystemModel:
-        """Assemble the state equations, outputs and topology into a :class:`SystemModel`."""
+        """Assemble the state equations, outputs and topology into a :class:`SystemModel`.
+
+        Returns
+        -------
+        SystemModel
+            The assembled model: named states, inputs, parameters, outputs, their ``casadi.Function`` objects and the
+            topology.
+        """
         self.validate()
         return _Assembly(self).system()
 

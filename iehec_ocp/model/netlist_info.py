@@ -83,12 +83,13 @@ class LoadInfo:
     kind : str
         ``"mass"``, ``"crane"``, ...
     slots : tuple of SlotInfo
-    recommended_rtol, recommended_atol : float
-        Integrator tolerances measured to be converged for this load (relative; absolute on
-        the states scaled by their nominal magnitudes).
+    recommended_rtol : float
+        Relative integrator tolerance measured to be converged for this load.
     recipe : MechanicalLoad
-        The load object (pure recipe of expressions): maps a stroke position
-        and velocity to its states (:meth:`slot_state_values`).
+        The load object (pure recipe of expressions): maps a stroke position and velocity to its states
+        (:meth:`slot_state_values`).
+    recommended_atol : float
+        Absolute tolerance on the states scaled by their nominal magnitudes.
     """
 
     kind: str
@@ -98,7 +99,18 @@ class LoadInfo:
     recommended_atol: float = 1e-6
 
     def slot(self, name: str) -> SlotInfo:
-        """The slot by name."""
+        """The slot by name.
+
+        Parameters
+        ----------
+        name : str
+            Slot (cylinder) name.
+
+        Returns
+        -------
+        SlotInfo
+            The slot's description.
+        """
         for s in self.slots:
             if s.name == name:
                 return s
@@ -106,7 +118,26 @@ class LoadInfo:
 
     def slot_state_values(self, param_names: Sequence[str], p: np.ndarray, slot: str, position: float,
                           velocity: float) -> dict[str, float]:
-        """State values putting ``slot``'s stroke at ``position`` [m] moving at ``velocity`` [m/s], at ``p``."""
+        """State values putting ``slot``'s stroke at ``position`` [m] moving at ``velocity`` [m/s], at ``p``.
+
+        Parameters
+        ----------
+        param_names : Sequence[str]
+            Names of the model parameters, in the order of ``p``.
+        p : numpy.ndarray
+            Parameter vector (SI).
+        slot : str
+            Slot (cylinder) name.
+        position : float
+            Stroke position [m] (0 = retracted).
+        velocity : float
+            Stroke velocity [m/s] (positive extends).
+
+        Returns
+        -------
+        dict[str, float]
+            Local load state name -> value.
+        """
         values = {n[len("load."):]: float(v) for n, v in zip(param_names, p, strict=True) if n.startswith("load.")}
         return self.recipe.slot_state_values(values, slot, position, velocity)
 

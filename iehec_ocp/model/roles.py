@@ -27,17 +27,24 @@ def describe_circuit(components: Sequence[ComponentInfo], nodes: Sequence[str], 
     Parameters
     ----------
     components : sequence of ComponentInfo
+        The netlist's components with their ports, kinds and parameter names.
     nodes : sequence of str
         Pressure nodes with a state.
     quantities : mapping
         ``"<component>.<quantity>"`` -> expression of ``p`` (what each
         component declares in ``Component.quantities``).
     load : LoadInfo or None
+        The mechanical load, or None for a circuit without one.
     p : casadi.SX
         Parameter vector.
     input_ranges : mapping, optional
         Component input name -> (lower, upper), expressions of ``p`` (what each
         component declares in ``Component.input_ranges``).
+
+    Returns
+    -------
+    Topology
+        The netlist and the roles inferred for its parts.
     """
     comps = tuple(components)
     cylinders = tuple(_cylinder_info(c, quantities) for c in comps if c.kind == "cylinder")

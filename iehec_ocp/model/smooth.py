@@ -75,12 +75,30 @@ def softplus(z, eps):
         Argument.
     eps : float
         Smoothing width, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        Smooth ``max(z, 0)``, in the units of ``z``.
     """
     return ca.fmax(z, 0) + eps * ca.log1p(ca.exp(-ca.fabs(z) / eps))
 
 
 def smooth_ramp(z, eps):
-    """Alias of :func:`softplus` for readability where a ramp is meant."""
+    """Alias of :func:`softplus` for readability where a ramp is meant.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument.
+    eps : float
+        Smoothing width, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        ``softplus(z, eps)``.
+    """
     return softplus(z, eps)
 
 
@@ -89,6 +107,18 @@ def smooth_clamp01(z, eps=0.02):
 
     Used for the opening of check and relief valves (0 = closed, 1 = fully
     open).  ``eps`` is the smoothing width in units of the full opening span.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument, normalised (0 closed, 1 fully open).
+    eps : float, optional
+        Smoothing width, in units of the full opening span.
+
+    Returns
+    -------
+    casadi expression or float
+        ``z`` clamped smoothly to ``[0, 1]``.
     """
     return softplus(z, eps) - softplus(z - 1.0, eps)
 
@@ -130,6 +160,11 @@ def smooth_opening(z, eps=0.0, eps_full=FULL_OPENING_EPS):
     eps_full : float
         Width of the clamp at full opening (``<= eps`` when ``eps > 0``, so
         that the opening increases up to full signal).
+
+    Returns
+    -------
+    casadi expression or float
+        Opening fraction, ``>= 0``, equal to ``|z|`` on ``[-1, 1]`` up to the corner smoothing.
     """
     w2 = CLOSED_CORNER**2
     low = softplus(z, eps) if eps > 0 else z**2 * math.sqrt(1.0 + w2) / ca.sqrt(z**2 + w2)
@@ -137,12 +172,38 @@ def smooth_opening(z, eps=0.0, eps_full=FULL_OPENING_EPS):
 
 
 def smooth_sign(z, eps):
-    """Smooth ``sign(z)``: ``tanh(z / eps)``; ``eps`` in the units of ``z``."""
+    """Smooth ``sign(z)``: ``tanh(z / eps)``; ``eps`` in the units of ``z``.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument.
+    eps : float
+        Width of the transition, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        ``tanh(z / eps)``, in ``(-1, 1)``.
+    """
     return ca.tanh(z / eps)
 
 
 def smooth_abs(z, eps):
-    """Smooth ``|z|``: ``sqrt(z^2 + eps^2) - eps`` (exact 0 at 0, C-infinity)."""
+    """Smooth ``|z|``: ``sqrt(z^2 + eps^2) - eps`` (exact 0 at 0, C-infinity).
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument.
+    eps : float
+        Width of the rounded corner at 0, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        Smooth ``|z|``, in the units of ``z``.
+    """
     return ca.sqrt(z**2 + eps**2) - eps
 
 
@@ -152,12 +213,39 @@ def smooth_saturate(z, limit, eps):
     ``z - softplus(z - limit) + softplus(-z - limit)``: identical to ``z``
     (to ``eps exp(-(limit-|z|)/eps)``) inside the limits and to ``+-limit``
     outside.  ``eps`` is the width of the knee in the units of ``z``.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument.
+    limit : casadi expression or float
+        Saturation limit (> 0), in the units of ``z``.
+    eps : float
+        Width of the knee, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        ``z`` saturated smoothly to ``[-limit, limit]``.
     """
     return z - softplus(z - limit, eps) + softplus(-z - limit, eps)
 
 
 def smooth_union(s1, s2):
-    """Probabilistic OR of two openings in [0, 1]: ``1 - (1 - s1)(1 - s2)``."""
+    """Probabilistic OR of two openings in [0, 1]: ``1 - (1 - s1)(1 - s2)``.
+
+    Parameters
+    ----------
+    s1 : casadi expression or float
+        First opening, in ``[0, 1]``.
+    s2 : casadi expression or float
+        Second opening, in ``[0, 1]``.
+
+    Returns
+    -------
+    casadi expression or float
+        Combined opening, in ``[0, 1]``.
+    """
     return 1.0 - (1.0 - s1) * (1.0 - s2)
 
 
@@ -166,5 +254,17 @@ def logistic(z, eps):
 
     Written as ``(1 + tanh(z / (2 eps))) / 2`` so that neither the value nor
     its derivative overflows for large ``|z| / eps``.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Argument.
+    eps : float
+        Width of the step, in the units of ``z``.
+
+    Returns
+    -------
+    casadi expression or float
+        Smooth step, in ``(0, 1)``.
     """
     return 0.5 * (1.0 + ca.tanh(z / (2.0 * eps)))

@@ -108,6 +108,18 @@ class SystemModel:
         Evaluating a few outputs this way costs a fraction of :attr:`h` (which computes all of
         them).  With ``columns > 1`` the function is mapped over that many samples at once
         (``x`` and ``u`` with ``columns`` columns, ``p`` shared).
+
+        Parameters
+        ----------
+        names : Sequence[str]
+            Output names to evaluate, in this order.
+        columns : int, optional
+            Number of samples evaluated per call (``casadi.Function.map``).
+
+        Returns
+        -------
+        casadi.Function
+            Function of ``(x, u, p)`` returning the selected outputs (one row each, ``columns`` columns).
         """
         key = (tuple(names), int(columns))
         fns = self._output_functions
@@ -185,27 +197,93 @@ class SystemModel:
             raise KeyError(f"{self.name}: no {kind} named {name!r}{hint}") from None
 
     def state(self, name: str) -> int:
-        """Index of a state by name (``KeyError`` with suggestions)."""
+        """Index of a state by name (``KeyError`` with suggestions).
+
+        Parameters
+        ----------
+        name : str
+            State name, e.g. ``"lift.x"``.
+
+        Returns
+        -------
+        int
+            Position of the state in ``x``.
+        """
         return self._lookup("state", self.state_index, name)
 
     def input(self, name: str) -> int:
-        """Index of an input by name."""
+        """Index of an input by name.
+
+        Parameters
+        ----------
+        name : str
+            Input name, e.g. ``"iehec.omega_ref"``.
+
+        Returns
+        -------
+        int
+            Position of the input in ``u``.
+        """
         return self._lookup("input", self.input_index, name)
 
     def param(self, name: str) -> int:
-        """Index of a parameter by name."""
+        """Index of a parameter by name.
+
+        Parameters
+        ----------
+        name : str
+            Parameter name, e.g. ``"iehec.displacement"``.
+
+        Returns
+        -------
+        int
+            Position of the parameter in ``p``.
+        """
         return self._lookup("parameter", self.param_index, name)
 
     def output(self, name: str) -> int:
-        """Index of an output by name."""
+        """Index of an output by name.
+
+        Parameters
+        ----------
+        name : str
+            Output name, e.g. ``"iehec.P_el"``.
+
+        Returns
+        -------
+        int
+            Position of the output in ``y``.
+        """
         return self._lookup("output", self.output_index, name)
 
     def output_expr(self, name: str) -> ca.SX:
-        """Symbolic expression of one output."""
+        """Symbolic expression of one output.
+
+        Parameters
+        ----------
+        name : str
+            Output name.
+
+        Returns
+        -------
+        casadi.SX
+            Expression of the output in ``x``, ``u`` and ``p``.
+        """
         return self.y[self.output(name)]
 
     def state_expr(self, name: str) -> ca.SX:
-        """Symbol of one state."""
+        """Symbol of one state.
+
+        Parameters
+        ----------
+        name : str
+            State name.
+
+        Returns
+        -------
+        casadi.SX
+            The state's symbol in ``x``.
+        """
         return self.x[self.state(name)]
 
     def signal(self, name: str) -> ca.SX:
@@ -214,19 +292,51 @@ class SystemModel:
         Piston positions and velocities are states of a mass load but outputs
         (functions of the joint states) of the crane; consumers that only need
         the value use this.
+
+        Parameters
+        ----------
+        name : str
+            State or output name, e.g. ``"lift.x"``.
+
+        Returns
+        -------
+        casadi.SX
+            The state's symbol, or the output's expression in ``x``, ``u`` and ``p``.
         """
         if name in self.state_index:
             return self.x[self.state_index[name]]
         return self.output_expr(name)
 
     def initial_value(self, name: str) -> float:
-        """Value of :meth:`signal` at the default initial state, inputs and parameters."""
+        """Value of :meth:`signal` at the default initial state, inputs and parameters.
+
+        Parameters
+        ----------
+        name : str
+            State or output name.
+
+        Returns
+        -------
+        float
+            Its value at ``x0``, ``u0`` and ``p0`` (SI).
+        """
         if name in self.state_index:
             return float(self.x0[self.state_index[name]])
         return float(self.evaluate_outputs(self.x0, self.u0)[name])
 
     def quantity(self, name: str) -> ca.SX:
-        """A component quantity (``"lift.area_A"``, ``"iehec.radian_volume"``) as an expression of ``p``."""
+        """A component quantity (``"lift.area_A"``, ``"iehec.radian_volume"``) as an expression of ``p``.
+
+        Parameters
+        ----------
+        name : str
+            Qualified quantity name, ``"<component>.<quantity>"``.
+
+        Returns
+        -------
+        casadi.SX
+            The quantity as an expression of ``p``.
+        """
         try:
             return self.quantities[name]
         except KeyError:
@@ -237,29 +347,86 @@ class SystemModel:
             raise KeyError(f"{self.name}: no quantity named {name!r}{hint}") from None
 
     def quantity_value(self, name: str, p: np.ndarray | Mapping[str, float] | None = None) -> float:
-        """Value of :meth:`quantity` at a parameter vector (or overrides of ``p0``)."""
+        """Value of :meth:`quantity` at a parameter vector (or overrides of ``p0``).
+
+        Parameters
+        ----------
+        name : str
+            Qualified quantity name, ``"<component>.<quantity>"``.
+        p : numpy.ndarray | Mapping[str, float], optional
+            Parameter vector, or overrides of ``p0`` by name (default ``p0``).
+
+        Returns
+        -------
+        float
+            The quantity's value (SI).
+        """
         pv = self.params_with(p) if p is None or isinstance(p, Mapping) else np.asarray(p, float)
         f = ca.Function("quantity", [self.p], [self.quantity(name)])
         return float(f(pv))
 
     def input_expr(self, name: str) -> ca.SX:
-        """Symbol of one input."""
+        """Symbol of one input.
+
+        Parameters
+        ----------
+        name : str
+            Input name.
+
+        Returns
+        -------
+        casadi.SX
+            The input's symbol in ``u``.
+        """
         return self.u[self.input(name)]
 
     def param_expr(self, name: str) -> ca.SX:
-        """Symbol of one parameter."""
+        """Symbol of one parameter.
+
+        Parameters
+        ----------
+        name : str
+            Parameter name.
+
+        Returns
+        -------
+        casadi.SX
+            The parameter's symbol in ``p``.
+        """
         return self.p[self.param(name)]
 
     # -- values ---------------------------------------------------------------
     def params_with(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Default parameter vector with some values replaced (SI, by name)."""
+        """Default parameter vector with some values replaced (SI, by name).
+
+        Parameters
+        ----------
+        overrides : Mapping[str, float], optional
+            Parameter name -> SI value.
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy of ``p0`` with the overrides applied.
+        """
         p = self.p0.copy()
         for k, v in (overrides or {}).items():
             p[self.param(k)] = v
         return p
 
     def inputs_with(self, values: Mapping[str, float] | None = None) -> np.ndarray:
-        """Nominal input vector with some values replaced (SI, by name)."""
+        """Nominal input vector with some values replaced (SI, by name).
+
+        Parameters
+        ----------
+        values : Mapping[str, float], optional
+            Input name -> SI value.
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy of ``u0`` with the values applied.
+        """
         u = self.u0.copy()
         for k, v in (values or {}).items():
             u[self.input(k)] = v
@@ -267,7 +434,20 @@ class SystemModel:
 
     def state_with(self, values: Mapping[str, float] | None = None,
                    base: np.ndarray | None = None) -> np.ndarray:
-        """Initial (or ``base``) state vector with some values replaced."""
+        """Initial (or ``base``) state vector with some values replaced.
+
+        Parameters
+        ----------
+        values : Mapping[str, float], optional
+            State name -> SI value.
+        base : numpy.ndarray, optional
+            State vector to start from (default ``x0``).
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy of ``base`` with the values applied.
+        """
         x = (self.x0 if base is None else np.asarray(base, float)).copy()
         for k, v in (values or {}).items():
             x[self.state(k)] = v
@@ -287,6 +467,11 @@ class SystemModel:
             Parameter vector or overrides (the crane's geometry maps strokes to angles).
         base : array_like, optional
             State to start from (default :attr:`x0`).
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy of ``base`` with the cylinders' load states set.
         """
         x = self.state_with(None, base)
         pv = self.params_with(p) if p is None or isinstance(p, Mapping) else np.asarray(p, float)
@@ -300,7 +485,22 @@ class SystemModel:
         return x
 
     def evaluate_outputs(self, x, u, p=None) -> dict[str, float]:
-        """All outputs at one point, as a name -> value dict."""
+        """All outputs at one point, as a name -> value dict.
+
+        Parameters
+        ----------
+        x : array_like
+            State vector (SI), length ``nx``.
+        u : array_like
+            Input vector (SI), length ``nu``.
+        p : array_like, optional
+            Parameter vector (default ``p0``).
+
+        Returns
+        -------
+        dict[str, float]
+            Output name -> value (SI).
+        """
         p = self.p0 if p is None else p
         y = np.asarray(self.h(x, u, p)).ravel()
         return dict(zip(self.output_names, y, strict=True))
@@ -336,6 +536,11 @@ class SystemModel:
             Output name -> (expression, unit), appended to the outputs.
         metadata : mapping
             Entries added to the metadata.
+
+        Returns
+        -------
+        SystemModel
+            The extended model (this one is unchanged).
         """
         substitute_inputs = dict(substitute_inputs or {})
         new_states = list(new_states)

@@ -135,7 +135,18 @@ class IehecTopology:
     cylinders: tuple[CylinderRole, ...]
 
     def cylinder(self, name: str) -> CylinderRole:
-        """The role of a cylinder by name."""
+        """The role of a cylinder by name.
+
+        Parameters
+        ----------
+        name : str
+            Cylinder name, e.g. ``"lift"``.
+
+        Returns
+        -------
+        CylinderRole
+            Its ports, valves and orientation in the IEHEC drive.
+        """
         for c in self.cylinders:
             if c.name == name:
                 return c
@@ -249,6 +260,8 @@ class Topology:
         The parameter vector every number is an expression of.
     numeric : bool
         True for a topology evaluated at a parameter vector (:meth:`at`).
+    iehec_problem : str
+        Why the circuit is not an IEHEC circuit (empty when :attr:`iehec` is set), for error messages.
     input_ranges : Mapping
         Component input name (e.g. ``"sv_1A_1.U_in"``) -> its physical range
         ``(lower, upper)`` (``-inf`` / ``inf`` when unbounded), e.g. ``(0, u_max)``
@@ -270,18 +283,51 @@ class Topology:
 
     # -- lookup ----------------------------------------------------------------
     def of_kind(self, kind: str) -> tuple[ComponentInfo, ...]:
-        """Components of one kind, in netlist order."""
+        """Components of one kind, in netlist order.
+
+        Parameters
+        ----------
+        kind : str
+            Component kind, e.g. ``"on_off_valve"``.
+
+        Returns
+        -------
+        tuple[ComponentInfo, ...]
+            The matching components (possibly none).
+        """
         return tuple(c for c in self.components if c.kind == kind)
 
     def component(self, name: str) -> ComponentInfo:
-        """A component by name."""
+        """A component by name.
+
+        Parameters
+        ----------
+        name : str
+            Component name.
+
+        Returns
+        -------
+        ComponentInfo
+            Its kind, ports and parameters.
+        """
         for c in self.components:
             if c.name == name:
                 return c
         raise KeyError(f"no component {name!r}; components are {[c.name for c in self.components]}")
 
     def cylinder(self, name: str) -> CylinderInfo:
-        """A cylinder by name (``ValueError`` naming the cylinders)."""
+        """A cylinder by name (``ValueError`` naming the cylinders).
+
+        Parameters
+        ----------
+        name : str
+            Cylinder name.
+
+        Returns
+        -------
+        CylinderInfo
+            Its ports, areas, stroke and the states that carry its motion.
+        """
         for c in self.cylinders:
             if c.name == name:
                 return c
@@ -294,7 +340,18 @@ class Topology:
 
     # -- numbers ------------------------------------------------------------------
     def at(self, p: np.ndarray | Sequence[float]) -> Topology:
-        """The same description with every number evaluated at the parameter vector ``p``."""
+        """The same description with every number evaluated at the parameter vector ``p``.
+
+        Parameters
+        ----------
+        p : numpy.ndarray | Sequence[float]
+            Parameter vector (SI), length ``system.np``.
+
+        Returns
+        -------
+        Topology
+            A numeric topology: every expression replaced by its float value at ``p``.
+        """
         if self.numeric:
             raise ValueError("this topology is already evaluated at a parameter vector")
         values = iter(np.asarray(self._values_function(np.asarray(p, float)), float).ravel()) \
@@ -382,6 +439,8 @@ def iehec_topology(system: Any, params: Mapping[str, float] | np.ndarray | None 
     Returns
     -------
     IehecTopology
+        The pump, its lines, the on/off valves per cylinder port and the drive's numbers (areas, displacement,
+        efficiencies, ``n_max``).
 
     Raises
     ------
@@ -401,6 +460,20 @@ def iehec_topology(system: Any, params: Mapping[str, float] | np.ndarray | None 
 def proportional_roles(system: Any, params: Mapping[str, float] | np.ndarray | None = None, *,
                        symbolic: bool = False) -> tuple[ProportionalRole, ...]:
     """The 4/3 proportional valves of a valve-controlled circuit and their cylinders.
+
+    Parameters
+    ----------
+    system : Any
+        A valve-controlled circuit (or a closed loop built on one).
+    params : Mapping[str, float] | numpy.ndarray, optional
+        Parameter overrides by name, or a whole parameter vector: the numbers are evaluated there (default: ``p0``).
+    symbolic : bool, optional
+        Return the numbers as CasADi expressions of ``system.p`` instead.
+
+    Returns
+    -------
+    tuple[ProportionalRole, ...]
+        One role per 4/3 valve: the valve, its cylinder and the ports it meters.
 
     Raises
     ------

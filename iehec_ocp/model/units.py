@@ -46,10 +46,36 @@ def split_key(key: str) -> tuple[str, float]:
 
 
 def to_si(key: str, value: float) -> float:
-    """Convert a model-file value to SI according to its key's suffix."""
+    """Convert a model-file value to SI according to its key's suffix.
+
+    Parameters
+    ----------
+    key : str
+        Model-file key with a unit suffix, e.g. ``"bore_mm"``.
+    value : float
+        Value in the unit of the suffix.
+
+    Returns
+    -------
+    float
+        The value in SI units.
+    """
     return float(value) * split_key(key)[1]
 
 
 def from_si(key: str, value: float) -> float:
-    """Convert an SI value back to the unit of the model-file key."""
+    """Convert an SI value back to the unit of the model-file key.
+
+    Parameters
+    ----------
+    key : str
+        Model-file key with a unit suffix, e.g. ``"bore_mm"``.
+    value : float
+        Value in SI units.
+
+    Returns
+    -------
+    float
+        The value in the unit of the suffix.
+    """
     return float(value) / split_key(key)[1]
