@@ -33,6 +33,11 @@ def data_root() -> Path:
 
     ``iehec_ocp/data`` of an installed package, else the source tree's root (the folder of the
     ``iehec_ocp`` package imported).
+
+    Returns
+    -------
+    Path
+        The data folder (absolute).
     """
     installed = _PACKAGE / "data"
     return installed if (installed / "models").is_dir() else _PACKAGE.parent
@@ -42,6 +47,16 @@ def bundled_file(relative: str) -> Path:
     """The bundled file ``relative`` (e.g. ``"design/thesis_pi.toml"``), as an absolute path.
 
     The path is returned whether or not the file exists: a reader then names it in its error.
+
+    Parameters
+    ----------
+    relative : str
+        Path relative to the data folder, e.g. ``"design/thesis_pi.toml"``.
+
+    Returns
+    -------
+    Path
+        The absolute path (which may not exist).
 
     Examples
     --------

@@ -83,7 +83,18 @@ class InputFileError(ValueError):
         return f"{text}; allowed: {self.allowed}" if self.allowed else text
 
     def located(self, path: str | os.PathLike) -> InputFileError:
-        """The same error (same class) with ``path`` as its file, e.g. when re-raised by a file reader."""
+        """The same error (same class) with ``path`` as its file, e.g. when re-raised by a file reader.
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            The file the error is about.
+
+        Returns
+        -------
+        InputFileError
+            A new error of the same class, message and key, naming ``path``.
+        """
         out = type(self).__new__(type(self))
         InputFileError.__init__(out, self.reason, path=path, key=self.key, value=self.value, allowed=self.allowed)
         return out

@@ -132,6 +132,11 @@ def watch_interrupts() -> InterruptWatch:
     a handler of the caller's, if any).  Where SIGINT is ignored, or off the main thread, nothing is
     installed and :attr:`InterruptWatch.triggered` stays False.
 
+    Returns
+    -------
+    InterruptWatch
+        A context manager whose ``triggered`` attribute tells whether a SIGINT arrived in the block.
+
     Examples
     --------
     >>> with watch_interrupts() as watch:  # doctest: +SKIP
@@ -146,7 +151,15 @@ def watch_interrupts() -> InterruptWatch:
 
 
 def raise_if_interrupted(watch: InterruptWatch, at: float | None = None) -> None:
-    """Raise :class:`Interrupted` if ``watch`` saw a SIGINT (after a call CasADi may have stopped quietly)."""
+    """Raise :class:`Interrupted` if ``watch`` saw a SIGINT (after a call CasADi may have stopped quietly).
+
+    Parameters
+    ----------
+    watch : InterruptWatch
+        The watch of the enclosing :func:`watch_interrupts` block.
+    at : float, optional
+        Simulation time [s] (or iteration) reached, named in the exception's message.
+    """
     if watch.triggered:
         raise Interrupted(at)
 

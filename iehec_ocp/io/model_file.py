@@ -50,7 +50,13 @@ FLUID_PARAMS: tuple[ParamSpec, ...] = _FLUID
 
 
 def register_load(cls: type[MechanicalLoad]) -> type[MechanicalLoad]:
-    """Register a mechanical load class under its ``kind``."""
+    """Register a mechanical load class ``cls`` under its ``kind`` (usable as a decorator).
+
+    Returns
+    -------
+    type
+        The load class itself.
+    """
     LOAD_TYPES[cls.kind] = cls
     return cls
 
@@ -180,7 +186,18 @@ class ModelFile:
         return self.data["model"]["name"]
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the model (without comments) to ``path``, whole or not at all."""
+        """Write the model (without comments) to ``path``, whole or not at all.
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Destination file (``.toml``).
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         path = Path(path)
         text = tomli_w.dumps(self.data)
         write_atomic(path, text)

@@ -58,7 +58,8 @@ def check_output_folder(dest: str | os.PathLike) -> Path:
 
     Returns
     -------
-    pathlib.Path
+    Path
+        The output folder, a symbolic link resolved.
 
     Raises
     ------
@@ -135,7 +136,18 @@ class OutputFolder:
                 raise
 
     def final(self, path: str | os.PathLike) -> Path:
-        """Where ``path`` (a file in the temporary folder) is once the folder is in place."""
+        """Where ``path`` (a file in the temporary folder) is once the folder is in place.
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            A path inside the temporary folder (other paths are returned unchanged).
+
+        Returns
+        -------
+        Path
+            The corresponding path inside the destination folder.
+        """
         path = Path(path)
         if self.path is None:
             return path

@@ -79,22 +79,63 @@ class Schedule:
         object.__setattr__(self, "values", vals)
 
     def row_name(self, k: int) -> str:
-        """How messages name row ``k`` (0-based): ``"row 5"`` (the file line) or ``"row #1"`` (built in code)."""
+        """How messages name row ``k`` (0-based): ``"row 5"`` (the file line) or ``"row #1"`` (built in code).
+
+        Parameters
+        ----------
+        k : int
+            Row index, 0-based.
+
+        Returns
+        -------
+        str
+            ``"row <file line>"`` for a schedule read from a file, else ``"row #<k + 1>"``.
+        """
         return f"row {self.lines[k]}" if self.lines is not None else f"row #{k + 1}"
 
     # ------------------------------------------------------------------
     @classmethod
     def constant(cls, values: Mapping[str, float], t0: float = 0.0) -> Schedule:
-        """A schedule holding ``values`` from ``t0`` on."""
+        """A schedule holding ``values`` from ``t0`` on.
+
+        Parameters
+        ----------
+        values : Mapping[str, float]
+            Input name -> value held (SI).
+        t0 : float, optional
+            Time [s] of the single row.
+        """
         return cls(np.array([t0]), {k: np.array([v]) for k, v in values.items()})
 
     def at(self, t: float) -> dict[str, float]:
-        """Input values in force at time ``t`` (the last row with ``times <= t``)."""
+        """Input values in force at time ``t`` (the last row with ``times <= t``).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        dict[str, float]
+            Input name -> value (SI) in force at ``t``.
+        """
         k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
         return {n: float(v[k]) for n, v in self.values.items()}
 
     def merged(self, other: Schedule) -> Schedule:
-        """Union of two schedules (disjoint inputs) on the union of their times."""
+        """Union of two schedules (disjoint inputs) on the union of their times.
+
+        Parameters
+        ----------
+        other : Schedule
+            A schedule of other inputs.
+
+        Returns
+        -------
+        Schedule
+            The union, each input held between its own rows.
+        """
         clash = set(self.values) & set(other.values)
         if clash:
             raise ScheduleError(f"both schedules set {sorted(clash)}")
@@ -106,7 +147,20 @@ class Schedule:
         return Schedule(t, vals)
 
     def input_matrix(self, input_names, nominal: np.ndarray) -> np.ndarray:
-        """Rows of full input vectors (len(times) x n_inputs), nominal elsewhere."""
+        """Rows of full input vectors (len(times) x n_inputs), nominal elsewhere.
+
+        Parameters
+        ----------
+        input_names : sequence of str
+            Names of the model's inputs, in the order of ``u``.
+        nominal : numpy.ndarray
+            Nominal input vector (SI), used for inputs the schedule does not set.
+
+        Returns
+        -------
+        numpy.ndarray
+            Array of shape ``(len(times), len(input_names))``, one input vector per row.
+        """
         names = list(input_names)
         unknown = [n for n in self.values if n not in names]
         if unknown:
@@ -119,7 +173,18 @@ class Schedule:
 
     # ------------------------------------------------------------------
     def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write the schedule file (whole or not at all)."""
+        """Write the schedule file (whole or not at all).
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Destination ``.csv`` file.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         names = list(self.values)
@@ -131,7 +196,13 @@ class Schedule:
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike) -> Schedule:
-        """Read a schedule file; errors name the file, row and column."""
+        """Read a schedule file; errors name the file, row and column.
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Schedule ``.csv`` file: a ``t`` column [s] and one column per input.
+        """
         path = Path(path)
         rows, lines = _read_rows(path)
         if not rows:

@@ -35,8 +35,11 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class SpecModel(BaseModel):
-    """Base of the spec-file layouts: unknown keys are errors, values keep their TOML types
-    (an integer is accepted for a float), NaN and infinities are rejected, instances are frozen."""
+    """Base of the spec-file layouts (pydantic, unknown keys are errors, frozen).
+
+    Values keep their TOML types (an integer is accepted for a float); NaN and infinities are rejected; instances are
+    frozen.
+    """
 
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 
@@ -95,7 +98,24 @@ def load_spec(path: str | os.PathLike, model: type[M], error: type[InputFileErro
 
 def validate_spec(data: Any, model: type[M], path: str | os.PathLike,
                   error: type[InputFileError] = InputFileError) -> M:
-    """Validate parsed data against ``model``; errors as :func:`load_spec`'s (``path`` names the source)."""
+    """Validate parsed data against ``model``; errors as :func:`load_spec`'s (``path`` names the source).
+
+    Parameters
+    ----------
+    data : Any
+        Parsed data (e.g. from ``tomllib``).
+    model : type[M]
+        The spec layout (a :class:`SpecModel` subclass).
+    path : str | os.PathLike
+        The file the data came from, named in the errors.
+    error : type[InputFileError], optional
+        Exception class raised (a subclass of :class:`InputFileError`).
+
+    Returns
+    -------
+    M
+        The validated spec.
+    """
     base = Path(path).parent if not str(path).startswith("<") else None
     try:
         return model.model_validate(data, context={"base": base})
@@ -125,6 +145,11 @@ def key_path(loc: tuple, data: Any = None) -> str:
         The location (strings and list indices).
     data : Any, optional
         The parsed file, to tell tables (headers) from plain keys.
+
+    Returns
+    -------
+    str
+        The location as the TOML file spells it.
     """
     parts = list(loc)
     tables: list[str] = []

@@ -30,12 +30,24 @@ _FMT = "%.10g"
 
 
 def parquet_available() -> bool:
-    """Whether pyarrow (needed for Parquet files) is installed, without importing it."""
+    """Whether pyarrow (needed for Parquet files) is installed, without importing it.
+
+    Returns
+    -------
+    bool
+        True when ``pyarrow`` can be imported.
+    """
     return importlib.util.find_spec("pyarrow") is not None
 
 
 def available_formats() -> tuple[str, ...]:
-    """The formats this installation can write (Parquet only with pyarrow)."""
+    """The formats this installation can write (Parquet only with pyarrow).
+
+    Returns
+    -------
+    tuple[str, ...]
+        The format names, e.g. ``("csv", "npz")``.
+    """
     return tuple(f for f in FORMATS if f != "parquet" or parquet_available())
 
 
@@ -70,7 +82,24 @@ def csv_text(names: Sequence[str], table: np.ndarray, fmt: str = _FMT) -> str:
 
 
 def write_csv(path: str | os.PathLike, names: Sequence[str], table: np.ndarray, fmt: str = _FMT) -> Path:
-    """Write a table as CSV (see :func:`csv_text`), whole or not at all."""
+    """Write a table as CSV (see :func:`csv_text`), whole or not at all.
+
+    Parameters
+    ----------
+    path : str | os.PathLike
+        Destination file.
+    names : Sequence[str]
+        Column names.
+    table : numpy.ndarray
+        Array of shape ``(rows, len(names))``.
+    fmt : str, optional
+        ``printf``-style format of each number.
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`pathlib.Path`.
+    """
     return write_atomic(Path(path), csv_text(names, table, fmt))
 
 
@@ -86,6 +115,11 @@ def write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, comp
     compress : bool
         Deflate the members (``numpy.savez_compressed``): about half the size for simulation
         results, but about 30x slower to write than the default stored archive.
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`pathlib.Path`.
     """
     path = Path(path)
     save = np.savez_compressed if compress else np.savez
@@ -100,6 +134,22 @@ def write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, comp
 def write_parquet(path: str | os.PathLike, names: Sequence[str], table: np.ndarray,
                   metadata: Mapping[str, str] | None = None) -> Path:
     """Write a table as a Parquet file (one float64 column per name), whole or not at all.
+
+    Parameters
+    ----------
+    path : str | os.PathLike
+        Destination file.
+    names : Sequence[str]
+        Column names.
+    table : numpy.ndarray
+        Array of shape ``(rows, len(names))``.
+    metadata : Mapping[str, str], optional
+        Key-value pairs stored in the file's schema metadata.
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`pathlib.Path`.
 
     Raises
     ------

@@ -51,8 +51,10 @@ RANGE_SLACK = 1e-6
 
 
 class RangeWarning(UserWarning):
-    """An input inside the model's valid range but beyond what the circuit can do; the message says
-    what will happen (e.g. the relief opens and the load sinks onto its end stop)."""
+    """An input inside the model's valid range but beyond what the circuit can do.
+
+    The message says what will happen (e.g. the relief opens and the load sinks onto its end stop).
+    """
 
 
 @dataclass(frozen=True)
@@ -80,11 +82,35 @@ class Finding:
 
     def error(self, path: str | os.PathLike | None = None,
               cls: type[InputFileError] = InputFileError) -> InputFileError:
-        """This finding as an exception of type ``cls`` (naming ``path``)."""
+        """This finding as an exception of type ``cls`` (naming ``path``).
+
+        Parameters
+        ----------
+        path : str | os.PathLike, optional
+            The file named in the message.
+        cls : type[InputFileError], optional
+            Exception class (a subclass of :class:`InputFileError`).
+
+        Returns
+        -------
+        InputFileError
+            The exception, not raised.
+        """
         return cls(self.reason, path=path, key=self.key, value=self.value, allowed=self.allowed)
 
     def message(self, path: str | os.PathLike | None = None) -> str:
-        """The one-line message (the same as the exception's)."""
+        """The one-line message (the same as the exception's).
+
+        Parameters
+        ----------
+        path : str | os.PathLike, optional
+            The file named in the message.
+
+        Returns
+        -------
+        str
+            The message.
+        """
         return str(self.error(path))
 
 
@@ -144,10 +170,18 @@ class CylinderLimits:
         parts : sequence of (str, float)
             The forces making it up [N] (+ pulls the rod out), e.g. ``[("gravity", -4905.0),
             ("lift.F_ext", 1e9)]``.
-        key, value :
-            Where and what the offending input is.
+        key : str
+            Name of the offending input or parameter, e.g. ``"lift.F_ext"``.
+        value : Any
+            Its value, quoted in the message.
         allowed : str, optional
             What is allowed (default: the range of the static force).
+
+        Returns
+        -------
+        Finding | None
+            An error (non-finite force, or beyond the model's range), a warning (beyond what the circuit can hold), or
+            None.
         """
         force = sum(v for _, v in parts)
         if not math.isfinite(force):
@@ -242,6 +276,18 @@ def check_parameters(system: SystemModel, p: np.ndarray | None = None) -> list[F
     """Findings on a parameter vector: non-finite values, loads beyond the model's valid range.
 
     Keys are parameter names (the load's payload parameter for a weight, e.g. ``load.lift.mass``).
+
+    Parameters
+    ----------
+    system : SystemModel
+        The model the parameters belong to.
+    p : numpy.ndarray, optional
+        Parameter vector (default ``system.p0``).
+
+    Returns
+    -------
+    list[Finding]
+        The findings, errors and warnings (empty when all is well).
     """
     p = np.asarray(system.p0 if p is None else p, float)
     found = [Finding("error", n, float(v), "not a finite number", "a finite number")
@@ -264,7 +310,22 @@ def check_parameters(system: SystemModel, p: np.ndarray | None = None) -> list[F
 
 
 def check_initial_state(system: SystemModel, x0: np.ndarray, p: np.ndarray | None = None) -> list[Finding]:
-    """Findings on an initial state: non-finite entries, pistons outside their strokes (beyond the compliance)."""
+    """Findings on an initial state: non-finite entries, pistons outside their strokes (beyond the compliance).
+
+    Parameters
+    ----------
+    system : SystemModel
+        The model the state belongs to.
+    x0 : numpy.ndarray
+        Initial state vector (SI), length ``system.nx``.
+    p : numpy.ndarray, optional
+        Parameter vector (default ``system.p0``): the strokes depend on it.
+
+    Returns
+    -------
+    list[Finding]
+        The findings (empty when all is well).
+    """
     x0 = np.asarray(x0, float)
     if x0.shape != (system.nx,):
         return [Finding("error", "x0", NO_VALUE, f"has shape {x0.shape}", f"a vector of {system.nx} states")]
@@ -299,6 +360,7 @@ def check_schedule(system: SystemModel, schedule: Schedule, p: np.ndarray | None
     system : SystemModel
         The system the schedule drives (a plant or a closed loop).
     schedule : Schedule
+        The input schedule (time [s] and one column per input).
     p : ndarray, optional
         Parameter vector (default ``system.p0``): the ranges depend on it (``u_max``, areas).
     x0 : ndarray, optional
@@ -308,6 +370,11 @@ def check_schedule(system: SystemModel, schedule: Schedule, p: np.ndarray | None
         ``<cyl>.v_ref`` columns that close the velocity loop).
     closed_hint : str
         Why a plant input that a closed loop sets cannot be a column (default: names the loop).
+
+    Returns
+    -------
+    list[Finding]
+        The findings (empty when all is well).
     """
     p = np.asarray(system.p0 if p is None else p, float)
     names = list(system.input_names)
@@ -383,7 +450,19 @@ def _force_findings(system: SystemModel, schedule: Schedule, p: np.ndarray, x0) 
 
 def raise_findings(findings: Iterable[Finding], path: str | os.PathLike | None = None,
                    cls: type[InputFileError] = InputFileError, *, stacklevel: int = 3) -> None:
-    """Warn the warnings (:class:`RangeWarning`) and raise the first error as ``cls``."""
+    """Warn the warnings (:class:`RangeWarning`) and raise the first error as ``cls``.
+
+    Parameters
+    ----------
+    findings : Iterable[Finding]
+        Findings from the ``check_*`` functions.
+    path : str | os.PathLike, optional
+        The file named in the messages.
+    cls : type[InputFileError], optional
+        Exception class for the first error.
+    stacklevel : int, optional
+        Stack level of the warnings (as for :func:`warnings.warn`).
+    """
     findings = list(findings)
     for f in findings:
         if f.severity == "warning":
@@ -401,13 +480,21 @@ def validate_run(system: SystemModel, schedule: Schedule | None, p: np.ndarray |
 
     Parameters
     ----------
-    system, schedule, p, x0
-        What :meth:`~iehec_ocp.simulation.simulator.Simulator.run` integrates.
+    system : SystemModel
+        The system to integrate (a plant or a closed loop).
+    schedule : Schedule | None
+        The input schedule, or None.
+    p : numpy.ndarray, optional
+        Parameter vector (default ``system.p0``).
+    x0 : numpy.ndarray, optional
+        Initial state (default ``system.x0``).
     path : path-like, optional
         The schedule file (named in schedule errors).
     params_path : path-like, optional
         The file the parameters came from (named in parameter errors).
-    extra_inputs, closed_hint
+    extra_inputs : Sequence[str], optional
+        See :func:`check_schedule`.
+    closed_hint : str, optional
         See :func:`check_schedule`.
 
     Raises
