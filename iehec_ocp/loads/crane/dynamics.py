@@ -122,7 +122,27 @@ DEFAULT_BODIES = CraneBodies()
 
 
 class EquationsOfMotion(NamedTuple):
-    """Terms of ``M qdd + C qd + G = tau`` and the energies at one state."""
+    """Terms of ``M qdd + C qd + G = tau`` and the energies at one state.
+
+    Attributes
+    ----------
+    M : array or casadi expression
+        Mass matrix, shape (2, 2) [kg m^2].
+    C : array or casadi expression
+        Coriolis matrix, shape (2, 2) [kg m^2/s].
+    Cqd : array or casadi expression
+        Coriolis and centrifugal torques ``C qd``, shape (2,) [N m].
+    G : array or casadi expression
+        Gravity torques ``dV/dq``, shape (2,) [N m].
+    T : float or casadi expression
+        Kinetic energy [J].
+    V : float or casadi expression
+        Potential energy [J], zero at the height of joint 1.
+    tip : array or casadi expression
+        Tip position, shape (2,) [m].
+    J_tip : array or casadi expression
+        Tip position Jacobian ``d tip / dq``, shape (2, 2) [m].
+    """
 
     M: Any  # mass matrix (2, 2) [kg m^2]
     C: Any  # Coriolis matrix (2, 2) [kg m^2 / s]
@@ -213,7 +233,9 @@ def equations_of_motion(q, qd, links: CraneLinks = DEFAULT_LINKS,
     qd : sequence of 2
         ``(omega1, omega2)`` [rad/s].
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
     bodies : CraneBodies
+        Masses, centres of mass, inertias and joint damping of the booms and the payload.
 
     Returns
     -------
@@ -233,40 +255,143 @@ def _pack_list(bodies: CraneBodies) -> list:
 
 
 def mass_matrix(q, links: CraneLinks = DEFAULT_LINKS, bodies: CraneBodies = DEFAULT_BODIES):
-    """Mass matrix ``M(q) = d^2 L / dqd^2`` (2x2, symmetric positive definite)."""
+    """Mass matrix ``M(q) = d^2 L / dqd^2`` (2x2, symmetric positive definite).
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles ``(theta1, theta2)`` [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses, centres of mass and inertias of the booms and the payload.
+
+    Returns
+    -------
+    array or casadi expression
+        ``M(q)``, shape (2, 2) [kg m^2].
+    """
     return equations_of_motion(q, (0.0, 0.0), links, bodies).M
 
 
 def coriolis_matrix(q, qd, links: CraneLinks = DEFAULT_LINKS,
                     bodies: CraneBodies = DEFAULT_BODIES):
-    """Coriolis matrix ``C(q, qd)`` from the Christoffel symbols of ``M``."""
+    """Coriolis matrix ``C(q, qd)`` from the Christoffel symbols of ``M``.
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    qd : sequence of 2
+        Joint rates [rad/s].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses, centres of mass and inertias of the booms and the payload.
+
+    Returns
+    -------
+    array or casadi expression
+        ``C(q, qd)``, shape (2, 2) [kg m^2/s].
+    """
     return equations_of_motion(q, qd, links, bodies).C
 
 
 def coriolis_vector(q, qd, links: CraneLinks = DEFAULT_LINKS,
                     bodies: CraneBodies = DEFAULT_BODIES):
-    """Coriolis and centrifugal torques ``C(q, qd) qd`` [N m] (from the Lagrangian)."""
+    """Coriolis and centrifugal torques ``C(q, qd) qd`` [N m] (from the Lagrangian).
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    qd : sequence of 2
+        Joint rates [rad/s].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses, centres of mass and inertias of the booms and the payload.
+
+    Returns
+    -------
+    array or casadi expression
+        ``C(q, qd) qd``, shape (2,) [N m].
+    """
     return equations_of_motion(q, qd, links, bodies).Cqd
 
 
 def gravity_vector(q, links: CraneLinks = DEFAULT_LINKS, bodies: CraneBodies = DEFAULT_BODIES):
-    """Gravity torques ``G(q) = dV/dq`` [N m]; the joint torques that hold the pose."""
+    """Gravity torques ``G(q) = dV/dq`` [N m]; the joint torques that hold the pose.
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses and centres of mass of the booms and the payload.
+
+    Returns
+    -------
+    array or casadi expression
+        ``G(q)``, shape (2,) [N m].
+    """
     return equations_of_motion(q, (0.0, 0.0), links, bodies).G
 
 
 def kinetic_energy(q, qd, links: CraneLinks = DEFAULT_LINKS,
                    bodies: CraneBodies = DEFAULT_BODIES):
-    """Kinetic energy ``T`` [J]."""
+    """Kinetic energy ``T`` [J].
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    qd : sequence of 2
+        Joint rates [rad/s].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses, centres of mass and inertias of the booms and the payload.
+
+    Returns
+    -------
+    float or casadi expression
+        ``T`` [J].
+    """
     return equations_of_motion(q, qd, links, bodies).T
 
 
 def potential_energy(q, links: CraneLinks = DEFAULT_LINKS, bodies: CraneBodies = DEFAULT_BODIES):
-    """Gravitational potential energy ``V`` [J], zero at the height of joint 1."""
+    """Gravitational potential energy ``V`` [J], zero at the height of joint 1.
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses and centres of mass of the booms and the payload.
+
+    Returns
+    -------
+    float or casadi expression
+        ``V`` [J].
+    """
     return equations_of_motion(q, (0.0, 0.0), links, bodies).V
 
 
 def body_positions(q, links: CraneLinks = DEFAULT_LINKS) -> dict[str, Any]:
     """Base-frame positions of the joints and the tip (for plots and checks).
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
 
     Returns
     -------
@@ -301,7 +426,8 @@ def cylinder_torques(q, forces, lift: CylinderMount = LIFT_MOUNT,
 
     Returns
     -------
-    (tau1, tau2) [N m]
+    array or casadi expression
+        Joint torques ``(tau1, tau2)`` [N m].
     """
     t1, t2 = components(q, (2,), "q")
     f1, f2 = components(forces, (2,), "forces")
@@ -320,8 +446,14 @@ def forward_dynamics(q, qd, tau, links: CraneLinks = DEFAULT_LINKS,
     tau : sequence of 2
         Applied joint torques [N m] (cylinders, tip forces).
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
     bodies : CraneBodies
         ``bodies.damping`` adds ``-d_i omega_i``.
+
+    Returns
+    -------
+    array or casadi expression
+        Joint accelerations ``qdd``, shape (2,) [rad/s^2].
     """
     eom = equations_of_motion(q, qd, links, bodies)
     tv = ca.vertcat(*components(tau, (2,), "tau"))
@@ -343,6 +475,24 @@ def static_cylinder_forces(q, links: CraneLinks = DEFAULT_LINKS,
     (dL_i/dtheta_i)``.  Positive pushes the rod out: the lift cylinder must
     push (gravity pushes it in) where ``F_lift > 0``, the tilt cylinder must
     pull (gravity pulls it out) where ``F_tilt < 0``.
+
+    Parameters
+    ----------
+    q : sequence of 2
+        Joint angles [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+    bodies : CraneBodies, optional
+        Masses and centres of mass of the booms and the payload.
+    lift : CylinderMount, optional
+        Mount of the lift cylinder (spans joint 1).
+    tilt : CylinderMount, optional
+        Mount of the tilt cylinder (spans joint 2).
+
+    Returns
+    -------
+    array or casadi expression
+        ``(F_lift, F_tilt)`` [N], positive pushes the rod out.
     """
     t1, t2 = components(q, (2,), "q")
     G = gravity_vector(q, links, bodies)

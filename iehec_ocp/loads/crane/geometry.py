@@ -162,8 +162,19 @@ def mount_from_pins(base_pin, joint, rod_pin, L_min, stroke, lever_sign=1,
         Base pin and joint axis in the proximal body's frame [m].
     rod_pin : (float, float)
         Rod pin in the distal frame (origin on the joint axis) [m].
-    L_min, stroke, lever_sign, name
-        As in :class:`CylinderMount`.
+    L_min : float or casadi expression
+        As in :class:`CylinderMount`: pin-to-pin length fully retracted [m].
+    stroke : float or casadi expression
+        As in :class:`CylinderMount`: stroke [m].
+    lever_sign : int, optional
+        As in :class:`CylinderMount`: +1 or -1, the sign of ``dL/dtheta`` on the working branch.
+    name : str, optional
+        As in :class:`CylinderMount`: the cylinder's name, used in messages.
+
+    Returns
+    -------
+    CylinderMount
+        The mount, the base pin expressed relative to the joint axis.
     """
     base = (base_pin[0] - joint[0], base_pin[1] - joint[1])
     return CylinderMount(base, tuple(rod_pin), L_min, stroke, lever_sign, name)
@@ -182,6 +193,20 @@ def pin_geometry(mount: CylinderMount):
     """``(r_b, r_r, phi)``: pin radii about the joint [m] and ``phi`` [rad].
 
     ``L^2 = r_b^2 + r_r^2 - 2 r_b r_r cos(theta + phi)`` (law of cosines).
+
+    Parameters
+    ----------
+    mount : CylinderMount
+        The cylinder mount.
+
+    Returns
+    -------
+    r_b : float or casadi expression
+        Distance of the base pin from the joint axis [m].
+    r_r : float or casadi expression
+        Distance of the rod pin from the joint axis [m].
+    phi : float or casadi expression
+        Angle offset of the law of cosines [rad].
     """
     bx, by = mount.base
     rx, ry = mount.rod
@@ -206,6 +231,12 @@ def cylinder_length(theta, mount: CylinderMount):
     theta : float or casadi expression
         Angle of the joint the cylinder spans [rad].
     mount : CylinderMount
+        The cylinder mount (pins, ``L_min``, stroke).
+
+    Returns
+    -------
+    float or casadi expression
+        ``L(theta)`` [m].
     """
     px, py = _rod_pin(theta, mount)
     dx, dy = px - mount.base[0], py - mount.base[1]
@@ -219,6 +250,18 @@ def lever_arm(theta, mount: CylinderMount):
     The joint torque of a cylinder force ``F`` (positive pushes the rod
     out) is ``tau = (dL/dtheta) F`` (principle of virtual work); the stroke
     velocity is ``v = (dL/dtheta) omega``.
+
+    Parameters
+    ----------
+    theta : float or casadi expression
+        Angle of the joint the cylinder spans [rad].
+    mount : CylinderMount
+        The cylinder mount.
+
+    Returns
+    -------
+    float or casadi expression
+        ``dL/dtheta`` [m/rad].
     """
     px, py = _rod_pin(theta, mount)
     bx, by = mount.base
@@ -228,13 +271,41 @@ def lever_arm(theta, mount: CylinderMount):
 
 
 def stroke_position(theta, mount: CylinderMount):
-    """Stroke position ``x = L(theta) - L_min`` [m] (0 = fully retracted)."""
+    """Stroke position ``x = L(theta) - L_min`` [m] (0 = fully retracted).
+
+    Parameters
+    ----------
+    theta : float or casadi expression
+        Joint angle [rad].
+    mount : CylinderMount
+        The cylinder mount.
+
+    Returns
+    -------
+    float or casadi expression
+        ``x`` [m].
+    """
     L = cylinder_length(theta, mount)
     return L - mount.L_min
 
 
 def stroke_velocity(theta, omega, mount: CylinderMount):
-    """Stroke velocity ``v = (dL/dtheta) omega`` [m/s]."""
+    """Stroke velocity ``v = (dL/dtheta) omega`` [m/s].
+
+    Parameters
+    ----------
+    theta : float or casadi expression
+        Joint angle [rad].
+    omega : float or casadi expression
+        Joint rate [rad/s].
+    mount : CylinderMount
+        The cylinder mount.
+
+    Returns
+    -------
+    float or casadi expression
+        ``v`` [m/s] (positive extends).
+    """
     return lever_arm(theta, mount) * omega
 
 
@@ -258,6 +329,7 @@ def joint_angle_from_length(L, mount: CylinderMount):
     L : float or casadi expression
         Pin-to-pin length [m].
     mount : CylinderMount
+        The cylinder mount (pins and working branch).
 
     Returns
     -------
@@ -285,18 +357,37 @@ def joint_angle_from_length(L, mount: CylinderMount):
 
 
 def joint_angle_from_stroke(x, mount: CylinderMount):
-    """Joint angle at stroke position ``x`` [m] (``L = L_min + x``) [rad]."""
+    """Joint angle at stroke position ``x`` [m] (``L = L_min + x``) [rad].
+
+    Parameters
+    ----------
+    x : float or casadi expression
+        Stroke position [m] (0 = retracted).
+    mount : CylinderMount
+        The cylinder mount.
+
+    Returns
+    -------
+    float or casadi expression
+        ``theta`` [rad].
+    """
     return joint_angle_from_length(mount.L_min + x, mount)
 
 
 def dead_centres(mount: CylinderMount):
     """The dead centres bounding the working branch [rad].
 
+    Parameters
+    ----------
+    mount : CylinderMount
+        The cylinder mount.
+
     Returns
     -------
-    (theta_short, theta_long)
-        Angle of the shortest (``L = |r_b - r_r|``) and of the longest
-        (``L = r_b + r_r``) pin-to-pin length; the lever is zero at both.
+    theta_short : float or casadi expression
+        Angle of the shortest pin-to-pin length ``|r_b - r_r|`` [rad].
+    theta_long : float or casadi expression
+        Angle of the longest pin-to-pin length ``r_b + r_r`` [rad]; the lever is zero at both.
     """
     centre = _branch_centre(mount)
     sym = mount.symbolic
@@ -312,10 +403,17 @@ def _numeric(mount: CylinderMount, what: str):
 def joint_range(mount: CylinderMount) -> tuple[float, float]:
     """Joint angles at the two ends of the stroke [rad].
 
+    Parameters
+    ----------
+    mount : CylinderMount
+        A numeric cylinder mount.
+
     Returns
     -------
-    (theta_retracted, theta_extended)
-        At ``x = 0`` and ``x = stroke``.
+    theta_retracted : float
+        Joint angle at ``x = 0`` [rad].
+    theta_extended : float
+        Joint angle at ``x = stroke`` [rad].
 
     Raises
     ------
@@ -343,6 +441,18 @@ def mount_report(mount: CylinderMount, samples: int = 201) -> dict[str, float]:
     ``lever_retracted``, ``lever_extended``, ``lever_min_abs`` and
     ``lever_max_abs`` (over ``samples`` stroke positions), ``lever_sign_ok``
     (1.0 if the lever has the declared sign over the whole stroke).
+
+    Parameters
+    ----------
+    mount : CylinderMount
+        A numeric cylinder mount.
+    samples : int, optional
+        Number of stroke positions at which the lever arm is sampled.
+
+    Returns
+    -------
+    dict[str, float]
+        The figures listed above, by key.
     """
     _numeric(mount, "mount_report")
     rb, rr, _ = pin_geometry(mount)
@@ -374,6 +484,18 @@ def check_mount(mount: CylinderMount, min_margin_deg: float = 5.0) -> str | None
 
     Problems: the stroke passes a dead centre, comes within
     ``min_margin_deg`` of one, or the lever arm has the wrong sign.
+
+    Parameters
+    ----------
+    mount : CylinderMount
+        A numeric cylinder mount.
+    min_margin_deg : float, optional
+        Smallest accepted angular distance of a stroke end from a dead centre [deg].
+
+    Returns
+    -------
+    str | None
+        A one-line description of the problem, or None when the mount is valid.
     """
     try:
         rep = mount_report(mount)

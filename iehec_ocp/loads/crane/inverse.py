@@ -45,6 +45,7 @@ def joint_rates(theta, tip_velocity, links: CraneLinks = DEFAULT_LINKS, tol: flo
         for ``(theta1_dot, theta2_dot)`` (the crane, thesis section 5.5);
         ``(vx, vy, omega)``: with the 3x3 Jacobian for all three rates.
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
     tol : float
         Singularity threshold of :func:`~iehec_ocp.loads.crane.jacobians.check_singularity`.
     frame : {"base", "tip"}
@@ -106,6 +107,7 @@ def inverse_kinematics(x, y, links: CraneLinks = DEFAULT_LINKS, elbow: str = "up
     x, y : float or casadi expression
         Tip position in the base frame [m].
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
     elbow : {"up", "down"}
         ``"up"``: joint 2 above the line joint 1 -> tip, ``theta2 + delta <=
         0`` (the crane's working branch: the tilt boom hangs below the lift
@@ -113,7 +115,10 @@ def inverse_kinematics(x, y, links: CraneLinks = DEFAULT_LINKS, elbow: str = "up
 
     Returns
     -------
-    (theta1, theta2) : floats [rad] in (-pi, pi], or casadi expressions
+    theta1 : float or casadi expression
+        Angle of joint 1 [rad], in (-pi, pi] for numeric input.
+    theta2 : float or casadi expression
+        Angle of joint 2 [rad], in (-pi, pi] for numeric input.
 
     Raises
     ------

@@ -52,7 +52,9 @@ __all__ = [
 class SingularConfigurationError(ValueError):
     """The crane is at (or too near) a kinematic singularity.
 
-    Attributes
+    Each parameter is kept as an attribute of the same name.
+
+    Parameters
     ----------
     theta_deg : tuple of float
         Joint angles [deg].
@@ -65,6 +67,8 @@ class SingularConfigurationError(ValueError):
         2-norm condition number of that Jacobian.
     kind : str
         ``"full stretch"`` or ``"fully folded"`` (boundary singularities).
+    tol : float
+        Threshold on ``|normalized_det|`` the configuration failed.
     """
 
     def __init__(self, theta_deg, det, normalized_det, condition, kind, tol):
@@ -84,7 +88,17 @@ class SingularConfigurationError(ValueError):
 
 
 class SingularityReport(NamedTuple):
-    """Result of a passed :func:`check_singularity`."""
+    """Result of a passed :func:`check_singularity`.
+
+    Attributes
+    ----------
+    det : float
+        Determinant of the Jacobian that was checked.
+    normalized_det : float
+        ``det`` over its largest possible magnitude, in [-1, 1].
+    condition : float
+        2-norm condition number of the Jacobian.
+    """
 
     det: float
     normalized_det: float
@@ -111,6 +125,12 @@ def jacobian_tip_frame(theta, links: CraneLinks = DEFAULT_LINKS):
     theta : sequence of 2 or 3
         Joint angles [rad] (``theta3`` from ``links`` if omitted).
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    array or casadi expression
+        ``J4``, shape (3, 3).
     """
     t1, t2, t3, _ = joint_angles(theta, links)
     l1, l2, l3 = links.l1, links.l2, links.l3
@@ -131,6 +151,18 @@ def jacobian_base_frame(theta, links: CraneLinks = DEFAULT_LINKS):
     Maps ``(theta1_dot, theta2_dot, theta3_dot)`` to the base-frame tip
     velocity ``(vx, vy, omega)``; equals the derivative of
     :func:`~iehec_ocp.loads.crane.kinematics.tip_pose` with respect to the three angles.
+
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    array or casadi expression
+        ``J0``, shape (3, 3).
     """
     t1, t2, t3, _ = joint_angles(theta, links)
     J4 = jacobian_tip_frame(theta, links)
@@ -152,6 +184,18 @@ def position_jacobian(theta, links: CraneLinks = DEFAULT_LINKS):
              [ l1 c1 + l2 c12 + l3 c123,   l2 c12 + l3 c123]]
 
     ``det J = l1 L_e sin(theta2 + delta)`` (:func:`~iehec_ocp.loads.crane.kinematics.effective_outer_link`).
+
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    array or casadi expression
+        ``J``, shape (2, 2) [m/rad].
     """
     J0 = jacobian_base_frame(theta, links)
     if not isinstance(J0, ca.SX | ca.MX):
@@ -167,6 +211,18 @@ def singularity_measure(theta, links: CraneLinks = DEFAULT_LINKS):
     sin(theta2 + delta)``; for ``(theta1, theta2, theta3)``:
     ``det(J0) / (l1 l2) = sin(theta2)``.  Zero at full stretch and fully
     folded; its magnitude is the distance from those singularities.
+
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad].
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    float or casadi expression
+        The normalised determinant, in [-1, 1].
     """
     t1, t2, t3, n = joint_angles(theta, links)
     if n == 3:

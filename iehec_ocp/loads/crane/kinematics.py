@@ -124,7 +124,8 @@ def rotation_matrix(angle):
 
     Returns
     -------
-    casadi DM (2, 2) for a number, an expression otherwise
+    casadi.DM or casadi expression
+        The rotation matrix, shape (2, 2).
     """
     c, s = ca.cos(angle), ca.sin(angle)
     return ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
@@ -135,6 +136,18 @@ def effective_outer_link(links: CraneLinks = DEFAULT_LINKS):
 
     ``L_e exp(i delta) = l2 + l3 exp(i theta3)``; with ``theta3 = 0``:
     ``L_e = l2 + l3``, ``delta = 0``.
+
+    Parameters
+    ----------
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    L_e : float or casadi expression
+        Distance joint 2 -> tip [m].
+    delta : float or casadi expression
+        Angle of joint 2 -> tip in frame ``{2}`` [rad].
     """
     ex = links.l2 + links.l3 * ca.cos(links.theta3)
     ey = links.l3 * ca.sin(links.theta3)
@@ -159,7 +172,8 @@ def dh_transform(theta, a):
 
     Returns
     -------
-    ndarray (4, 4) or casadi expression
+    numpy.ndarray or casadi expression
+        The homogeneous transform, shape (4, 4).
     """
     c, s = ca.cos(theta), ca.sin(theta)
     z = 0 * c
@@ -181,6 +195,12 @@ def link_transforms(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
         ``(theta1, theta2[, theta3])`` [rad]; ``theta3`` defaults to
         ``links.theta3``.
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    list
+        The four homogeneous transforms, each of shape (4, 4).
     """
     t1, t2, t3, _ = joint_angles(theta, links)
     return [
@@ -198,9 +218,17 @@ def forward_kinematics(theta, links: CraneLinks = DEFAULT_LINKS):
     translation column is
     ``x = l1 c1 + l2 c12 + l3 c123``, ``y = l1 s1 + l2 s12 + l3 s123``.
 
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
     Returns
     -------
-    ndarray (4, 4) or casadi expression
+    numpy.ndarray or casadi expression
+        ``T_4^0``, shape (4, 4).
     """
     Ts = [ca.DM(T) if not isinstance(T, ca.SX | ca.MX) else T
           for T in link_transforms(theta, links)]
@@ -213,9 +241,17 @@ def forward_kinematics(theta, links: CraneLinks = DEFAULT_LINKS):
 def frame_origins(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
     """Base-frame positions of joint 1, joint 2, the extension joint and the tip.
 
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
     Returns
     -------
-    list of 4 (x, y) pairs [m]
+    list
+        Four ``(x, y)`` positions [m], base frame.
     """
     t1, t2, t3, _ = joint_angles(theta, links)
     p1 = ca.vertcat(0 * t1, 0 * t1)
@@ -227,12 +263,38 @@ def frame_origins(theta, links: CraneLinks = DEFAULT_LINKS) -> list:
 
 
 def tip_position(theta, links: CraneLinks = DEFAULT_LINKS):
-    """Tip (grapple point) position ``(x, y)`` in the base frame [m], Eq. 4.13."""
+    """Tip (grapple point) position ``(x, y)`` in the base frame [m], Eq. 4.13.
+
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    array or casadi expression
+        ``(x, y)`` [m], shape (2,).
+    """
     return frame_origins(theta, links)[3]
 
 
 def tip_pose(theta, links: CraneLinks = DEFAULT_LINKS):
-    """Tip pose ``(x, y, phi)`` with ``phi = theta1 + theta2 + theta3`` (Eq. 4.13, 4.27)."""
+    """Tip pose ``(x, y, phi)`` with ``phi = theta1 + theta2 + theta3`` (Eq. 4.13, 4.27).
+
+    Parameters
+    ----------
+    theta : sequence of 2 or 3
+        Joint angles [rad] (``theta3`` from ``links`` if omitted).
+    links : CraneLinks, optional
+        Link lengths [m] and extension angle [rad].
+
+    Returns
+    -------
+    array or casadi expression
+        ``(x [m], y [m], phi [rad])``, shape (3,).
+    """
     t1, t2, t3, _ = joint_angles(theta, links)
     p = frame_origins(theta, links)[3]
     if not isinstance(p, ca.SX | ca.MX):
@@ -255,6 +317,7 @@ def propagate_velocities(theta, theta_dot, links: CraneLinks = DEFAULT_LINKS) ->
     theta_dot : sequence of 2 or 3
         Joint rates [rad/s]; a missing ``theta3_dot`` is 0 (fixed extension).
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
 
     Returns
     -------
@@ -293,11 +356,14 @@ def tip_velocity(theta, theta_dot, links: CraneLinks = DEFAULT_LINKS, frame: str
     theta, theta_dot : sequence of 2 or 3
         Joint angles [rad] and rates [rad/s].
     links : CraneLinks
+        Link lengths [m] and extension angle [rad].
     frame : {"base", "tip"}
+        Frame of the result: ``"base"`` (frame ``{0}``) or ``"tip"`` (frame ``{4}``).
 
     Returns
     -------
-    ndarray (3,) or casadi expression
+    numpy.ndarray or casadi expression
+        ``(vx [m/s], vy [m/s], omega [rad/s])``, shape (3,).
     """
     if frame not in ("base", "tip"):
         raise ValueError(f"frame = {frame!r}: allowed are 'base' and 'tip'")

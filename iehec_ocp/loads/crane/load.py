@@ -171,7 +171,13 @@ _GLOBAL_PARAMS: tuple[ParamSpec, ...] = (
 
 
 def default_values() -> dict[str, float]:
-    """The default parameters in SI, keyed by SI name (as a circuit passes them)."""
+    """The default parameters in SI, keyed by SI name (as a circuit passes them).
+
+    Returns
+    -------
+    dict[str, float]
+        SI parameter name -> default value (SI).
+    """
     return {split_key(k)[0]: v * split_key(k)[1] for k, v in CRANE_FILE_DEFAULTS.items()}
 
 
@@ -186,12 +192,34 @@ def _get(p, key: str):
 
 
 def links_from_params(p) -> CraneLinks:
-    """:class:`CraneLinks` from SI parameters (numbers or CasADi symbols)."""
+    """:class:`CraneLinks` from SI parameters (numbers or CasADi symbols).
+
+    Parameters
+    ----------
+    p : mapping
+        SI crane parameters by name (floats or CasADi symbols).
+
+    Returns
+    -------
+    CraneLinks
+        Link lengths ``l1``, ``l2``, ``l3`` [m] and extension angle ``theta3`` [rad].
+    """
     return CraneLinks(_get(p, "l1"), _get(p, "l2"), _get(p, "l3"), _get(p, "theta3"))
 
 
 def bodies_from_params(p) -> CraneBodies:
-    """:class:`CraneBodies` from SI parameters (numbers or CasADi symbols)."""
+    """:class:`CraneBodies` from SI parameters (numbers or CasADi symbols).
+
+    Parameters
+    ----------
+    p : mapping
+        SI crane parameters by name (floats or CasADi symbols).
+
+    Returns
+    -------
+    CraneBodies
+        Masses, centres of mass, inertias and damping of the booms and the payload.
+    """
     return CraneBodies(
         m1=_get(p, "m1"), m2=_get(p, "m2"), m3=_get(p, "m3"),
         c1=(_get(p, "c1_x"), _get(p, "c1_y")), c2=(_get(p, "c2_x"), _get(p, "c2_y")),
@@ -208,6 +236,18 @@ def mounts_from_params(p) -> tuple[CylinderMount, CylinderMount]:
     The lift pins are given in the pillar frame together with the joint-1
     pivot; the tilt base pin in the lift-boom frame, where joint 2 is at
     ``(l1, 0)``; each rod pin in the frame of the boom it is fixed to.
+
+    Parameters
+    ----------
+    p : mapping
+        SI crane parameters by name (floats or CasADi symbols).
+
+    Returns
+    -------
+    lift : CylinderMount
+        Mount of the lift cylinder (spans joint 1).
+    tilt : CylinderMount
+        Mount of the tilt cylinder (spans joint 2).
     """
     lift = mount_from_pins((_get(p, "lift_base_x"), _get(p, "lift_base_y")),
                            (_get(p, "pivot1_x"), _get(p, "pivot1_y")),
@@ -229,6 +269,13 @@ def gravity_load_report(values: dict[str, float], samples: int = 21) -> dict[str
     on a ``samples x samples`` grid of the two strokes.  Gravity pushes the
     lift cylinder in where ``F_lift > 0`` and pulls the tilt cylinder out
     where ``F_tilt < 0`` (the convention of the mass-load variant).
+
+    Parameters
+    ----------
+    values : dict[str, float]
+        SI crane parameters by name (numbers).
+    samples : int, optional
+        Grid points per stroke.
 
     Returns
     -------
@@ -294,13 +341,30 @@ class CraneLoad(MechanicalLoad):
     # -- declarations ------------------------------------------------------
     @staticmethod
     def min_length_key(slot: str) -> str:
-        """SI parameter name of the minimum pin-to-pin length of ``slot``."""
+        """SI parameter name of the minimum pin-to-pin length of ``slot``.
+
+        Parameters
+        ----------
+        slot : str
+            Cylinder name (``"lift"`` or ``"tilt"``).
+
+        Returns
+        -------
+        str
+            The parameter name, ``"<slot>_L_min"``.
+        """
         if slot not in CraneLoad.SLOTS:
             raise ValueError(f"slot {slot!r}: the crane has the slots {list(CraneLoad.SLOTS)}")
         return f"{slot}_L_min"
 
     def states(self) -> tuple[StateSpec, ...]:
-        """``crane.theta1, crane.theta2`` [rad], ``crane.omega1, crane.omega2`` [rad/s]."""
+        """``crane.theta1, crane.theta2`` [rad], ``crane.omega1, crane.omega2`` [rad/s].
+
+        Returns
+        -------
+        tuple[StateSpec, ...]
+            The four joint states.
+        """
         return (
             StateSpec(_S + "theta1", "rad", 1.0, "lift-boom angle from horizontal"),
             StateSpec(_S + "theta2", "rad", 1.0, "tilt-boom angle relative to the lift boom"),
@@ -309,7 +373,13 @@ class CraneLoad(MechanicalLoad):
         )
 
     def inputs(self) -> tuple[InputSpec, ...]:
-        """Tip force ``crane.F_tip_x``, ``crane.F_tip_y`` [N] (option ``tip_force``)."""
+        """Tip force ``crane.F_tip_x``, ``crane.F_tip_y`` [N] (option ``tip_force``).
+
+        Returns
+        -------
+        tuple[InputSpec, ...]
+            The two tip-force inputs, or none without the ``tip_force`` option.
+        """
         if not self.tip_force:
             return ()
         return (InputSpec(_S + "F_tip_x", "N", "external force on the tip, base-frame x"),
@@ -317,7 +387,20 @@ class CraneLoad(MechanicalLoad):
 
     # -- equations ---------------------------------------------------------
     def kinematics(self, p: dict, x: dict) -> dict[str, tuple[Any, Any]]:
-        """Stroke position ``L(theta) - L_min`` [m] and velocity ``(dL/dtheta) omega`` [m/s]."""
+        """Stroke position ``L(theta) - L_min`` [m] and velocity ``(dL/dtheta) omega`` [m/s].
+
+        Parameters
+        ----------
+        p : dict
+            The load's parameter symbols by SI key.
+        x : dict
+            The load's state symbols by local name.
+
+        Returns
+        -------
+        dict[str, tuple[Any, Any]]
+            Slot -> (stroke position [m], stroke velocity [m/s]).
+        """
         lift, tilt = mounts_from_params(p)
         t1, t2 = x[_S + "theta1"], x[_S + "theta2"]
         w1, w2 = x[_S + "omega1"], x[_S + "omega2"]
@@ -327,7 +410,24 @@ class CraneLoad(MechanicalLoad):
         }
 
     def dynamics(self, p: dict, x: dict, u: dict, forces: dict) -> MechanicsEquations:
-        """Lagrange's equations under the cylinder forces and the tip force."""
+        """Lagrange's equations under the cylinder forces and the tip force.
+
+        Parameters
+        ----------
+        p : dict
+            The load's parameter symbols by SI key.
+        x : dict
+            The load's state symbols by local name.
+        u : dict
+            The load's input symbols (tip forces [N]).
+        forces : dict
+            Slot -> cylinder force [N] (positive extends).
+
+        Returns
+        -------
+        MechanicsEquations
+            Joint-state derivatives and outputs (gravity forces, tip position, energies).
+        """
         links, bodies = links_from_params(p), bodies_from_params(p)
         lift, tilt = mounts_from_params(p)
         t1, t2 = x[_S + "theta1"], x[_S + "theta2"]
@@ -365,23 +465,73 @@ class CraneLoad(MechanicalLoad):
         return eq
 
     def payload_parameter(self, slot: str) -> str | None:
-        """The payload at the tip, ``payload_mass`` (the booms' masses are fixed parameters)."""
+        """The payload at the tip, ``payload_mass`` (the booms' masses are fixed parameters).
+
+        Parameters
+        ----------
+        slot : str
+            Cylinder name (the payload acts on both).
+
+        Returns
+        -------
+        str | None
+            ``"payload_mass"``.
+        """
         self._joint(slot)
         return "payload_mass"
 
     def gravity_output(self, slot: str) -> str | None:
-        """``<slot>.F_gravity``: the gravity torque of the joint over the lever arm."""
+        """``<slot>.F_gravity``: the gravity torque of the joint over the lever arm.
+
+        Parameters
+        ----------
+        slot : str
+            Cylinder name.
+
+        Returns
+        -------
+        str | None
+            ``"<slot>.F_gravity"``.
+        """
         self._joint(slot)
         return f"{slot}.F_gravity"
 
     def slot_states(self, slot: str) -> tuple[str, str]:
-        """Joint angle and rate of the joint a cylinder drives (lift: joint 1, tilt: joint 2)."""
+        """Joint angle and rate of the joint a cylinder drives (lift: joint 1, tilt: joint 2).
+
+        Parameters
+        ----------
+        slot : str
+            Cylinder name (``"lift"`` or ``"tilt"``).
+
+        Returns
+        -------
+        tuple[str, str]
+            Names of the joint angle and rate states.
+        """
         k = self._joint(slot)
         return f"{_S}theta{k}", f"{_S}omega{k}"
 
     def slot_state_values(self, values: dict[str, float], slot: str, position: float,
                           velocity: float) -> dict[str, float]:
-        """Joint angle from the stroke (law of cosines) and rate ``v / (dL/dtheta)``."""
+        """Joint angle from the stroke (law of cosines) and rate ``v / (dL/dtheta)``.
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI crane parameters by name (numbers).
+        slot : str
+            Cylinder name.
+        position : float
+            Stroke position [m] (0 = retracted).
+        velocity : float
+            Stroke velocity [m/s] (positive extends).
+
+        Returns
+        -------
+        dict[str, float]
+            Joint angle [rad] and rate [rad/s] by state name.
+        """
         k = self._joint(slot)
         mount = mounts_from_params(values)[k - 1]
         theta = float(joint_angle_from_stroke(position, mount))
@@ -393,7 +543,18 @@ class CraneLoad(MechanicalLoad):
         return self.SLOTS.index(slot) + 1
 
     def initial_state(self, values: dict[str, float]) -> dict[str, float]:
-        """Joint angles at the initial stroke positions ``lift_x0``, ``tilt_x0``; at rest."""
+        """Joint angles at the initial stroke positions ``lift_x0``, ``tilt_x0``; at rest.
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI crane parameters by name (numbers).
+
+        Returns
+        -------
+        dict[str, float]
+            Joint angles [rad] and rates (zero) by state name.
+        """
         lift, tilt = mounts_from_params(values)
         return {
             _S + "theta1": float(joint_angle_from_stroke(_get(values, "lift_x0"), lift)),
@@ -409,6 +570,16 @@ class CraneLoad(MechanicalLoad):
         a dead centre inside it (5 deg margin), that the lever arm has the
         declared sign, and that the initial stroke positions lie within the
         strokes.
+
+        Parameters
+        ----------
+        values : dict[str, float]
+            SI crane parameters by name (numbers).
+
+        Returns
+        -------
+        str | None
+            The problems joined by ``"; "``, or None when the values are valid.
         """
         problems = []
         try:

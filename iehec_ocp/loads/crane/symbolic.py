@@ -38,6 +38,7 @@ def is_symbolic(*args) -> bool:
     Returns
     -------
     bool
+        True when a symbolic expression was found.
     """
     for a in args:
         if isinstance(a, ca.SX | ca.MX):
