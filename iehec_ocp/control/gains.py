@@ -113,6 +113,16 @@ def _gains_file() -> type[SpecModel]:
 def load_gains(path: str | Path) -> PIGains:
     """Read PI gains from a design file (``[pi]`` table: kp, ki, ...).
 
+    Parameters
+    ----------
+    path : str | Path
+        Design file (TOML) with a ``[pi]`` table.
+
+    Returns
+    -------
+    PIGains
+        The gains, with ``source`` naming the file.
+
     Raises
     ------
     GainsFileError

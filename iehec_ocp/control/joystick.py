@@ -113,6 +113,11 @@ def crane_values(system: SystemModel, params: dict[str, float] | None = None) ->
         Overrides by full parameter name (``"load.payload_mass"``) or SI
         crane name (``"payload_mass"``).
 
+    Returns
+    -------
+    dict[str, float]
+        SI crane parameter name -> value.
+
     Raises
     ------
     ValueError
@@ -151,7 +156,11 @@ def cylinder_velocity_map(theta, tip_velocity, links: CraneLinks, lift: Cylinder
     tip_velocity : sequence of 2
         ``(vx, vy)`` [m/s] in the base frame.
     links : CraneLinks
-    lift, tilt : CylinderMount
+        Link lengths [m] and extension angle [rad].
+    lift : CylinderMount
+        Mount of the lift cylinder (spans joint 1).
+    tilt : CylinderMount
+        Mount of the tilt cylinder (spans joint 2).
     singular_band : float
         ``m_0`` in (0, 1).
     max_damping : float

@@ -56,10 +56,23 @@ def alternating_modes(duration: float, period: float = 0.1, n_cylinders: int = 2
                       t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The thesis's valve alternation: cylinder 1, 2, 1, ... each ``period`` s.
 
+    Parameters
+    ----------
+    duration : float
+        Length of the schedule [s].
+    period : float, optional
+        Time each cylinder is connected before the next one [s].
+    n_cylinders : int, optional
+        Number of cylinders taking turns.
+    t0 : float, optional
+        Start time [s].
+
     Returns
     -------
-    times, modes : ndarray
-        Start times [s] and modes (1-based cylinder index).
+    times : numpy.ndarray
+        Start times of the modes [s].
+    modes : numpy.ndarray
+        The mode from each start time on (1-based cylinder index).
     """
     n = int(math.ceil(duration / period - 1e-9))
     times = t0 + period * np.arange(n)

@@ -55,6 +55,11 @@ def close_iehec_position_loop(closed_velocity_loop: SystemModel, *, gain: float 
         cylinders, the thesis alternation).
     v_max : float
         Saturation of the velocity reference [m/s] (thesis limit 0.15 m/s).
+
+    Returns
+    -------
+    SystemModel
+        The closed loop, with a ``<cyl>.x_ref`` input [m] per cylinder in place of the velocity references.
     """
     topo = iehec_topology(closed_velocity_loop, symbolic=True)
     duty = 1.0 / len(topo.cylinders) if duty is None else duty
@@ -85,6 +90,11 @@ def close_valve_position_loop(system: SystemModel, *, gain: float = 1000.0,
         Position gain [V/m] (1000 V/m: full signal at 10 mm error).
     feedforward : float
         Weight of the velocity feed-forward ``k_v v_avg`` [-].
+
+    Returns
+    -------
+    SystemModel
+        The closed loop, with a ``<cyl>.x_ref`` input [m] per cylinder in place of the valve commands.
     """
     roles = proportional_roles(system, symbolic=True)
     states, inputs, refs = _reference_states(system, [r.cylinder for r in roles])
