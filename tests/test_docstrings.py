@@ -26,11 +26,12 @@ Convention for dataclasses, named tuples and pydantic models: their fields are d
 under ``Attributes`` (they are what a reader of the object uses).  numpydoc takes the generated
 constructor's signature for the class and reports the fields as undocumented parameters (PR01) or
 out of order (PR03); here the class's parameters count as documented when they appear under
-``Parameters`` or ``Attributes``, in the signature's order.  A class with a hand-written
-``__init__`` documents its arguments under ``Parameters`` in the class docstring, as numpydoc
-expects; a class that inherits its constructor unchanged (a component subclass of
-:class:`~iehec_ocp.model.component.Component`, an exception) is not asked to repeat the base
-class's ``Parameters``, and an enum's "constructor" (a value lookup) is not checked.
+``Parameters`` or ``Attributes``, in the signature's order.  Private fields (``_cache``) are not
+asked for, and fields inherited from a base dataclass are documented by the class that declares
+them.  A class with a hand-written ``__init__`` documents its arguments under ``Parameters`` in the
+class docstring, as numpydoc expects; a class that inherits its constructor unchanged (a component
+subclass of :class:`~iehec_ocp.model.component.Component`, an exception) is not asked to repeat the
+base class's ``Parameters``, and an enum's "constructor" (a value lookup) is not checked.
 """
 
 from __future__ import annotations
@@ -133,6 +134,10 @@ def _field_signature_errors(obj: type) -> list[tuple[str, str]]:
         return []
     doc = numpydoc.docscrape.ClassDoc(obj, config={"show_class_members": False})
     documented = _documented_names(doc["Parameters"]) + _documented_names(doc["Attributes"])
+    # private fields (``_cache``) are not part of the documented interface; fields inherited from a base
+    # dataclass are documented by the class that declares them
+    own = vars(obj).get("__annotations__", {})
+    params = [p for p in params if not p.startswith("_") and (p in own or p in documented)]
     errs = []
     missing = [p for p in params if p not in documented]
     if missing:

@@ -23,7 +23,18 @@ MAIN_PATTERNS = ("t", "*.p", "*.omega", "*.x", "*.v", "crane.theta*", "crane.ome
 
 
 def all_columns(system: SystemModel) -> list[str]:
-    """Every column name of a results table of ``system``, in table order."""
+    """Every column name of a results table of ``system``, in table order.
+
+    Parameters
+    ----------
+    system : SystemModel
+        The simulated model.
+
+    Returns
+    -------
+    list[str]
+        ``t``, the states, ``input.<name>`` per input, the outputs and ``integral.<name>`` per quadrature.
+    """
     return (["t", *system.state_names] + [f"input.{n}" for n in system.input_names]
             + [n for n in system.output_names if n not in system.state_index]
             + [f"E.{n}" for n in system.quadrature_names])
@@ -39,6 +50,11 @@ def select_columns(system: SystemModel, spec: str | Sequence[str] = "all") -> li
     spec : str or sequence of str
         ``"all"``, ``"main"`` (:data:`MAIN_PATTERNS`), or shell-style patterns of column names
         (``"lift.*"``, ``"E.*"``), as a sequence or one comma-separated string.
+
+    Returns
+    -------
+    list[str]
+        The chosen column names, ``t`` first.
 
     Raises
     ------

@@ -66,12 +66,29 @@ class CompiledLibrary:
     compiled: bool
 
     def function(self, name: str) -> ca.Function:
-        """A function of the library (:func:`casadi.external`)."""
+        """A function of the library (:func:`casadi.external`).
+
+        Parameters
+        ----------
+        name : str
+            Name of the function in the library.
+
+        Returns
+        -------
+        casadi.Function
+            The compiled function, loaded from the shared library.
+        """
         return ca.external(name, str(self.path))
 
 
 def cache_dir() -> Path:
-    """The per-user cache folder (created on first use by :func:`cached_library`)."""
+    """The per-user cache folder (created on first use by :func:`cached_library`).
+
+    Returns
+    -------
+    Path
+        ``$IEHEC_OCP_CACHE`` if set, else the platform's user cache folder with an ``iehec-ocp`` subfolder.
+    """
     env = os.environ.get("IEHEC_OCP_CACHE")
     if env:
         return Path(env).expanduser()
@@ -82,6 +99,11 @@ def cache_dir() -> Path:
 
 def compiler_command() -> list[str]:
     """The C compiler: ``$CC`` if set, else ``cc``, ``gcc`` or ``clang`` from the ``PATH``.
+
+    Returns
+    -------
+    list[str]
+        The compiler command and its leading arguments.
 
     Raises
     ------
@@ -182,6 +204,7 @@ def cached_library(model: ca.Function, derived: Sequence[ca.Function], *, flags:
     Returns
     -------
     CompiledLibrary
+        The library's path, its cache key and whether it was compiled in this call.
 
     Raises
     ------

@@ -38,7 +38,20 @@ class Cycle:
 
 
 def direction_signal(t, half_period: float = 5.0) -> np.ndarray:
-    """The IEHEC direction signal of Fig. 7.1: +1 for 5 s, -1 for 5 s, repeated."""
+    """The IEHEC direction signal of Fig. 7.1: +1 for 5 s, -1 for 5 s, repeated.
+
+    Parameters
+    ----------
+    t : float or array_like
+        Time [s].
+    half_period : float, optional
+        Time between reversals [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        +1 or -1 at each ``t``, same shape as ``t``.
+    """
     t = np.asarray(t, float)
     return np.where(np.floor(t / half_period + 1e-9) % 2 == 0, 1.0, -1.0)
 
@@ -65,6 +78,11 @@ def thesis_cycle(topology: IehecTopology, *, duration: float = 20.0, speed: floa
         Time between direction reversals [s].
     valve_period : float
         Valve alternation sample time [s].
+
+    Returns
+    -------
+    Cycle
+        The schedule (valve commands and ``<cyl>.v_ref`` [m/s]) and its duration [s].
     """
     if not 0 < speed <= 0.15:
         raise ValueError(f"speed = {speed} m/s: must be in (0, 0.15] (thesis piston speed limit)")
@@ -85,6 +103,22 @@ def comparison_targets(signs: dict[str, int], x0: dict[str, float], travel: floa
     Each cylinder travels ``travel`` in its lifting direction (``sign``: +1
     extends, -1 retracts) by ``phase`` and is back at its start by
     ``2 phase``.
+
+    Parameters
+    ----------
+    signs : dict[str, int]
+        Cylinder name -> lifting direction (+1 extends, -1 retracts).
+    x0 : dict[str, float]
+        Cylinder name -> start position [m].
+    travel : float, optional
+        Distance each cylinder travels [m].
+    phase : float, optional
+        Duration of each way [s].
+
+    Returns
+    -------
+    list[tuple[float, dict[str, float]]]
+        ``(time [s], cylinder -> target position [m])`` at the far end and back at the start.
     """
     out = {c: x0[c] + signs[c] * travel for c in signs}
     return [(phase, out), (2 * phase, dict(x0))]
@@ -99,6 +133,22 @@ def comparison_cycle_iehec(topology: IehecTopology, *, travel: float = 0.2, phas
     direction (positive pumping: extends a piston-on-line-1 cylinder, retracts
     a rod-on-line-1 one) for ``phase`` seconds and back, while the valves
     alternate every ``valve_period``.
+
+    Parameters
+    ----------
+    topology : IehecTopology
+        Roles of the circuit's parts (valves, line of each chamber).
+    travel : float, optional
+        Distance each cylinder travels [m].
+    phase : float, optional
+        Duration of each way [s].
+    valve_period : float, optional
+        Valve alternation period [s].
+
+    Returns
+    -------
+    Cycle
+        The schedule (valve commands and ``<cyl>.x_ref`` [m] ramps) and its duration ``2 phase`` [s].
     """
     duration = 2 * phase
     times, modes = alternating_modes(duration, valve_period, len(topology.cylinders))
@@ -120,6 +170,20 @@ def comparison_cycle_conventional(cylinders: dict[str, int], *, travel: float = 
     maps each cylinder (in order) to its lifting direction (+1 extend, -1
     retract).  Inputs of
     :func:`~iehec_ocp.control.position.close_valve_position_loop`.
+
+    Parameters
+    ----------
+    cylinders : dict[str, int]
+        Cylinder name -> lifting direction (+1 extends, -1 retracts), in the order they move.
+    travel : float, optional
+        Distance each cylinder travels [m].
+    phase : float, optional
+        Duration of each way, shared by the cylinders [s].
+
+    Returns
+    -------
+    Cycle
+        The schedule of ``<cyl>.x_ref`` [m] ramps and its duration ``2 phase`` [s].
     """
     names = list(cylinders)
     n = len(names)

@@ -55,6 +55,8 @@ class EnergyAccount:
         Physical bound on the electric energy (see module docstring).
     residual : float
         Electric energy minus the sum of where it went.
+    duration : float
+        Length of the interval [s].
     """
 
     electric: dict[str, float]
@@ -76,7 +78,13 @@ class EnergyAccount:
         return abs(self.residual) / max(scale, 1e-12)
 
     def rows(self) -> list[tuple[str, str, float]]:
-        """(group, item, energy [J]) rows of the account."""
+        """(group, item, energy [J]) rows of the account.
+
+        Returns
+        -------
+        list[tuple[str, str, float]]
+            ``(group, item, energy [J])`` for every entry, in table order.
+        """
         out = [("electric", k, v) for k, v in self.electric.items()]
         out += [("electric", "iehec_drawn", self.electric_drawn),
                 ("electric", "iehec_regenerated", self.electric_regenerated)]
@@ -89,7 +97,13 @@ class EnergyAccount:
         return out
 
     def table(self) -> str:
-        """The account as an aligned text table (kJ)."""
+        """The account as an aligned text table (kJ).
+
+        Returns
+        -------
+        str
+            One line per entry, aligned, energies in kJ.
+        """
         lines = [f"{'group':<10} {'item':<20} {'energy [kJ]':>12}", "-" * 44]
         for g, k, v in self.rows():
             if k == "relative_residual":
@@ -99,7 +113,18 @@ class EnergyAccount:
         return "\n".join(lines)
 
     def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write the account as CSV (group, item, energy_J), whole or not at all."""
+        """Write the account as CSV (group, item, energy_J), whole or not at all.
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Destination ``.csv`` file.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(["group", "item", "energy_J"])
@@ -115,6 +140,20 @@ def physical_bound(result: SimulationResult, eta_pump: float, eta_regen: float) 
     Integrates the rate of change of the loads' potential energy, split
     into lifting (divided by ``eta_pump``) and lowering (times
     ``eta_regen``), by the trapezoidal rule on the output samples.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A simulation of a circuit with a load (output of its potential energy).
+    eta_pump : float
+        Drive efficiency when lifting [-].
+    eta_regen : float
+        Drive efficiency when lowering (regenerating) [-].
+
+    Returns
+    -------
+    float
+        The bound [J]: the least electric energy a drive with these efficiencies needs for the cycle's lifts.
     """
     pe = result.output("mech.potential")
     d = np.diff(pe)
@@ -123,6 +162,18 @@ def physical_bound(result: SimulationResult, eta_pump: float, eta_regen: float) 
 
 def drive_efficiencies(result: SimulationResult) -> tuple[float, float]:
     """``(eta_pump, eta_regen)`` of the model's electric drive at the run's parameters.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A simulation of a circuit with an electric drive.
+
+    Returns
+    -------
+    eta_pump : float
+        Efficiency when pumping [-].
+    eta_regen : float
+        Efficiency when regenerating [-] (0 for a pump that cannot regenerate).
 
     Raises
     ------
@@ -145,9 +196,15 @@ def energy_account(result: SimulationResult, *, eta_pump: float | None = None,
     ----------
     result : SimulationResult
         A simulation of an assembled circuit.
-    eta_pump, eta_regen : float, optional
-        Efficiencies for the physical bound; by default those of the model's
-        electric drive at ``result.params`` (:func:`drive_efficiencies`).
+    eta_pump : float, optional
+        Drive efficiency when pumping [-], for the physical bound; default that of the model's drive.
+    eta_regen : float, optional
+        Drive efficiency when regenerating [-], for the physical bound; default that of the model's drive.
+
+    Returns
+    -------
+    EnergyAccount
+        Electric, hydraulic, dissipated, stored and external energies [J], the bound and the residual.
     """
     s = result.system
     names = s.quadrature_names

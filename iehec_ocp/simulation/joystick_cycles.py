@@ -91,7 +91,18 @@ class JoystickCycle(Cycle):
     split: str = "flow"
 
     def reference(self, t) -> np.ndarray:
-        """Planned tip position at times ``t`` [m], shape (len(t), 2)."""
+        """Planned tip position at times ``t`` [m], shape (len(t), 2).
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Planned tip positions [m], shape ``(len(t), 2)``, interpolated linearly.
+        """
         t = np.asarray(t, float)
         return np.column_stack([np.interp(t, self.t_plan, self.tip_plan[:, k]) for k in range(2)])
 
@@ -290,6 +301,7 @@ def joystick_line_cycle(topology: IehecTopology, crane: dict[str, float] | None 
     Returns
     -------
     JoystickCycle
+        The schedule of tip-velocity commands and valve windows, with the planned path and duties.
 
     Raises
     ------
@@ -340,6 +352,7 @@ def travel_cycle(topology: IehecTopology, *, travel: float = 0.2, stroke_time: f
     Parameters
     ----------
     topology : IehecTopology
+        Roles of the circuit's parts (valves of the lift and tilt cylinders).
     travel : float
         Piston travel of each cylinder [m] (0.2 m, thesis section 7.4).
     stroke_time : float
@@ -406,10 +419,12 @@ def path_tracking_error(result: SimulationResult, cycle: JoystickCycle) -> PathT
         Simulation of a crane model under ``cycle.schedule`` (outputs
         ``load.tip_x``, ``load.tip_y``).
     cycle : JoystickCycle
+        The joystick cycle simulated (its planned path).
 
     Returns
     -------
     PathTrackingError
+        Cross-track and position errors [m], the final error [m] and the reach along the line [-].
     """
     tip = np.column_stack([result["load.tip_x"], result["load.tip_y"]])
     seg = cycle.end - cycle.start

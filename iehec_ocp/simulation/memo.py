@@ -39,6 +39,11 @@ def _nbytes(r: SimulationResult) -> int:
 class RunMemo:
     """Simulation results by key, least recently used dropped beyond ``max_bytes``.
 
+    Parameters
+    ----------
+    max_bytes : int, optional
+        Bound on the memory the stored results take [bytes].
+
     Attributes
     ----------
     hits, misses : int
@@ -53,7 +58,20 @@ class RunMemo:
 
     @staticmethod
     def key(model_code: str, parts: tuple) -> str:
-        """A SHA-256 of the model's code and the run's arguments (arrays by their bytes)."""
+        """A SHA-256 of the model's code and the run's arguments (arrays by their bytes).
+
+        Parameters
+        ----------
+        model_code : str
+            Generated code of the model (identifies it).
+        parts : tuple
+            The run's arguments (schedule arrays, duration, ``x0``, parameters, tolerances).
+
+        Returns
+        -------
+        str
+            The hexadecimal digest.
+        """
         h = hashlib.sha256(model_code.encode())
         for p in parts:
             if isinstance(p, np.ndarray):
@@ -65,7 +83,20 @@ class RunMemo:
         return h.hexdigest()
 
     def get(self, key: str, system) -> SimulationResult | None:
-        """A copy of the stored result, for ``system`` (the caller's model object), or None."""
+        """A copy of the stored result, for ``system`` (the caller's model object), or None.
+
+        Parameters
+        ----------
+        key : str
+            Key of the run (:meth:`key`).
+        system : SystemModel
+            The caller's model object, attached to the returned copy.
+
+        Returns
+        -------
+        SimulationResult | None
+            A copy of the stored result, or None on a miss.
+        """
         r = self._store.get(key)
         if r is None:
             self.misses += 1
@@ -77,7 +108,15 @@ class RunMemo:
                                    _ycols={})
 
     def put(self, key: str, result: SimulationResult) -> None:
-        """Store a copy of ``result`` (dropping the oldest beyond the size bound)."""
+        """Store a copy of ``result`` (dropping the oldest beyond the size bound).
+
+        Parameters
+        ----------
+        key : str
+            Key of the run (:meth:`key`).
+        result : SimulationResult
+            The result to store (a copy is kept).
+        """
         stored = dataclasses.replace(result, t=result.t.copy(), x=result.x.copy(), u=result.u.copy(),
                                      q=result.q.copy(), params=result.params.copy(), _y=None, _ycols={})
         self._store[key] = stored
@@ -88,13 +127,30 @@ class RunMemo:
 
 
 def active_memo() -> RunMemo | None:
-    """The memo of the innermost :func:`memoized_runs`, or None."""
+    """The memo of the innermost :func:`memoized_runs`, or None.
+
+    Returns
+    -------
+    RunMemo | None
+        The active memo, or None outside any :func:`memoized_runs` block.
+    """
     return _ACTIVE[-1] if _ACTIVE else None
 
 
 @contextlib.contextmanager
 def memoized_runs(memo: RunMemo | None = None) -> Iterator[RunMemo]:
-    """Memoise every :meth:`Simulator.run <iehec_ocp.simulation.simulator.Simulator.run>` inside the block."""
+    """Memoise every :meth:`Simulator.run <iehec_ocp.simulation.simulator.Simulator.run>` inside the block.
+
+    Parameters
+    ----------
+    memo : RunMemo, optional
+        The memo to use (default a new one), e.g. to share one between blocks.
+
+    Yields
+    ------
+    RunMemo
+        The memo in force inside the block (its ``hits`` and ``misses`` count the runs).
+    """
     memo = memo if memo is not None else RunMemo()
     _ACTIVE.append(memo)
     try:

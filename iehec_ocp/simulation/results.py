@@ -48,7 +48,8 @@ def evaluate_function(fn: ca.Function, X: np.ndarray, U: np.ndarray, p: np.ndarr
 
     Returns
     -------
-    ndarray (n, n_out)
+    numpy.ndarray
+        Shape ``(n, n_out)``: the function's output at each sample.
     """
     n = X.shape[0]
     out = np.empty((n, fn.size1_out(0)))
@@ -81,6 +82,19 @@ def evaluate_outputs(system: SystemModel, X: np.ndarray, U: np.ndarray, p: np.nd
                      names: Sequence[str] | None = None) -> np.ndarray:
     """Outputs of ``system`` (all, or ``names``) at the rows of ``X`` and ``U``.
 
+    Parameters
+    ----------
+    system : SystemModel
+        The simulated model.
+    X : numpy.ndarray
+        States, shape ``(n, nx)``.
+    U : numpy.ndarray
+        Inputs, shape ``(n, nu)``.
+    p : numpy.ndarray
+        Parameter vector, shape ``(np,)``.
+    names : Sequence[str], optional
+        Output names (default all).
+
     Returns
     -------
     ndarray (n, n_outputs)
@@ -97,18 +111,24 @@ class SimulationResult:
 
     Attributes
     ----------
+    system : SystemModel
+        The simulated model.
     t : ndarray (n,)
         Sample times [s].
     x : ndarray (n, nx)
         States.
+    y : ndarray (n, ny)
+        Outputs (evaluated from the states on first access).
     u : ndarray (n, nu)
         Inputs in force on the interval that ends at each sample (the
         first sample: the first interval's).
-    y : ndarray (n, ny)
-        Outputs (evaluated from the states on first access).
     q : ndarray (n, nq)
         Cumulative integrals from ``t[0]`` of the quadrature outputs
         (energies [J], volumes [m^3]).
+    params : numpy.ndarray
+        Parameter vector of the run (SI), shape ``(np,)``.
+    stats : dict
+        Run statistics: ``nsteps`` (integrator steps), ``segments``, ``memo_hit`` (served from a memo).
     """
 
     system: SystemModel
@@ -130,15 +150,48 @@ class SimulationResult:
 
     # -- named access --------------------------------------------------------
     def state(self, name: str) -> np.ndarray:
-        """History of one state."""
+        """History of one state.
+
+        Parameters
+        ----------
+        name : str
+            State name.
+
+        Returns
+        -------
+        numpy.ndarray
+            The state at each sample, shape ``(n,)``.
+        """
         return self.x[:, self.system.state(name)]
 
     def input(self, name: str) -> np.ndarray:
-        """History of one input."""
+        """History of one input.
+
+        Parameters
+        ----------
+        name : str
+            Input name.
+
+        Returns
+        -------
+        numpy.ndarray
+            The input at each sample, shape ``(n,)``.
+        """
         return self.u[:, self.system.input(name)]
 
     def outputs(self, names: Sequence[str]) -> np.ndarray:
-        """Histories of some outputs (n, len(names)); only those not yet known are evaluated."""
+        """Histories of some outputs (n, len(names)); only those not yet known are evaluated.
+
+        Parameters
+        ----------
+        names : Sequence[str]
+            Output names.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(n, len(names))``, one column per output.
+        """
         idx = [self.system.output(n) for n in names]
         if self._y is not None:
             return self._y[:, idx]
@@ -151,11 +204,33 @@ class SimulationResult:
         return np.column_stack([self._ycols[n] for n in names]) if names else np.empty((len(self.t), 0))
 
     def output(self, name: str) -> np.ndarray:
-        """History of one output (evaluated on first access)."""
+        """History of one output (evaluated on first access).
+
+        Parameters
+        ----------
+        name : str
+            Output name.
+
+        Returns
+        -------
+        numpy.ndarray
+            The output at each sample, shape ``(n,)``.
+        """
         return self.outputs([name])[:, 0]
 
     def integral(self, name: str) -> np.ndarray:
-        """Cumulative integral of a quadrature output (e.g. ``electric.iehec`` -> J)."""
+        """Cumulative integral of a quadrature output (e.g. ``electric.iehec`` -> J).
+
+        Parameters
+        ----------
+        name : str
+            Quadrature name, e.g. ``"electric.iehec"``.
+
+        Returns
+        -------
+        numpy.ndarray
+            Cumulative integral from ``t[0]`` at each sample, shape ``(n,)`` (e.g. J for a power).
+        """
         try:
             k = self.system.quadrature_names.index(name)
         except ValueError:
@@ -182,7 +257,20 @@ class SimulationResult:
                                 {k: v[m] for k, v in self._ycols.items()})
 
     def window(self, t0: float, t1: float) -> SimulationResult:
-        """The samples with ``t0 <= t <= t1`` (quadratures re-based to ``t0``)."""
+        """The samples with ``t0 <= t <= t1`` (quadratures re-based to ``t0``).
+
+        Parameters
+        ----------
+        t0 : float
+            Start of the window [s].
+        t1 : float
+            End of the window [s].
+
+        Returns
+        -------
+        SimulationResult
+            A new result with those samples.
+        """
         m = (self.t >= t0 - 1e-12) & (self.t <= t1 + 1e-12)
         return self._subset(m, self.q[m] - self.q[m][0])
 
@@ -192,6 +280,16 @@ class SimulationResult:
         The samples are the simulation's own (no interpolation): with input switches on the grid
         (and ``dt`` a multiple of the simulation's sample spacing) they lie exactly on it.  ``None``
         or a spacing at or below the simulation's returns the result itself.
+
+        Parameters
+        ----------
+        dt : float | None
+            Grid spacing [s], or None.
+
+        Returns
+        -------
+        SimulationResult
+            A new result with the chosen samples (or this one).
         """
         if dt is None or len(self.t) < 2 or dt <= float(np.min(np.diff(self.t))) * (1 + 1e-9):
             return self
@@ -213,6 +311,13 @@ class SimulationResult:
             ``"all"`` (default: t, states, inputs, outputs, integrals), ``"main"`` or patterns
             (:func:`~iehec_ocp.simulation.columns.select_columns`).  Only the outputs chosen are
             evaluated.
+
+        Returns
+        -------
+        names : list of str
+            Column names, ``t`` first.
+        table : numpy.ndarray
+            Shape ``(n, len(names))``.
         """
         s = self.system
         names = select_columns(s, select)
@@ -244,13 +349,33 @@ class SimulationResult:
             Which columns (:meth:`columns`); default every signal.
         dt : float, optional
             Sample spacing of the rows [s] (:meth:`sampled`); default every sample.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
         """
         names, table = self.sampled(dt).columns(columns)
         return write_csv(path, names, table)
 
     def to_parquet(self, path: str | os.PathLike, *, columns: str | Sequence[str] = "all",
                    dt: float | None = None) -> Path:
-        """Write a Parquet table (needs pyarrow; same columns and rows as :meth:`to_csv`)."""
+        """Write a Parquet table (needs pyarrow; same columns and rows as :meth:`to_csv`).
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Destination file.
+        columns : str | Sequence[str], optional
+            Which columns (:meth:`columns`); default every signal.
+        dt : float, optional
+            Sample spacing of the rows [s] (:meth:`sampled`); default every sample.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         names, table = self.sampled(dt).columns(columns)
         return write_parquet(path, names, table, {"model": self.system.name})
 
@@ -260,6 +385,20 @@ class SimulationResult:
         Members: ``t, x, u, y, q, params`` and ``state_names, input_names, output_names,
         quadrature_names, param_names``.  ``compress`` deflates them (about half the size,
         many times slower to write).
+
+        Parameters
+        ----------
+        path : str | os.PathLike
+            Destination file.
+        dt : float, optional
+            Sample spacing [s] (:meth:`sampled`); default every sample.
+        compress : bool, optional
+            Deflate the members.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
         """
         r = self.sampled(dt)
         s = self.system

@@ -44,6 +44,18 @@ def default_tolerances(system: SystemModel) -> tuple[float, float]:
     ``atol`` applies to the scaled states, so a state's absolute tolerance is ``atol`` times its
     nominal magnitude (``system.state_nominal``: 100 bar for pressures, 0.1 m for positions ...).
     The values are the model's load's ``recommended_rtol`` and ``recommended_atol``.
+
+    Parameters
+    ----------
+    system : SystemModel
+        The model to simulate.
+
+    Returns
+    -------
+    rtol : float
+        Relative tolerance.
+    atol : float
+        Absolute tolerance on the scaled states.
     """
     load = system.topology.load if system.topology is not None else None
     if load is None:
@@ -52,7 +64,18 @@ def default_tolerances(system: SystemModel) -> tuple[float, float]:
 
 
 def recommended_tolerance(system: SystemModel) -> float:
-    """The default relative tolerance of a model (the first of :func:`default_tolerances`)."""
+    """The default relative tolerance of a model (the first of :func:`default_tolerances`).
+
+    Parameters
+    ----------
+    system : SystemModel
+        The model to simulate.
+
+    Returns
+    -------
+    float
+        The relative tolerance.
+    """
     return default_tolerances(system)[0]
 
 
@@ -179,6 +202,7 @@ class Simulator:
         Returns
         -------
         SimulationResult
+            Sampled states, inputs, quadratures (energies) and the parameters of the run.
 
         Raises
         ------
@@ -301,6 +325,22 @@ def simulate(system: SystemModel, schedule: Schedule | None = None, duration: fl
     Keyword arguments go to :class:`Simulator` (``rtol``, ``atol``,
     ``dt_out``, ``max_step``, ``jit``) and to :meth:`Simulator.run` (``x0``,
     ``params``, ``progress``).
+
+    Parameters
+    ----------
+    system : SystemModel
+        The model to simulate (a plant or a closed loop).
+    schedule : Schedule, optional
+        Inputs by name; None holds the nominal inputs.
+    duration : float, optional
+        Simulated time [s].
+    **kwargs
+        Options of :class:`Simulator` and of :meth:`Simulator.run`.
+
+    Returns
+    -------
+    SimulationResult
+        The simulation result.
     """
     sim_keys = {"rtol", "atol", "dt_out", "max_step", "jit"}
     sim = Simulator(system, **{k: v for k, v in kwargs.items() if k in sim_keys})

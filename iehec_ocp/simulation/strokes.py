@@ -42,11 +42,34 @@ class StrokeMonitor:
         self.limits: tuple[CylinderLimits, ...] = ()
 
     def start(self, p: np.ndarray, x0: np.ndarray) -> None:
-        """Take the limits at the run's parameters and initial state."""
+        """Take the limits at the run's parameters and initial state.
+
+        Parameters
+        ----------
+        p : numpy.ndarray
+            Parameter vector of the run.
+        x0 : numpy.ndarray
+            Initial state of the run.
+        """
         self.limits = cylinder_limits(self.system, p, x0)
 
     def positions(self, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Piston positions (n, n_cylinders) at the rows of ``X`` under the inputs ``U`` (n, nu)."""
+        """Piston positions (n, n_cylinders) at the rows of ``X`` under the inputs ``U`` (n, nu).
+
+        Parameters
+        ----------
+        X : numpy.ndarray
+            States, shape ``(n, nx)``.
+        U : numpy.ndarray
+            Inputs, shape ``(n, nu)``.
+        p : numpy.ndarray
+            Parameter vector.
+
+        Returns
+        -------
+        numpy.ndarray
+            Piston positions [m], shape ``(n, n_cylinders)``.
+        """
         if self._positions is None:
             return X[:, self._state_index]
         return np.asarray(self._positions(X.T, U.T, np.asarray(p, float)[:, None]), float).T
@@ -64,6 +87,11 @@ class StrokeMonitor:
             Inputs in force (one row: the same for every sample).
         p : ndarray
             Parameter vector.
+
+        Returns
+        -------
+        str | None
+            The message (cylinder, time, position, stroke), or None when every piston stays in range.
         """
         if not self.limits or X.size == 0:
             return None
