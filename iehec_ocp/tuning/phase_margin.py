@@ -40,9 +40,11 @@ def pi_at_crossover(
 
     Returns
     -------
-    Kp, Ki : float
-        The gains (either may be negative if the plant phase at ``wc`` lies
-        outside ``[-180 + PM, -90 + PM]`` deg modulo 360).
+    Kp : float
+        Proportional gain (either gain may be negative if the plant phase at ``wc`` lies outside ``[-180 + PM, -90 +
+        PM]`` deg modulo 360).
+    Ki : float
+        Integral gain [1/s times the unit of ``Kp``].
     """
     wc = check_positive("crossover", crossover)
     g = complex(evaluate(plant, wc)[0])

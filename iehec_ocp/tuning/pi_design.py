@@ -104,7 +104,18 @@ class PIDesign:
 
 
 def plant_list(plants: Sequence[control.LTI] | control.LTI) -> list[control.LTI]:
-    """One plant or a non-empty sequence of plants as a list of checked SISO systems (:func:`as_siso`)."""
+    """One plant or a non-empty sequence of plants as a list of checked SISO systems (:func:`as_siso`).
+
+    Parameters
+    ----------
+    plants : Sequence[control.LTI] | control.LTI
+        One SISO plant or a non-empty sequence of them.
+
+    Returns
+    -------
+    list[control.LTI]
+        The plants, each checked to be SISO.
+    """
     if isinstance(plants, control.LTI):
         plants = [plants]
     if isinstance(plants, Mapping) or not isinstance(plants, Sequence) or len(plants) == 0:

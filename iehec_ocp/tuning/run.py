@@ -69,6 +69,22 @@ def velocity_plant(system: SystemModel, point: GridPoint, speed: float) -> tuple
     The output is the velocity in the pumping sense (sign of the cylinder's
     orientation on line 1), so that the plant's DC gain is positive and the
     PI gains apply as in :func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant.
+    point : GridPoint
+        The grid point (cylinder, direction, stroke fraction, load mass).
+    speed : float
+        Piston speed of the operating point [m/s].
+
+    Returns
+    -------
+    plant : control.StateSpace
+        Linearised plant, ``omega_ref`` [rad/s] -> piston velocity [m/s].
+    op : OperatingPoint
+        The trimmed operating point.
     """
     params = _load_params(system, point)
     topo = iehec_topology(system, params)
@@ -82,7 +98,29 @@ def velocity_plant(system: SystemModel, point: GridPoint, speed: float) -> tuple
 
 @dataclass
 class TuningResult:
-    """Gains, their per-point loop metrics and the verification on the nonlinear model."""
+    """Gains, their per-point loop metrics and the verification on the nonlinear model.
+
+    Attributes
+    ----------
+    spec : TuningSpec
+        The tuning run.
+    design : PIDesign
+        The robust gain set and how it was found.
+    points : list of GridPoint
+        The grid points.
+    plants : list of control.StateSpace
+        The linearised loop plant at each point.
+    ops : list of OperatingPoint
+        The trimmed operating point at each point.
+    metrics : list of LoopMetrics
+        Loop metrics (margins, Ms, bandwidth) of the gains at each point.
+    schedule : dict
+        Grid point -> gains tuned for that point alone (the gain schedule).
+    steps : list of dict
+        Nonlinear step verification at each point (:func:`verify_steps`).
+    cycle : dict
+        Thesis-cycle verification: IAE and growth ratio of the tuned and the hand gains.
+    """
 
     spec: TuningSpec
     design: PIDesign
@@ -95,13 +133,30 @@ class TuningResult:
     cycle: dict = field(default_factory=dict)
 
     def gains(self, base: PIGains | None = None) -> PIGains:
-        """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`."""
+        """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`.
+
+        Parameters
+        ----------
+        base : PIGains, optional
+            Gains whose feed-forward and tracking time are kept (default: ``PIGains(0, 0)``, their defaults).
+
+        Returns
+        -------
+        PIGains
+            ``Kp`` and ``Ki`` tuned, the other settings from ``base``.
+        """
         base = base or PIGains(0.0, 0.0)
         return dataclasses.replace(self.design.gains, feedforward=base.feedforward, tracking_time=base.tracking_time,
                                    source=f"tuned: {self.design.method}")
 
     def rows(self) -> list[dict]:
-        """One row per grid point: margins, Ms, bandwidth, resonance, verification."""
+        """One row per grid point: margins, Ms, bandwidth, resonance, verification.
+
+        Returns
+        -------
+        list[dict]
+            One dict per grid point, keyed by column name.
+        """
         rows = []
         steps = {s["point"]: s for s in self.steps}
         for pt, m, G in zip(self.points, self.metrics, self.plants, strict=True):
@@ -123,7 +178,13 @@ class TuningResult:
         return rows
 
     def table(self) -> str:
-        """Human-readable summary."""
+        """Human-readable summary.
+
+        Returns
+        -------
+        str
+            The run's summary: gains, one line per grid point and the verification.
+        """
         d = self.design
         lines = [f"{self.spec.name}: method {d.method}, Kp = {d.gains.kp:.4g} (rad/s)/(m/s), Ki = {d.gains.ki:.4g} "
                  f"(rad/s)/m, worst Ms = {max(m.Ms for m in self.metrics):.3f} (limit {self.spec.Ms_max})"]
@@ -147,6 +208,11 @@ class TuningResult:
         :meth:`write_gains` (``iehec-ocp tune --write-gains``), so that a run never overwrites a
         tracked gains file unless told to.
 
+        Parameters
+        ----------
+        out_dir : str | Path
+            Output folder.
+
         Returns
         -------
         dict
@@ -163,7 +229,18 @@ class TuningResult:
                 "gains": self.write_gains(out_dir / f"{self.spec.name}_gains.toml")}
 
     def write_gains(self, path: str | Path) -> Path:
-        """Write the tuned gains (a gains file: ``[pi]`` table with a header naming the run) to ``path``, whole."""
+        """Write the tuned gains (a gains file: ``[pi]`` table with a header naming the run) to ``path``, whole.
+
+        Parameters
+        ----------
+        path : str | Path
+            Destination gains file (TOML).
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
         g = self.gains(base)
         doc = {"pi": {"kp": g.kp, "ki": g.ki, "feedforward": g.feedforward, "tracking_time": g.tracking_time}}
@@ -201,6 +278,30 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
     linearisations.  Nelder-Mead on (log Kp, log Ki) with an exact-penalty
     for the Ms constraint, started from ``start`` (default: MIGO); the best
     feasible point evaluated is returned.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant.
+    plants : list[control.StateSpace]
+        Linearised loop plants of the grid (for the Ms constraint).
+    Ms_max : float, optional
+        Bound on the maximum sensitivity [-].
+    duration : float, optional
+        Length of the simulated thesis cycle [s].
+    start : PIDesign, optional
+        Start of the search (default: the MIGO design).
+    hand : PIGains, optional
+        Gains whose feed-forward and tracking time are kept.
+    max_evaluations : int, optional
+        Most cycle simulations.
+    progress : bool, optional
+        Print one line per evaluation.
+
+    Returns
+    -------
+    PIDesign
+        The best feasible gains found, with their metrics on the grid.
     """
     from scipy.optimize import minimize
 
@@ -264,6 +365,30 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
     valves open; the reference steps by ``step`` in the pumping sense.  The
     linear prediction is ``G (F + C) / (1 + G C)`` with the feed-forward gain
     ``F`` of the loop.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC plant.
+    result_points : list of GridPoint
+        The grid points.
+    plants : list of control.StateSpace
+        The linearised loop plant at each point.
+    ops : list of OperatingPoint
+        The trimmed operating point at each point.
+    design : PIDesign
+        The gains to verify (the linear prediction uses them).
+    gains : PIGains
+        The controller settings of the closed loop (feed-forward, tracking time).
+    step : float
+        Velocity-reference step [m/s].
+    duration : float
+        Simulated time after the step [s].
+
+    Returns
+    -------
+    list[dict]
+        Per point: time [s], nonlinear and linear velocity responses [m/s], overshoot, settling time [s] and IAE [m].
     """
     loop = close_velocity_loop(system, gains)
     sim = Simulator(loop, rtol=1e-6, atol=1e-6)
@@ -302,6 +427,20 @@ def cycle_iae(result: SimulationResult, period: float = 10.0) -> tuple[float, fl
     the ratio of the largest such error in the second period of the (periodic)
     cycle to that in the first: a growing oscillation shows as a ratio well
     above 1.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A thesis-cycle run of the closed velocity loop.
+    period : float, optional
+        Period of the cycle [s].
+
+    Returns
+    -------
+    iae : float
+        IAE of the connected cylinder's velocity [m].
+    growth : float
+        Largest error in the second period over that in the first [-].
     """
     s = result.system
     topo = iehec_topology(s)
@@ -327,6 +466,11 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
         Run the nonlinear verification (steps at each point, thesis cycle).
     progress : bool
         Print one line per grid point.
+
+    Returns
+    -------
+    TuningResult
+        Gains, per-point plants and metrics, the gain schedule and the verification.
     """
     if not Path(spec.model).is_file():
         raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),

@@ -37,6 +37,17 @@ class GridPoint:
 
     ``direction`` +1 lifts the load (positive pumping), -1 lowers it;
     ``position`` is a fraction of the stroke; ``mass`` the load [kg].
+
+    Attributes
+    ----------
+    cylinder : str
+        Cylinder name.
+    direction : int
+        +1 lifts the load (positive pumping), -1 lowers it.
+    position : float
+        Piston position as a fraction of the stroke, in [0, 1].
+    mass : float
+        Load mass [kg].
     """
 
     cylinder: str
@@ -52,7 +63,45 @@ class GridPoint:
 
 @dataclass(frozen=True)
 class TuningSpec:
-    """A tuning run: model, grid, method and constraints (see ``design/*.toml``)."""
+    """A tuning run: model, grid, method and constraints (see ``design/*.toml``).
+
+    Attributes
+    ----------
+    name : str
+        Name of the run (file names).
+    model : pathlib.Path
+        The model file.
+    method : str
+        One of :data:`METHODS`.
+    Ms_max : float
+        Bound on the maximum sensitivity [-], > 1.
+    phase_margin_deg : float
+        Target phase margin of the ``phase_margin`` method [deg].
+    speed : float
+        Piston speed at the operating points [m/s].
+    cylinders : tuple of str
+        Grid axis: cylinders.
+    directions : tuple of int
+        Grid axis: +1 lifting, -1 lowering.
+    positions : tuple of float
+        Grid axis: stroke fractions in [0, 1].
+    masses : tuple of float
+        Grid axis: load masses [kg].
+    hand_gains : pathlib.Path or None
+        Hand-tuned gains file to compare with.
+    output : pathlib.Path or None
+        The gains file that ``iehec-ocp tune --write-gains`` writes.
+    step : float
+        Velocity-reference step of the verification [m/s].
+    step_duration : float
+        Simulated time of each verification step [s].
+    cycle_duration : float
+        Length of the verification thesis cycle [s].
+    max_evaluations : int
+        Most cycle simulations of the ``cycle_iae`` method.
+    source : pathlib.Path or None
+        The spec file read, named in messages.
+    """
 
     name: str
     model: Path
@@ -73,7 +122,13 @@ class TuningSpec:
     source: Path | None = None
 
     def grid(self) -> list[GridPoint]:
-        """Every combination of the grid axes."""
+        """Every combination of the grid axes.
+
+        Returns
+        -------
+        list[GridPoint]
+            The grid points, cylinders varying slowest.
+        """
         return [GridPoint(c, d, x, m) for c, d, x, m in
                 itertools.product(self.cylinders, self.directions, self.positions, self.masses)]
 
@@ -113,6 +168,16 @@ class _TuningFile(SpecModel):
 def load_tuning_spec(path: str | Path) -> TuningSpec:
     """Read and validate a tuning spec (TOML); relative paths are relative to the spec file.
 
+    Parameters
+    ----------
+    path : str | Path
+        The spec file (TOML).
+
+    Returns
+    -------
+    TuningSpec
+        The validated spec, paths resolved.
+
     Raises
     ------
     TuningSpecError
@@ -131,6 +196,13 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
 
 def check_spec_model(spec: TuningSpec, system: SystemModel) -> None:
     """Check the grid against the model before any trim: its cylinders exist, its masses are in the valid range.
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        The tuning run.
+    system : SystemModel
+        The model it names.
 
     Raises
     ------
