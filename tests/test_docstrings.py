@@ -31,7 +31,8 @@ asked for, and fields inherited from a base dataclass are documented by the clas
 them.  A class with a hand-written ``__init__`` documents its arguments under ``Parameters`` in the
 class docstring, as numpydoc expects; a class that inherits its constructor unchanged (a component
 subclass of :class:`~iehec_ocp.model.component.Component`, an exception) is not asked to repeat the
-base class's ``Parameters``, and an enum's "constructor" (a value lookup) is not checked.
+base class's ``Parameters``; neither are an enum's "constructor" (a value lookup) and a
+``typing.Protocol`` (never instantiated).
 """
 
 from __future__ import annotations
@@ -85,6 +86,10 @@ def _has_generated_init(cls: type) -> bool:
 def _inherits_init(cls: type) -> bool:
     """Whether the constructor comes unchanged from a base class (documented there)."""
     return not any(name in vars(cls) for name in ("__init__", "__new__", "__signature__"))
+
+
+def _is_protocol(cls: type) -> bool:
+    return bool(getattr(cls, "_is_protocol", False))
 
 
 def _member_function(cls: type, name: str, value: object) -> object | None:
@@ -153,8 +158,9 @@ def _errors(qualified: str, obj: object) -> list[tuple[str, str]]:
     errs = [(code, msg) for code, msg in result["errors"] if code in CHECKS]
     if inspect.isclass(obj) and _has_generated_init(obj):
         errs = [e for e in errs if e[0] not in SIGNATURE_CHECKS] + _field_signature_errors(obj)
-    elif inspect.isclass(obj) and (issubclass(obj, enum.Enum) or _inherits_init(obj)):
-        # an enum's "constructor" is a value lookup; an inherited constructor is documented by its class
+    elif inspect.isclass(obj) and (issubclass(obj, enum.Enum) or _inherits_init(obj) or _is_protocol(obj)):
+        # an enum's "constructor" is a value lookup; an inherited constructor is documented by its class;
+        # a typing.Protocol is never instantiated
         errs = [e for e in errs if e[0] not in SIGNATURE_CHECKS]
     return errs
 

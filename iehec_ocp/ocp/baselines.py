@@ -56,6 +56,28 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     velocity reference between two of its targets is the distance over the
     time, times the number of cylinders (it is connected that fraction of
     the time); the thesis's velocity PI with feed-forward sets the speed.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    gains : PIGains | str | Path, optional
+        Velocity-PI gains, or a gains file.
+    period : float, optional
+        Valve alternation period [s].
+
+    Returns
+    -------
+    verification : Verification
+        The schedule replayed on the full model (energy, target errors).
+    schedule : Schedule
+        The thesis schedule (valve commands and velocity references).
     """
     topo = iehec_topology(plant, params)
     n_cyl = len(topo.cylinders)
@@ -87,6 +109,17 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
     cylinders in proportion to their displaced volume ``|dx| A`` (whole
     slots, each block at least the minimum dwell), blocks ordered so that
     the last cylinder of one interval is the first of the next.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray, optional
+        Parameter vector of ``plant``.
 
     Returns
     -------
@@ -135,7 +168,28 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
 
 def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
                         *, gains: PIGains | str | Path = DEFAULT_GAINS) -> tuple[Verification, Schedule]:
-    """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model."""
+    """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    gains : PIGains | str | Path, optional
+        Velocity-PI gains, or a gains file.
+
+    Returns
+    -------
+    verification : Verification
+        The schedule replayed on the full model (energy, target errors).
+    schedule : Schedule
+        The few-switch schedule (valve commands and velocity references).
+    """
     times, modes, refs = sequential_modes(plant, problem, x0, params)
     valves = mode_schedule(iehec_topology(plant, params), times, modes)
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains)
@@ -143,6 +197,13 @@ def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
 
 def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Velocities of the straight paths between each cylinder's targets, per interval between target times.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The cycle (targets and their times).
+    x_start : dict[str, float]
+        Cylinder -> start position [m].
 
     Returns
     -------
@@ -196,6 +257,11 @@ def conventional_baseline(problem: OcpProblem, plant: SystemModel, x_start: dict
         The conventional circuit (open loop), e.g. ``models/conventional_mass.toml``.
     x_start : dict
         Cylinder -> start position [m] (the OCP's initial state).
+
+    Returns
+    -------
+    ConventionalRun
+        The simulation, its electric energy [J] and the target errors [m].
     """
     loop = close_valve_position_loop(plant)
     names = [r.cylinder for r in proportional_roles(plant)]

@@ -211,10 +211,28 @@ def validate_bnb_problem(
 
     Parameters
     ----------
-    weights, dt, min_dwell, max_switches, initial_mode, initial_dwell
-        As documented in :func:`iehec_ocp.ocp.cia.cia_branch_and_bound`.
-    time_limit, upper_bound, first_run_dwell, forbidden, allowed
-        As documented there.
+    weights : ArrayLike
+        Relaxed mode weights, shape (N, M), rows summing to 1.
+    dt : ArrayLike
+        Slot lengths [s], shape (N,) or one float.
+    min_dwell : float | None
+        Minimum run duration [s] (None or 0: none).
+    max_switches : int | None
+        Maximum number of mode changes (None: no limit).
+    initial_mode : int | None
+        Mode active before slot 0 (None: none).
+    initial_dwell : float
+        Time [s] ``initial_mode`` has been active at the start.
+    time_limit : float
+        Wall-clock limit of the tree search [s].
+    upper_bound : float | None
+        Known upper bound on the objective (None: none).
+    first_run_dwell : bool
+        Whether the first run must satisfy ``min_dwell``.
+    forbidden : ArrayLike | None
+        Boolean (M, M): forbidden direct mode changes (None: none).
+    allowed : ArrayLike | None
+        Boolean (N, M): modes allowed per slot (None: all).
 
     Returns
     -------

@@ -43,6 +43,31 @@ class Rules:
     the number of further slots the current run must still be kept before it
     may be left (``wait == 0``: switching in slot ``i`` is allowed), and the
     number of switches used so far.
+
+    Attributes
+    ----------
+    n : int
+        Number of slots ``N``.
+    m : int
+        Number of modes ``M``.
+    allowed : numpy.ndarray of bool
+        Shape (N, M): modes allowed per slot.
+    forbidden : numpy.ndarray of bool
+        Shape (M, M), zero diagonal: forbidden direct mode changes.
+    start_wait : numpy.ndarray of int
+        Shape (N,): the wait at slot ``s + 1`` of a run started at slot ``s``.
+    first_wait : int
+        The wait at slot 1 of the run starting at slot 0 (no initial mode).
+    initial_mode : int
+        Mode before slot 0, -1 if none.
+    initial_wait : int
+        The wait at slot 0 of the initial run.
+    max_switches : int or None
+        Switch budget (None: no limit).
+    dwell_active : bool
+        Whether a dwell constraint is in force.
+    dwell_desc : str
+        The dwell constraint in words, for messages.
     """
 
     n: int
@@ -85,9 +110,20 @@ def build_rules(
         Slot lengths (s).
     m : int
         Number of modes.
-    min_dwell, first_run_dwell, initial_mode, initial_dwell, max_switches, forbidden, allowed
-        The constraints as documented in :func:`iehec_ocp.ocp.cia.cia_branch_and_bound`
-        (``forbidden`` and ``allowed`` as boolean arrays or None).
+    min_dwell : float | None
+        As in :func:`~iehec_ocp.ocp.cia.cia_branch_and_bound`: minimum run duration [s] (None or 0: none).
+    first_run_dwell : bool
+        As there: whether the first run must satisfy ``min_dwell``.
+    initial_mode : int | None
+        As there: mode active before slot 0 (None: none).
+    initial_dwell : float
+        As there: time [s] ``initial_mode`` has been active at the start.
+    max_switches : int | None
+        As there: maximum number of mode changes (None: no limit).
+    forbidden : NDArray[numpy.bool_] | None
+        Boolean (M, M): forbidden direct mode changes (None: none).
+    allowed : NDArray[numpy.bool_] | None
+        Boolean (N, M): modes allowed per slot (None: all).
     use_dwell, use_forbidden : bool, default True
         False drops the dwell constraint or the forbidden transitions (used to
         find out which constraint makes a problem infeasible).

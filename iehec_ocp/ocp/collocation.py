@@ -27,10 +27,25 @@ __all__ = ["Collocation", "CollocationNlp", "radau_matrices"]
 
 
 def radau_matrices(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Collocation derivative matrix ``C`` ((d+1) x d) and quadrature weights ``B`` (d,) of Radau IIA.
+    """Collocation matrix ``C`` ((d+1) x d) and quadrature weights ``B`` (d,) of Radau IIA.
+
+    ``Z @ C`` with ``Z = [z_start, z_1 .. z_d]`` is ``h zdot`` at the collocation points (``casadi.collocation_coeff``).
 
     ``Z @ C`` with ``Z = [z_start, z_1 .. z_d]`` is ``h zdot`` at the collocation points
-    (``casadi.collocation_coeff``)."""
+    (``casadi.collocation_coeff``).
+
+    Parameters
+    ----------
+    degree : int
+        Number of collocation points ``d``.
+
+    Returns
+    -------
+    C : numpy.ndarray
+        Shape (d + 1, d).
+    B : numpy.ndarray
+        Shape (d,).
+    """
     C, _, B = ca.collocation_coeff(ca.collocation_points(degree, "radau"))
     return np.asarray(C, float), np.asarray(B, float).ravel()
 
@@ -53,25 +68,80 @@ class Collocation:
 
     @classmethod
     def from_problem(cls, problem: OcpProblem) -> Collocation:
-        """The problem file's ``[solver] degree`` and ``elements_per_slot``."""
+        """The problem file's ``[solver] degree`` and ``elements_per_slot``.
+
+        Parameters
+        ----------
+        problem : OcpProblem
+            The problem (its ``[solver]`` settings).
+        """
         return cls(problem.degree, problem.elements_per_slot)
 
     def build(self, model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ...], params: np.ndarray,
               x0: np.ndarray, *, fixed_modes=None, switching_times: bool = True) -> CollocationNlp:
-        """The collocation NLP (see :class:`~iehec_ocp.ocp.nlp.TranscribedNlp`)."""
+        """The collocation NLP (see :class:`~iehec_ocp.ocp.nlp.TranscribedNlp`).
+
+        Parameters
+        ----------
+        model : SystemModel
+            Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
+        problem : OcpProblem
+            Horizon, slots, targets, constraints and solver settings.
+        modes : tuple[Mode, ...]
+            The modes (``modes[0]`` all valves closed).
+        params : numpy.ndarray
+            Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
+        x0 : numpy.ndarray
+            Initial state (SI, ``model`` order).
+        fixed_modes : array_like of int, optional
+            One mode per slot: the fixed-mode problem; without it the relaxed one.
+        switching_times : bool, optional
+            With ``fixed_modes``: optimise the stage durations (else they stay on the slot grid).
+
+        Returns
+        -------
+        CollocationNlp
+            The collocation NLP, ready to solve.
+        """
         return CollocationNlp(model, problem, modes, params, x0, fixed_modes=fixed_modes,
                               switching_times=switching_times, degree=self.degree,
                               elements_per_slot=self.elements_per_slot)
 
     def describe(self) -> str:
-        """Short description for the log."""
+        """Short description for the log.
+
+        Returns
+        -------
+        str
+            E.g. ``"Radau collocation d=3, 2 elements/slot"``.
+        """
         return f"Radau collocation d={self.degree}, {self.elements_per_slot} elements/slot"
 
 
 class CollocationNlp(TranscribedNlp):
-    """The collocation NLP of one problem (relaxed or fixed-mode); see
-    :class:`~iehec_ocp.ocp.nlp.TranscribedNlp` for the parameters, plus ``degree`` and
-    ``elements_per_slot``."""
+    """The collocation NLP of one problem (relaxed or fixed-mode).
+
+    Parameters
+    ----------
+    model : SystemModel
+        Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
+    problem : OcpProblem
+        Horizon, slots, targets, constraints and solver settings.
+    modes : tuple[Mode, ...]
+        The modes (``modes[0]`` all valves closed).
+    params : numpy.ndarray
+        Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
+    x0 : numpy.ndarray
+        Initial state (SI, ``model`` order).
+    fixed_modes : array_like of int, optional
+        One mode per slot: the fixed-mode problem; without it the relaxed one.
+    switching_times : bool, optional
+        With ``fixed_modes``: optimise the stage durations (else they stay on the slot grid).
+    degree : int, optional
+        Radau collocation points per element.
+    elements_per_slot : int, optional
+        Collocation elements per slot.
+    """
 
     def __init__(self, model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ...], params: np.ndarray,
                  x0: np.ndarray, *, fixed_modes=None, switching_times: bool = True, degree: int = 3,
@@ -168,7 +238,18 @@ class CollocationNlp(TranscribedNlp):
 
     # -- initial guess ----------------------------------------------------------
     def collocation_times(self, slot_lengths: np.ndarray | None = None) -> np.ndarray:
-        """Times of the collocation points, shape (d, K), for the given slot lengths."""
+        """Times of the collocation points, shape (d, K), for the given slot lengths.
+
+        Parameters
+        ----------
+        slot_lengths : numpy.ndarray, optional
+            Slot lengths [s] (default: the slot grid).
+
+        Returns
+        -------
+        numpy.ndarray
+            Times [s], shape (d, K) for ``K`` elements.
+        """
         h = np.full(self.N, self.problem.slot) if slot_lengths is None else np.asarray(slot_lengths)
         he = np.repeat(h / self.E, self.E)
         t0 = np.concatenate([[0.0], np.cumsum(he)[:-1]])
@@ -177,7 +258,26 @@ class CollocationNlp(TranscribedNlp):
 
     def guess(self, t: np.ndarray, x: np.ndarray, omega_ref: np.ndarray, weights: np.ndarray | None = None,
               stage_durations: np.ndarray | None = None) -> np.ndarray:
-        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls."""
+        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls.
+
+        Parameters
+        ----------
+        t : numpy.ndarray
+            Times of the trajectory [s].
+        x : numpy.ndarray
+            States along it (SI, model order), one row per time.
+        omega_ref : numpy.ndarray
+            Shaft-speed reference per slot [rad/s].
+        weights : numpy.ndarray, optional
+            Mode weights per slot, shape (N, M) (relaxed problem; default from the fixed modes).
+        stage_durations : numpy.ndarray, optional
+            Stage durations [s] (fixed-mode problem with switching times).
+
+        Returns
+        -------
+        numpy.ndarray
+            The primal vector, interpolated onto the collocation points.
+        """
         tc = self.collocation_times(self.slot_lengths_of(stage_durations))
         zc, s = [], []
         for j in range(self.d):
@@ -189,7 +289,26 @@ class CollocationNlp(TranscribedNlp):
 
     # -- results -------------------------------------------------------------------
     def unpack(self, xopt: np.ndarray, stats: dict, wall: float, lam_g=None, lam_x=None) -> NlpResult:
-        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp.NlpResult`."""
+        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp.NlpResult`.
+
+        Parameters
+        ----------
+        xopt : numpy.ndarray
+            Primal solution vector.
+        stats : dict
+            IPOPT statistics (``solver.stats()``).
+        wall : float
+            Solve wall time [s].
+        lam_g : numpy.ndarray, optional
+            Constraint multipliers.
+        lam_x : numpy.ndarray, optional
+            Bound multipliers.
+
+        Returns
+        -------
+        NlpResult
+            Energies, controls, slot lengths and trajectory at the collocation points.
+        """
         nx, K, d = self.model.nx, self.K, self.d
         zc = [xopt[j * nx * K:(j + 1) * nx * K].reshape((nx, K), order="F") for j in range(d)]
         h = np.asarray(self._fun_grid(xopt)).ravel()

@@ -54,8 +54,27 @@ class TargetCorrection:
 
 
 def stage_groups(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, slot_lengths) -> list[np.ndarray]:
-    """Slot indices owned by each target: slots connecting its cylinder after the previous target of
-    that cylinder and before the target time (slot start times, on the slot lengths given)."""
+    """Slot indices owned by each target, in the order of ``problem.targets``.
+
+    A target owns the slots connecting its cylinder after the previous target of that cylinder and before the target
+    time (slot start times, on the slot lengths given).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The targets.
+    modes : tuple[Mode, ...]
+        The modes.
+    slot_modes : numpy.ndarray of int
+        Mode per slot.
+    slot_lengths : numpy.ndarray
+        Slot lengths [s].
+
+    Returns
+    -------
+    list[numpy.ndarray]
+        One index array per target.
+    """
     seq = np.asarray(slot_modes, int)
     h = np.asarray(slot_lengths, float)
     t_start = np.concatenate([[0.0], np.cumsum(h)[:-1]])
@@ -78,8 +97,14 @@ def correct_targets(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, sl
     ----------
     problem : OcpProblem
         Targets and tolerances.
-    modes, slot_modes, slot_lengths, omega_ref
-        The optimised schedule (see :func:`~iehec_ocp.ocp.verification.modes_to_schedule`).
+    modes : tuple of Mode
+        The modes of the optimised schedule.
+    slot_modes : numpy.ndarray of int
+        Mode per slot.
+    slot_lengths : numpy.ndarray
+        Slot lengths [s].
+    omega_ref : numpy.ndarray
+        Shaft-speed reference per slot [rad/s].
     verify : callable
         ``verify(omega_ref) -> Verification`` on the full model (its
         ``target_errors`` in the order of ``problem.targets``).
@@ -93,6 +118,8 @@ def correct_targets(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, sl
         Relative speed change of the finite-difference Jacobian.
     first : Verification, optional
         The verification of the uncorrected schedule, if already simulated.
+    log : Callable[[str], None], optional
+        Progress messages.
 
     Returns
     -------

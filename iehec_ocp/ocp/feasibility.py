@@ -36,7 +36,9 @@ def check_problem_feasibility(problem: OcpProblem, plant: SystemModel, x0: np.nd
     Parameters
     ----------
     problem : OcpProblem
+        The cycle, targets and constraints.
     plant : SystemModel
+        The circuit (with its topology).
     x0 : ndarray
         Initial state of ``plant`` (the start positions are its cylinders' position signals).
     params : ndarray, optional
@@ -94,6 +96,7 @@ def check_pressure_window(problem: OcpProblem, plant: SystemModel, x0: np.ndarra
     Parameters
     ----------
     problem : OcpProblem
+        The constraints (``p_min``, ``relief_margin``) and targets.
     plant : SystemModel
         The circuit (with its topology).
     x0 : ndarray

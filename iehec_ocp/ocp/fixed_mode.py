@@ -22,7 +22,20 @@ TOLERANCE_SHARE = 0.5
 
 
 def tightened(problem: OcpProblem, share: float) -> OcpProblem:
-    """The problem with every target tolerance scaled by ``share`` (the optimiser's targets)."""
+    """The problem with every target tolerance scaled by ``share`` (the optimiser's targets).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The problem.
+    share : float
+        Factor on every target tolerance, in (0, 1].
+
+    Returns
+    -------
+    OcpProblem
+        A copy with the tightened tolerances.
+    """
     return replace(problem, targets=tuple(Target(t.cylinder, t.time, t.position, t.tolerance * share)
                                           for t in problem.targets))
 
@@ -47,8 +60,41 @@ def fixed_mode_solve(model: SystemModel, problem: OcpProblem, modes: tuple[Mode,
 
     Parameters
     ----------
+    model : SystemModel
+        Optimiser model.
+    problem : OcpProblem
+        The (tightened) problem.
+    modes : tuple[Mode, ...]
+        The modes.
+    params : numpy.ndarray
+        Parameter vector of ``model``.
+    x0 : numpy.ndarray
+        Initial state (SI, ``model`` order).
+    slot_modes : array_like of int
+        The fixed mode sequence, one per slot.
+    warm : NlpResult
+        A previous solution: its shaft-speed references seed the guess.
+    hessian : str, optional
+        ``"limited-memory"`` or ``"exact"`` (default: the problem's).
+    quick : bool, optional
+        Looser solver settings.
+    switching_times : bool, optional
+        Optimise the stage durations (else the slot grid).
+    print_level : int, optional
+        IPOPT print level.
+    simulate_guess : bool, optional
+        Guess from a simulation of the sequence (else ``warm``'s trajectory).
+    ipopt_options : dict, optional
+        Extra IPOPT options.
     transcription : Transcription, optional
         Default: :meth:`Collocation.from_problem <iehec_ocp.ocp.collocation.Collocation.from_problem>`.
+
+    Returns
+    -------
+    result : NlpResult
+        The solution.
+    nlp : TranscribedNlp
+        The NLP it solved.
     """
     strategy = transcription or Collocation.from_problem(problem)
     nlp = strategy.build(model, problem, modes, params, x0, fixed_modes=slot_modes, switching_times=switching_times)
@@ -69,8 +115,24 @@ def fixed_mode_solve(model: SystemModel, problem: OcpProblem, modes: tuple[Mode,
 
 
 def admissible(problem: OcpProblem, modes: tuple[Mode, ...], seq) -> bool:
-    """Mode sequence meets the dwell time (every run but the last), the switch budget, and connects
-    every cylinder that has a target."""
+    """Whether a mode sequence meets the dwell time, the switch budget and connects every target cylinder.
+
+    The dwell time is asked of every run but the last.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        Dwell time, switch budget and targets.
+    modes : tuple[Mode, ...]
+        The modes.
+    seq : array_like of int
+        Mode per slot.
+
+    Returns
+    -------
+    bool
+        True when admissible.
+    """
     seq = np.asarray(seq, int)
     switches = np.flatnonzero(np.diff(seq) != 0) + 1
     if problem.max_switches is not None and switches.size > problem.max_switches:
@@ -93,9 +155,45 @@ def switch_search(model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ..
     expanded is expanded next, until ``budget`` fixed-mode re-solves are used; only
     admissible sequences (:func:`admissible`) are tried.
 
+    Parameters
+    ----------
+    model : SystemModel
+        Optimiser model.
+    problem : OcpProblem
+        The (tightened) problem.
+    modes : tuple[Mode, ...]
+        The modes.
+    params : numpy.ndarray
+        Parameter vector of ``model``.
+    x0 : numpy.ndarray
+        Initial state (SI, ``model`` order).
+    seq : numpy.ndarray of int
+        The rounded sequence, one mode per slot.
+    best : NlpResult
+        Its fixed-mode solution.
+    nlp : TranscribedNlp
+        The NLP of that solution.
+    budget : int
+        Number of fixed-mode re-solves allowed.
+    quick : bool, optional
+        Looser solver settings.
+    hessian : str, optional
+        ``"limited-memory"`` or ``"exact"`` (default: the problem's).
+    print_level : int, optional
+        IPOPT print level.
+    transcription : Transcription, optional
+        Default: the problem's collocation.
+
     Returns
     -------
-    seq, result, nlp, tried
+    seq : numpy.ndarray
+        The best sequence found.
+    result : NlpResult
+        Its fixed-mode solution.
+    nlp : TranscribedNlp
+        The NLP of that solution.
+    tried : int
+        Number of re-solves used.
     """
     seq = np.asarray(seq, int).copy()
     seen = {tuple(seq)}
@@ -125,7 +223,18 @@ def switch_search(model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ..
 
 
 def neighbours(seq: np.ndarray) -> list[np.ndarray]:
-    """Sequences with one switch moved by one slot, or two adjacent runs swapped."""
+    """Sequences with one switch moved by one slot, or two adjacent runs swapped.
+
+    Parameters
+    ----------
+    seq : numpy.ndarray
+        Mode per slot.
+
+    Returns
+    -------
+    list[numpy.ndarray]
+        The neighbouring sequences.
+    """
     out = []
     for i in np.flatnonzero(np.diff(seq) != 0) + 1:
         a = i - 1

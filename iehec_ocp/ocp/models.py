@@ -36,6 +36,18 @@ def quasi_static_valves(plant: SystemModel, topology: IehecTopology | None = Non
 
     Uses ``casadi.substitute`` on the plant's expressions; the valve states
     are removed, their outputs then equal the commands.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The plant (with valve signal states).
+    topology : IehecTopology, optional
+        ``iehec_topology(plant, symbolic=True)``, if already built.
+
+    Returns
+    -------
+    SystemModel
+        The reduced model; ``metadata["kept_states"]`` lists the plant-state indices of its states.
     """
     topo = topology or iehec_topology(plant, symbolic=True)
     valves = [v for c in topo.cylinders for v in c.valves]
@@ -57,6 +69,20 @@ def optimiser_model(plant: SystemModel, topology: IehecTopology | None = None, *
     """The optimiser's model: quasi-static valves (default) or the plant itself.
 
     ``metadata["kept_states"]`` lists the plant-state indices of its states.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The plant.
+    topology : IehecTopology, optional
+        ``iehec_topology(plant, symbolic=True)``, if already built.
+    valve_dynamics : bool, optional
+        Keep the valve signal states (the plant itself).
+
+    Returns
+    -------
+    SystemModel
+        The optimiser's model.
     """
     if not valve_dynamics:
         return quasi_static_valves(plant, topology)
@@ -65,14 +91,44 @@ def optimiser_model(plant: SystemModel, topology: IehecTopology | None = None, *
 
 
 def relief_setting(model: SystemModel, params: np.ndarray | None = None) -> float:
-    """Cracking pressure of the main relief valve(s) [Pa] (the charge-circuit relief excluded), at ``params``."""
+    """Cracking pressure of the main relief valve(s) [Pa] (the charge-circuit relief excluded), at ``params``.
+
+    Parameters
+    ----------
+    model : SystemModel
+        The circuit.
+    params : numpy.ndarray, optional
+        Parameter vector (default ``model.p0``).
+
+    Returns
+    -------
+    float
+        The cracking pressure [Pa].
+    """
     p = model.p0 if params is None else np.asarray(params, float)
     return float(model.topology.at(p).hydraulics.relief_setting)
 
 
 def electric_power(p_h: np.ndarray, eta_pump: float, eta_regen: float) -> np.ndarray:
-    """The 0.90 / 0.86 rule (spec section 1): ``P_h / eta_pump`` when pumping, ``P_h eta_regen`` when
-    regenerating; as ``max`` of the two (both are equal at 0 and the larger one is the right one)."""
+    """Electric power of the IEHEC by the 0.90 / 0.86 rule (spec section 1).
+
+    ``P_h / eta_pump`` when pumping, ``P_h eta_regen`` when regenerating; as ``max`` of the two (both are equal at 0 and
+    the larger one is the right one).
+
+    Parameters
+    ----------
+    p_h : numpy.ndarray
+        Hydraulic power [W], any shape.
+    eta_pump : float
+        Efficiency when pumping [-].
+    eta_regen : float
+        Efficiency when regenerating [-].
+
+    Returns
+    -------
+    numpy.ndarray
+        Electric power [W], same shape as ``p_h``.
+    """
     return np.maximum(p_h / eta_pump, p_h * eta_regen)
 
 
@@ -113,7 +169,19 @@ class ConvexifiedModel:
     @classmethod
     def build(cls, model: SystemModel, modes: tuple[Mode, ...], params: np.ndarray,
               topology: IehecTopology) -> ConvexifiedModel:
-        """Build the functions at the parameter vector ``params`` (``topology`` evaluated there)."""
+        """Build the functions at the parameter vector ``params`` (``topology`` evaluated there).
+
+        Parameters
+        ----------
+        model : SystemModel
+            Optimiser model.
+        modes : tuple[Mode, ...]
+            The modes.
+        params : numpy.ndarray
+            Parameter vector of ``model``.
+        topology : IehecTopology
+            The IEHEC roles evaluated at ``params``.
+        """
         params = np.asarray(params, float)
         nx, M = model.nx, len(modes)
         nom = np.asarray(model.state_nominal, float)
@@ -138,7 +206,18 @@ class ConvexifiedModel:
                    topology.pump, G, Ph)
 
     def hydraulic_power(self, X: np.ndarray) -> np.ndarray:
-        """``P_h`` [W] at the states ``X`` (SI, one column per point)."""
+        """``P_h`` [W] at the states ``X`` (SI, one column per point).
+
+        Parameters
+        ----------
+        X : numpy.ndarray
+            States (SI), shape (nx, points).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``P_h`` [W], shape (points,).
+        """
         fn = self.__dict__.get("_ph_si")
         if fn is None:
             model = self.model
@@ -148,5 +227,16 @@ class ConvexifiedModel:
         return np.asarray(fn.map(X.shape[1])(X)).ravel()
 
     def electric_power(self, X: np.ndarray) -> np.ndarray:
-        """IEHEC electric power [W] with the exact 0.90 / 0.86 rule at the states ``X`` (SI, columns)."""
+        """IEHEC electric power [W] with the exact 0.90 / 0.86 rule at the states ``X`` (SI, columns).
+
+        Parameters
+        ----------
+        X : numpy.ndarray
+            States (SI), shape (nx, points).
+
+        Returns
+        -------
+        numpy.ndarray
+            Electric power [W], shape (points,).
+        """
         return electric_power(self.hydraulic_power(X), self.eta_pump, self.eta_regen)

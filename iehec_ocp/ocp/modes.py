@@ -21,7 +21,17 @@ VALVE_VARIANTS = {"two": (2,), "one": (1,), "choice": (2, 1)}
 
 @dataclass(frozen=True)
 class Mode:
-    """One valve mode: a name, its cylinder (or None) and the valve commands [V]."""
+    """One valve mode: a name, its cylinder (or None) and the valve commands [V].
+
+    Attributes
+    ----------
+    name : str
+        Mode name, e.g. ``"lift"`` or ``"closed"``.
+    cylinder : str or None
+        The cylinder it connects (None: all valves closed).
+    commands : dict
+        Valve command input name -> value [V].
+    """
 
     name: str
     cylinder: str | None

@@ -75,6 +75,12 @@ class NlpResult:
         Construction wall time [s].
     violation : dict
         Largest violation per constraint group at the returned point.
+    primal : numpy.ndarray or None
+        The primal vector (for warm starts).
+    dual_g : numpy.ndarray or None
+        Constraint multipliers.
+    dual_x : numpy.ndarray or None
+        Bound multipliers.
     """
 
     success: bool
@@ -103,7 +109,30 @@ class Transcription(Protocol):
 
     def build(self, model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ...], params: np.ndarray,
               x0: np.ndarray, *, fixed_modes=None, switching_times: bool = True) -> TranscribedNlp:
-        """The NLP of ``problem`` on ``model`` (see :class:`TranscribedNlp`)."""
+        """The NLP of ``problem`` on ``model`` (see :class:`TranscribedNlp`).
+
+        Parameters
+        ----------
+        model : SystemModel
+            Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
+        problem : OcpProblem
+            Horizon, slots, targets, constraints and solver settings.
+        modes : tuple[Mode, ...]
+            The modes (``modes[0]`` all valves closed).
+        params : numpy.ndarray
+            Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
+        x0 : numpy.ndarray
+            Initial state (SI, ``model`` order).
+        fixed_modes : array_like of int, optional
+            One mode per slot: the fixed-mode problem; without it the relaxed one.
+        switching_times : bool, optional
+            With ``fixed_modes``: optimise the stage durations (else they stay on the slot grid).
+
+        Returns
+        -------
+        TranscribedNlp
+            The NLP, ready to solve.
+        """
         ...
 
     def describe(self) -> str:
@@ -251,7 +280,18 @@ class TranscribedNlp:
 
     # -- initial guess ----------------------------------------------------------------
     def slot_lengths_of(self, stage_durations: np.ndarray | None) -> np.ndarray | None:
-        """Slot lengths [s] of given stage durations (None without switching times or durations)."""
+        """Slot lengths [s] of given stage durations (None without switching times or durations).
+
+        Parameters
+        ----------
+        stage_durations : numpy.ndarray | None
+            Stage durations [s], or None.
+
+        Returns
+        -------
+        numpy.ndarray | None
+            Slot lengths [s], shape (N,), or None.
+        """
         if not (self.switching_times and stage_durations is not None):
             return None
         h = np.zeros(self.N)
@@ -273,13 +313,47 @@ class TranscribedNlp:
 
     def guess(self, t: np.ndarray, x: np.ndarray, omega_ref: np.ndarray, weights: np.ndarray | None = None,
               stage_durations: np.ndarray | None = None) -> np.ndarray:
-        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls."""
+        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls.
+
+        Parameters
+        ----------
+        t : numpy.ndarray
+            Times of the trajectory [s].
+        x : numpy.ndarray
+            States along it (SI, model order), one row per time.
+        omega_ref : numpy.ndarray
+            Shaft-speed reference per slot [rad/s].
+        weights : numpy.ndarray, optional
+            Mode weights per slot, shape (N, M) (relaxed problem; default from the fixed modes).
+        stage_durations : numpy.ndarray, optional
+            Stage durations [s] (fixed-mode problem with switching times).
+
+        Returns
+        -------
+        numpy.ndarray
+            The primal vector.
+        """
         raise NotImplementedError  # pragma: no cover - abstract
 
     # -- solve ---------------------------------------------------------------------------
     def solver(self, *, hessian: str | None = None, max_iter: int | None = None,
                print_level: int = 0) -> ca.Function:
-        """The IPOPT solver of this NLP."""
+        """The IPOPT solver of this NLP.
+
+        Parameters
+        ----------
+        hessian : str, optional
+            ``"limited-memory"`` or ``"exact"`` (default: the problem's).
+        max_iter : int, optional
+            IPOPT iteration limit (default: the problem's).
+        print_level : int, optional
+            IPOPT print level.
+
+        Returns
+        -------
+        casadi.Function
+            The ``casadi.nlpsol`` IPOPT solver.
+        """
         hess = hessian or self.problem.hessian
         opts = {
             "ipopt.print_level": print_level,
@@ -312,7 +386,28 @@ class TranscribedNlp:
 
     def solve(self, x_init: np.ndarray, *, hessian: str | None = None, max_iter: int | None = None,
               print_level: int = 0, lam_g0=None, lam_x0=None) -> NlpResult:
-        """Solve from ``x_init``; returns an :class:`NlpResult`."""
+        """Solve from ``x_init``; returns an :class:`NlpResult`.
+
+        Parameters
+        ----------
+        x_init : numpy.ndarray
+            Initial primal vector (:meth:`guess`).
+        hessian : str, optional
+            ``"limited-memory"`` or ``"exact"`` (default: the problem's).
+        max_iter : int, optional
+            IPOPT iteration limit (default: the problem's).
+        print_level : int, optional
+            IPOPT print level.
+        lam_g0 : numpy.ndarray, optional
+            Initial constraint multipliers (warm start).
+        lam_x0 : numpy.ndarray, optional
+            Initial bound multipliers (warm start).
+
+        Returns
+        -------
+        NlpResult
+            The solution, with the IPOPT status and timings.
+        """
         S = self.solver(hessian=hessian, max_iter=max_iter, print_level=print_level)
         x_init = np.clip(x_init, self.lbx, self.ubx)
         kw = {}
@@ -367,7 +462,21 @@ class TranscribedNlp:
                          self.build_wall, self._violations(xopt), xopt, lam_g, lam_x)
 
     def unpack(self, xopt: np.ndarray, stats: dict, wall: float, lam_g=None, lam_x=None) -> NlpResult:
-        """Split a primal vector into a :class:`NlpResult`."""
+        """Split a primal vector into a :class:`NlpResult`.
+
+        Parameters
+        ----------
+        xopt : numpy.ndarray
+            Primal solution vector.
+        stats : dict
+            IPOPT statistics (``solver.stats()``).
+        wall : float
+            Solve wall time [s].
+        lam_g : numpy.ndarray, optional
+            Constraint multipliers.
+        lam_x : numpy.ndarray, optional
+            Bound multipliers.
+        """
         raise NotImplementedError  # pragma: no cover - abstract
 
     def _most_binding(self, res: NlpResult) -> str | None:
@@ -375,7 +484,18 @@ class TranscribedNlp:
         return None
 
     def worst_violation(self, res: NlpResult) -> str:
-        """A sentence naming the constraint violated most at ``res`` (for infeasible problems)."""
+        """A sentence naming the constraint violated most at ``res`` (for infeasible problems).
+
+        Parameters
+        ----------
+        res : NlpResult
+            A (failed) solution.
+
+        Returns
+        -------
+        str
+            Up to three constraints with their violations, or a note that none stands out.
+        """
         msgs = []
         x = res.x
         for tp in self.path.targets:
@@ -403,7 +523,24 @@ class TranscribedNlp:
         return "; ".join(m[1] for m in msgs[:3])
 
     def binding_sentence(self, idx: int, state: int, time_: float, res: NlpResult) -> str:
-        """``most binding: target/bound <state> <side> <value> <unit> at t = ...`` for primal index ``idx``."""
+        """``most binding: target/bound <state> <side> <value> <unit> at t = ...`` for primal index ``idx``.
+
+        Parameters
+        ----------
+        idx : int
+            Primal index of the binding variable.
+        state : int
+            State index (optimiser-model order).
+        time_ : float
+            Time of the point [s].
+        res : NlpResult
+            The solution.
+
+        Returns
+        -------
+        str
+            The sentence.
+        """
         z = res.primal[idx]
         side = "upper" if abs(z - self.ubx[idx]) < abs(z - self.lbx[idx]) else "lower"
         bound = (self.ubx if side == "upper" else self.lbx)[idx] * self.nom[state]

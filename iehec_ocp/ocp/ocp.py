@@ -49,8 +49,22 @@ TRANSCRIPTIONS = TRANSCRIPTION_NAMES
 
 
 def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcription:
-    """The transcription of a name: ``"collocation"`` with the problem's ``[solver] degree`` and
-    ``elements_per_slot``, or ``"shooting"`` (:class:`~iehec_ocp.ocp.shooting.MultipleShooting`, CVODES).
+    """The transcription of a name: ``"collocation"`` or ``"shooting"``.
+
+    ``"collocation"`` with the problem's ``[solver] degree`` and ``elements_per_slot``, or ``"shooting"``
+    (:class:`~iehec_ocp.ocp.shooting.MultipleShooting`, CVODES).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The problem (its ``[solver]`` settings).
+    name : str, optional
+        Transcription name (default: the problem's ``[solver] transcription``).
+
+    Returns
+    -------
+    Transcription
+        The transcription strategy.
 
     Raises
     ------
@@ -66,9 +80,25 @@ def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcrip
 
 
 def initial_state(plant: SystemModel, problem: OcpProblem, params: np.ndarray) -> np.ndarray:
-    """The plant's initial state with ``problem.initial`` applied: state names set the states, a
-    cylinder's position signal (an output of the crane) places that cylinder at rest
-    (:meth:`~iehec_ocp.model.system.SystemModel.state_with_positions`)."""
+    """The plant's initial state with ``problem.initial`` applied.
+
+    State names set the states; a cylinder's position signal (an output of the crane) places that cylinder at rest
+    (:meth:`~iehec_ocp.model.system.SystemModel.state_with_positions`).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model.
+    problem : OcpProblem
+        The problem (its ``[initial]`` table).
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The initial state (SI, ``plant`` order).
+    """
     roles = {c.position: c.name for c in plant.topology.cylinders}
     states = {k: v for k, v in problem.initial.items() if k in plant.state_index or k not in roles}
     positions = {roles[k]: v for k, v in problem.initial.items() if k not in states}
@@ -119,13 +149,36 @@ class Ocp:
 
     def setup(self, *, quick: bool = False, log: Callable[[str], None] = print, print_level: int = 0,
               hessian: str | None = None) -> OcpSetup:
-        """What the pipeline steps share (:class:`~iehec_ocp.ocp.pipeline.OcpSetup`)."""
+        """What the pipeline steps share (:class:`~iehec_ocp.ocp.pipeline.OcpSetup`).
+
+        Parameters
+        ----------
+        quick : bool, optional
+            Looser solver settings.
+        log : Callable[[str], None], optional
+            Progress messages.
+        print_level : int, optional
+            IPOPT print level.
+        hessian : str, optional
+            ``"limited-memory"`` or ``"exact"`` (default: the problem's).
+
+        Returns
+        -------
+        OcpSetup
+            The shared problem, models and settings.
+        """
         return OcpSetup(self.plant, self.problem, tightened(self.problem, TOLERANCE_SHARE), self.params, self.x0,
                         self.topology, self.modes, self.model, self.x0_model, self.transcription, self.gains,
                         self.conventional, quick, hessian, print_level, log)
 
     def relaxed_nlp(self) -> TranscribedNlp:
-        """The relaxed NLP (tightened targets) as the pipeline builds it."""
+        """The relaxed NLP (tightened targets) as the pipeline builds it.
+
+        Returns
+        -------
+        TranscribedNlp
+            The relaxed NLP, not solved.
+        """
         s = self.setup()
         return self.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
 
@@ -143,6 +196,11 @@ class Ocp:
             IPOPT print level (5: one line per iteration, every 10th printed).
         hessian : {"limited-memory", "exact"}, optional
             Overrides the problem's setting.
+
+        Returns
+        -------
+        OcpSolution
+            The relaxed and integer solutions, their verification on the full model and the references.
 
         Raises
         ------

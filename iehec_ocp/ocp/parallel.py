@@ -31,7 +31,13 @@ def _run_task(index: int):
 
 
 def available_workers() -> int:
-    """Cores this process may use (``IEHEC_OCP_WORKERS`` overrides; 1 disables the processes)."""
+    """Cores this process may use (``IEHEC_OCP_WORKERS`` overrides; 1 disables the processes).
+
+    Returns
+    -------
+    int
+        Number of worker processes, at least 1.
+    """
     env = os.environ.get("IEHEC_OCP_WORKERS")
     if env:
         return max(int(env), 1)

@@ -68,11 +68,21 @@ class OcpSetup:
     modes : tuple of Mode
     model : SystemModel
         The optimiser model (quasi-static valves); ``x0_model`` its initial state.
+    x0_model : numpy.ndarray
+        Initial state of ``model``.
     transcription : Transcription
     gains : PIGains
         Velocity-PI gains of the reference schedules.
     conventional : SystemModel or None
         The valve-controlled baseline circuit.
+    quick : bool
+        Looser solver settings.
+    hessian : str or None
+        ``"limited-memory"`` or ``"exact"`` (None: the problem's).
+    print_level : int
+        IPOPT print level.
+    log : callable
+        Progress messages.
     """
 
     plant: SystemModel
@@ -99,7 +109,28 @@ class OcpSetup:
 
     def fixed_mode(self, model: SystemModel, x0: np.ndarray, slot_modes, warm: NlpResult,
                    **kw) -> tuple[NlpResult, TranscribedNlp]:
-        """:func:`~iehec_ocp.ocp.fixed_mode.fixed_mode_solve` with this setup's problem and settings."""
+        """:func:`~iehec_ocp.ocp.fixed_mode.fixed_mode_solve` with this setup's problem and settings.
+
+        Parameters
+        ----------
+        model : SystemModel
+            Model to solve on (optimiser model, or the plant with valve dynamics).
+        x0 : numpy.ndarray
+            Initial state of ``model``.
+        slot_modes : array_like of int
+            The fixed mode sequence.
+        warm : NlpResult
+            A previous solution seeding the guess.
+        **kw
+            Further options of :func:`~iehec_ocp.ocp.fixed_mode.fixed_mode_solve`.
+
+        Returns
+        -------
+        result : NlpResult
+            The solution.
+        nlp : TranscribedNlp
+            The NLP it solved.
+        """
         return fixed_mode_solve(model, self.tight, self.modes, self.params, x0, slot_modes, warm,
                                 hessian=self.hessian, quick=self.quick, print_level=self.print_level,
                                 transcription=self.transcription, **kw)
@@ -107,7 +138,19 @@ class OcpSetup:
 
 @dataclass
 class References:
-    """The reference schedules on the full model."""
+    """The reference schedules on the full model.
+
+    Attributes
+    ----------
+    thesis : Verification
+        The thesis's alternation with the velocity PI.
+    thesis_schedule : Schedule
+        Its schedule.
+    sequential : Verification
+        The few-switch sequential schedule with the velocity PI.
+    conventional : ConventionalRun or None
+        The valve-controlled circuit on the same cycle.
+    """
 
     thesis: Verification
     thesis_schedule: Schedule
@@ -120,7 +163,18 @@ def _errors(errors: dict, digits: int = 1) -> str:
 
 
 def reference_schedules(s: OcpSetup) -> References:
-    """The thesis and sequential schedules with the velocity PI, and the conventional circuit."""
+    """The thesis and sequential schedules with the velocity PI, and the conventional circuit.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+
+    Returns
+    -------
+    References
+        The reference runs.
+    """
     s.log(f"[1/5] reference schedules (velocity PI) on the full model, {s.problem.horizon:g} s ...")
     try:
         thesis, thesis_sched = thesis_baseline(s.plant, s.problem, s.x0, s.params, gains=s.gains)
@@ -140,8 +194,26 @@ def reference_schedules(s: OcpSetup) -> References:
 
 
 def reference_guess(nlp: TranscribedNlp, base: Verification, modes: tuple[Mode, ...], pump: str) -> np.ndarray:
-    """Primal guess from a simulated reference run (full model -> optimiser model states): the mean
-    speed reference per slot and the share of each mode's valve commands."""
+    """Primal guess from a simulated reference run (full model -> optimiser model states).
+
+    The mean speed reference per slot and the share of each mode's valve commands.
+
+    Parameters
+    ----------
+    nlp : TranscribedNlp
+        The NLP to seed.
+    base : Verification
+        The reference run.
+    modes : tuple[Mode, ...]
+        The modes.
+    pump : str
+        Name of the IEHEC pump component.
+
+    Returns
+    -------
+    numpy.ndarray
+        The primal vector.
+    """
     r = base.result
     x = r.x[:, nlp.model.metadata["kept_states"]]
     N, slot = nlp.N, nlp.problem.slot
@@ -166,7 +238,22 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     The relaxation has the fixed-mode problems' targets (``TOLERANCE_SHARE`` of each tolerance), so
     that it bounds them: measured on the asymmetric cycle, a relaxation with the full tolerances sat
     7 % below the integer solution of the same mode sequence, all of it from stopping 2.5 mm short
-    of the targets."""
+    of the targets.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    refs : References
+        The reference runs (warm starts).
+
+    Returns
+    -------
+    relaxed : NlpResult
+        The best relaxed optimum.
+    nlp : TranscribedNlp
+        The relaxed NLP.
+    """
     prob = s.problem
     nlp = s.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
     bases = {"thesis": refs.thesis, "sequential": refs.sequential}
@@ -194,7 +281,22 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
 
 
 def round_relaxation(s: OcpSetup, relaxed: NlpResult) -> tuple[np.ndarray, dict]:
-    """Sum-up rounding and the exact CIA branch and bound with the dwell time and the switch budget."""
+    """Sum-up rounding and the exact CIA branch and bound with the dwell time and the switch budget.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    relaxed : NlpResult
+        The relaxed optimum.
+
+    Returns
+    -------
+    slot_modes : numpy.ndarray of int
+        Mode per slot.
+    cia : dict
+        CIA objectives of sum-up rounding and branch and bound, switches, nodes.
+    """
     prob = s.problem
     w = np.clip(relaxed.weights, 0.0, None)
     w = w / w.sum(axis=1, keepdims=True)
@@ -219,7 +321,26 @@ def solve_slot_grid(s: OcpSetup, slot_modes: np.ndarray, relaxed: NlpResult,
     Initial guess: the relaxed trajectory itself when the rounding hardly changes the modes, else a
     simulation of the rounded modes (a consistent trajectory; measured: from the relaxed trajectory
     with a CIA deviation of one slot the re-solve did not converge, from the simulation it did); the
-    other one if that fails."""
+    other one if that fails.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    slot_modes : numpy.ndarray
+        Rounded mode per slot.
+    relaxed : NlpResult
+        The relaxed optimum.
+    cia : dict
+        The rounding's figures.
+
+    Returns
+    -------
+    grid : NlpResult
+        The fixed-mode solution on the slot grid.
+    grid_nlp : TranscribedNlp
+        Its NLP.
+    """
     close = cia["bnb"] <= 0.25 * s.problem.slot
     grid, grid_nlp = s.fixed_mode(s.model, s.x0_model, slot_modes, relaxed, switching_times=False,
                                   simulate_guess=not close, ipopt_options={"mu_init": 1e-3} if close else None)
@@ -237,7 +358,23 @@ def solve_slot_grid(s: OcpSetup, slot_modes: np.ndarray, relaxed: NlpResult,
 
 @dataclass
 class FixedModeOutcome:
-    """The final fixed-mode solution and the model it was solved on."""
+    """The final fixed-mode solution and the model it was solved on.
+
+    Attributes
+    ----------
+    model : SystemModel
+        The model of the final solve.
+    x0 : numpy.ndarray
+        Its initial state.
+    integer : NlpResult
+        The final fixed-mode solution.
+    nlp : TranscribedNlp
+        Its NLP.
+    relaxed : NlpResult
+        The relaxed optimum (the better one of the two solves).
+    valve_dynamics : bool
+        True when ``model`` keeps the valve dynamics.
+    """
 
     model: SystemModel
     x0: np.ndarray
@@ -274,7 +411,28 @@ def solve_fixed_modes(s: OcpSetup, slot_modes: np.ndarray, grid: NlpResult, grid
     The relaxation is non-convex: its local optimum can lie above an integer point, so it is re-solved
     from the integer point on the grid and the better one kept.  Measured: re-solving it from the
     switching-time solution averaged onto the grid took 450-780 iterations and still ended above that
-    solution, so that is not done."""
+    solution, so that is not done.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    slot_modes : numpy.ndarray
+        Rounded mode per slot.
+    grid : NlpResult
+        The fixed-mode solution on the slot grid.
+    grid_nlp : TranscribedNlp
+        Its NLP.
+    relaxed : NlpResult
+        The relaxed optimum.
+    relaxed_nlp : TranscribedNlp
+        The relaxed NLP.
+
+    Returns
+    -------
+    FixedModeOutcome
+        The final solution, its model and the relaxation kept.
+    """
     tasks = [partial(_switching_times, s, slot_modes, grid, grid_nlp, relaxed)]
     resolve = grid.success and grid.energy < relaxed.energy
     if resolve:
@@ -298,8 +456,24 @@ def solve_fixed_modes(s: OcpSetup, slot_modes: np.ndarray, grid: NlpResult, grid
 
 
 def search_switches(s: OcpSetup, slot_modes: np.ndarray, fixed: FixedModeOutcome) -> np.ndarray:
-    """Best-first local search over neighbouring sequences (``[solver] switch_search`` re-solves);
-    updates ``fixed`` in place, returns the sequence."""
+    """Best-first local search over neighbouring sequences (``[solver] switch_search`` re-solves).
+
+    Updates ``fixed`` in place.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    slot_modes : numpy.ndarray
+        Rounded mode per slot.
+    fixed : FixedModeOutcome
+        The fixed-mode outcome, updated with the best sequence's solution.
+
+    Returns
+    -------
+    numpy.ndarray
+        The best sequence found.
+    """
     slot_modes, fixed.integer, fixed.nlp, tried = switch_search(
         fixed.model, s.tight, s.modes, s.params, fixed.x0, slot_modes, fixed.integer, fixed.nlp,
         budget=s.problem.switch_search, quick=s.quick, hessian=s.hessian, print_level=s.print_level,
@@ -311,10 +485,33 @@ def search_switches(s: OcpSetup, slot_modes: np.ndarray, fixed: FixedModeOutcome
 
 def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
                        p_max: float) -> tuple[Verification, TargetCorrection | None, np.ndarray]:
-    """Replay the schedule on the full model; where it misses a target, shoot on the full model with
-    one speed factor per target (measured: re-solving the NLP with shifted targets failed to converge).
+    """Replay the schedule on the full model; correct the speeds where it misses a target.
 
-    Returns the verification, the correction (None if not needed) and the final speed references."""
+    Where it misses a target, shoot on the full model with one speed factor per target (measured: re-solving the NLP
+    with shifted targets failed to converge).
+
+    Returns the verification, the correction (None if not needed) and the final speed references.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    slot_modes : numpy.ndarray
+        Mode per slot.
+    integer : NlpResult
+        The fixed-mode solution.
+    p_max : float
+        Upper pressure bound [Pa].
+
+    Returns
+    -------
+    verification : Verification
+        The final schedule on the full model.
+    correction : TargetCorrection or None
+        The correction, None if not needed.
+    omega_ref : numpy.ndarray
+        The final shaft-speed references per slot [rad/s].
+    """
 
     def verify(omega: np.ndarray) -> Verification:
         sched = modes_to_schedule(s.modes, slot_modes, integer.slot_lengths, omega, s.topology.pump)

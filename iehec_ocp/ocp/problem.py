@@ -105,6 +105,57 @@ class OcpProblem:
 
     ``model`` and ``conventional_model`` are model-file paths, or ``None`` for a problem built in
     Python without a file.  The fields are keyword-only.
+
+    Attributes
+    ----------
+    name : str
+        Problem name (file names, tables).
+    model : pathlib.Path or None
+        The IEHEC model file.
+    horizon : float
+        Length of the cycle [s].
+    slot : float
+        Length of a mode / control slot [s].
+    targets : tuple of Target
+        Target positions, times on the slot grid.
+    relief_margin : float
+        Every pressure stays below the relief setting minus this [Pa].
+    p_min : float
+        Every pressure stays above this [Pa] (cavitation, charge).
+    v_max : float
+        Bound on the piston speeds [m/s].
+    min_dwell : float
+        Minimum time between two valve switches [s].
+    max_switches : int or None
+        Switch budget (None: no limit).
+    valves : str
+        Mode set, one of :data:`VALVE_OPTIONS`.
+    regularisation : float
+        Weight of the shaft-speed smoothing term [J per (delta omega_ref / n_max)^2].
+    hessian : str
+        IPOPT Hessian, one of :data:`HESSIANS`.
+    elements_per_slot : int
+        Collocation elements per slot.
+    degree : int
+        Radau collocation points per element.
+    max_iter : int
+        IPOPT iteration limit.
+    valve_dynamics : bool
+        Final fixed-mode re-solve on the model with the valve signal states.
+    switch_search : int
+        Fixed-mode re-solves allowed for moving switches by one slot.
+    starts : tuple of str
+        Warm starts of the relaxation, from :data:`STARTS`.
+    transcription : str
+        One of :data:`TRANSCRIPTION_NAMES`.
+    conventional_model : pathlib.Path or None
+        The valve-controlled baseline's model file.
+    initial : dict
+        State (or cylinder position) name -> initial value (SI).
+    params : dict
+        Parameter name -> override (SI).
+    source : str
+        The problem file, named in messages.
     """
 
     name: str
@@ -138,7 +189,18 @@ class OcpProblem:
         return int(round(self.horizon / self.slot))
 
     def with_(self, **changes) -> OcpProblem:
-        """A copy with some fields replaced (validated again)."""
+        """A copy with some fields replaced (validated again).
+
+        Parameters
+        ----------
+        **changes
+            Field name -> new value.
+
+        Returns
+        -------
+        OcpProblem
+            The validated copy.
+        """
         out = replace(self, **changes)
         validate_problem(out)
         return out
@@ -212,6 +274,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     Returns
     -------
     OcpProblem
+        The problem, SI values, paths resolved.
 
     Raises
     ------
@@ -250,6 +313,11 @@ def _on_grid(t: float, slot: float) -> bool:
 
 def validate_problem(prob: OcpProblem) -> None:
     """Check the consistency of a problem (times on the slot grid, ...).
+
+    Parameters
+    ----------
+    prob : OcpProblem
+        The problem.
 
     Raises
     ------

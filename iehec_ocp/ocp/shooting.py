@@ -79,20 +79,68 @@ class MultipleShooting:
 
     def build(self, model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ...], params: np.ndarray,
               x0: np.ndarray, *, fixed_modes=None, switching_times: bool = True) -> ShootingNlp:
-        """The multiple-shooting NLP (see :class:`~iehec_ocp.ocp.nlp.TranscribedNlp`)."""
+        """The multiple-shooting NLP (see :class:`~iehec_ocp.ocp.nlp.TranscribedNlp`).
+
+        Parameters
+        ----------
+        model : SystemModel
+            Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
+        problem : OcpProblem
+            Horizon, slots, targets, constraints and solver settings.
+        modes : tuple[Mode, ...]
+            The modes (``modes[0]`` all valves closed).
+        params : numpy.ndarray
+            Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
+        x0 : numpy.ndarray
+            Initial state (SI, ``model`` order).
+        fixed_modes : array_like of int, optional
+            One mode per slot: the fixed-mode problem; without it the relaxed one.
+        switching_times : bool, optional
+            With ``fixed_modes``: optimise the stage durations (else they stay on the slot grid).
+
+        Returns
+        -------
+        ShootingNlp
+            The multiple-shooting NLP, ready to solve.
+        """
         return ShootingNlp(model, problem, modes, params, x0, fixed_modes=fixed_modes,
                            switching_times=switching_times, settings=self)
 
     def describe(self) -> str:
-        """Short description for the log."""
+        """Short description for the log.
+
+        Returns
+        -------
+        str
+            E.g. ``"multiple shooting (CVODES), one interval per slot"``.
+        """
         how = f"RK4, {self.rk4_steps} steps/slot" if self.integrator == "rk4" else \
             f"CVODES, tol {self.reltol:g}"
         return f"multiple shooting ({how}), one interval per slot"
 
 
 class ShootingNlp(TranscribedNlp):
-    """The multiple-shooting NLP of one problem (relaxed or fixed-mode); see
-    :class:`~iehec_ocp.ocp.nlp.TranscribedNlp` for the parameters, plus ``settings``."""
+    """The multiple-shooting NLP of one problem (relaxed or fixed-mode).
+
+    Parameters
+    ----------
+    model : SystemModel
+        Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
+    problem : OcpProblem
+        Horizon, slots, targets, constraints and solver settings.
+    modes : tuple[Mode, ...]
+        The modes (``modes[0]`` all valves closed).
+    params : numpy.ndarray
+        Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
+    x0 : numpy.ndarray
+        Initial state (SI, ``model`` order).
+    fixed_modes : array_like of int, optional
+        One mode per slot: the fixed-mode problem; without it the relaxed one.
+    switching_times : bool, optional
+        With ``fixed_modes``: optimise the stage durations (else they stay on the slot grid).
+    settings : MultipleShooting, optional
+        Integrator and its settings.
+    """
 
     expand = False  # integrator calls (or an RK4 loop) in the graph
 
@@ -120,8 +168,23 @@ class ShootingNlp(TranscribedNlp):
         return z, p, h * self.dynamics.G(z, w, om), h * pel
 
     def slot_integrator(self, n_out: int = 1, exact: bool = False) -> ca.Function:
-        """``F(z0, p) -> (zf, qf)``: states (nx, n_out) and cumulative energy [kJ] (1, n_out) at
-        ``n_out`` equidistant points of one slot, ``p = [w; omega_ref / n_max; h]``."""
+        """``F(z0, p) -> (zf, qf)``: one slot integrated, ``p = [w; omega_ref / n_max; h]``.
+
+        ``zf`` holds the states (nx, n_out) and ``qf`` the cumulative energy [kJ] (1, n_out) at ``n_out`` equidistant
+        points of the slot.
+
+        Parameters
+        ----------
+        n_out : int, optional
+            Number of output points.
+        exact : bool, optional
+            Integrate the exact 0.90 / 0.86 rule (else the smoothed one).
+
+        Returns
+        -------
+        casadi.Function
+            The integrator.
+        """
         z, p, ode, quad = self._dae(exact)
         grid = [k / n_out for k in range(1, n_out + 1)]
         st = self.settings
@@ -191,8 +254,28 @@ class ShootingNlp(TranscribedNlp):
     # -- initial guess -------------------------------------------------------------------
     def guess(self, t: np.ndarray, x: np.ndarray, omega_ref: np.ndarray, weights: np.ndarray | None = None,
               stage_durations: np.ndarray | None = None) -> np.ndarray:
-        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls: the node
-        states at the slot ends."""
+        """Initial primal vector from a trajectory ``x(t)`` (SI, model order) and controls.
+
+        The node states at the slot ends.
+
+        Parameters
+        ----------
+        t : numpy.ndarray
+            Times of the trajectory [s].
+        x : numpy.ndarray
+            States along it (SI, model order), one row per time.
+        omega_ref : numpy.ndarray
+            Shaft-speed reference per slot [rad/s].
+        weights : numpy.ndarray, optional
+            Mode weights per slot, shape (N, M) (relaxed problem; default from the fixed modes).
+        stage_durations : numpy.ndarray, optional
+            Stage durations [s] (fixed-mode problem with switching times).
+
+        Returns
+        -------
+        numpy.ndarray
+            The primal vector.
+        """
         h = self.slot_lengths_of(stage_durations)
         h = np.full(self.N, self.problem.slot) if h is None else h
         tb = np.cumsum(h)
@@ -207,8 +290,28 @@ class ShootingNlp(TranscribedNlp):
         return fn
 
     def unpack(self, xopt: np.ndarray, stats: dict, wall: float, lam_g=None, lam_x=None) -> NlpResult:
-        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp.NlpResult`; the trajectory is each
-        slot integrated from its node (``output_points`` per slot), with the exact rule's energy."""
+        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp.NlpResult`.
+
+        The trajectory is each slot integrated from its node (``output_points`` per slot), with the exact rule's energy.
+
+        Parameters
+        ----------
+        xopt : numpy.ndarray
+            Primal solution vector.
+        stats : dict
+            IPOPT statistics (``solver.stats()``).
+        wall : float
+            Solve wall time [s].
+        lam_g : numpy.ndarray, optional
+            Constraint multipliers.
+        lam_x : numpy.ndarray, optional
+            Bound multipliers.
+
+        Returns
+        -------
+        NlpResult
+            Energies, controls, slot lengths and the integrated trajectory.
+        """
         nx, N, n = self.model.nx, self.N, self.settings.output_points
         Z = xopt[:nx * N].reshape((nx, N), order="F")
         w, om = self._unpack_controls(xopt)

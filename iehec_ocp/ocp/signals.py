@@ -24,8 +24,26 @@ __all__ = ["signal_function", "cylinder_positions", "TargetPoint", "PathConstrai
 
 def signal_function(model: SystemModel, names: tuple[str, ...], params: np.ndarray,
                     nominal: np.ndarray | None = None) -> ca.Function:
-    """``F(z) -> [signal values]`` (SI) at ``params`` with the inputs at ``u0``; ``x = z * nominal``
-    (``nominal`` default: 1, i.e. ``z`` is the SI state)."""
+    """``F(z) -> [signal values]`` (SI) at ``params`` with the inputs at ``u0``.
+
+    ``x = z * nominal`` (``nominal`` default: 1, i.e. ``z`` is the SI state).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The model.
+    names : tuple[str, ...]
+        State or output names.
+    params : numpy.ndarray
+        Parameter vector.
+    nominal : numpy.ndarray, optional
+        State scaling (default 1).
+
+    Returns
+    -------
+    casadi.Function
+        The function.
+    """
     nom = np.ones(model.nx) if nominal is None else np.asarray(nominal, float)
     z = ca.SX.sym("z", model.nx)
     expr = ca.vertcat(*[model.signal(n) for n in names]) if names else ca.SX(0, 1)
@@ -36,7 +54,24 @@ def signal_function(model: SystemModel, names: tuple[str, ...], params: np.ndarr
 
 def cylinder_positions(model: SystemModel, topology: IehecTopology, x: np.ndarray,
                        params: np.ndarray) -> dict[str, float]:
-    """Cylinder name -> piston position [m] at the state ``x`` (SI, ``model`` order)."""
+    """Cylinder name -> piston position [m] at the state ``x`` (SI, ``model`` order).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The model.
+    topology : IehecTopology
+        Its IEHEC roles.
+    x : numpy.ndarray
+        State (SI, ``model`` order).
+    params : numpy.ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    dict[str, float]
+        Cylinder name -> piston position [m].
+    """
     names = tuple(c.position for c in topology.cylinders)
     vals = np.asarray(signal_function(model, names, params)(np.asarray(x, float))).ravel()
     return {c.name: float(v) for c, v in zip(topology.cylinders, vals, strict=True)}
@@ -69,6 +104,12 @@ class PathConstraints:
 
     Attributes
     ----------
+    model : SystemModel
+        The optimiser model.
+    params : numpy.ndarray
+        Its parameter vector.
+    nominal : numpy.ndarray
+        State scaling (``x = z * nominal``).
     p_max : float
         Upper pressure bound (main relief setting minus the margin) [Pa].
     pressure_nodes : tuple of str
@@ -96,7 +137,18 @@ class PathConstraints:
     _functions: dict = field(default_factory=dict, repr=False)
 
     def function(self, names: tuple[str, ...]) -> ca.Function:
-        """``F(z) -> values`` of some signals at the scaled state ``z`` (built once per name tuple)."""
+        """``F(z) -> values`` of some signals at the scaled state ``z`` (built once per name tuple).
+
+        Parameters
+        ----------
+        names : tuple[str, ...]
+            Signal names.
+
+        Returns
+        -------
+        casadi.Function
+            ``F(z)`` of the signals at the scaled state ``z``.
+        """
         key = tuple(names)
         if key not in self._functions:
             self._functions[key] = signal_function(self.model, key, self.params, self.nominal)
@@ -113,7 +165,20 @@ class PathConstraints:
         return tuple(tp for tp in self.targets if tp.state is None)
 
     def values(self, names: tuple[str, ...], X: np.ndarray) -> np.ndarray:
-        """Signal values along a trajectory ``X`` (SI states, one row per point): shape (points, signals)."""
+        """Signal values along a trajectory ``X`` (SI states, one row per point): shape (points, signals).
+
+        Parameters
+        ----------
+        names : tuple[str, ...]
+            Signal names.
+        X : numpy.ndarray
+            SI states, one row per point.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (points, signals).
+        """
         X = np.atleast_2d(np.asarray(X, float))
         F = self.function(tuple(names)).map(X.shape[0])
         return np.asarray(F((X / self.nominal).T), float).reshape(len(names), X.shape[0]).T
@@ -121,10 +186,31 @@ class PathConstraints:
 
 def path_constraints(model: SystemModel, topology: IehecTopology, problem: OcpProblem, params: np.ndarray,
                      p_max: float) -> PathConstraints:
-    """The bounds of ``problem`` on ``model``: every main pressure in ``[p_min, p_max]`` (the reliefs stay
-    closed), ``|piston speed| <= v_max``, ``|omega| <= n_max``, each target within its tolerance.
+    """The bounds of ``problem`` on ``model``: pressures, piston speeds, shaft speed, targets.
 
-    ``topology`` must be evaluated at ``params`` (its ``n_max``)."""
+    Every main pressure in ``[p_min, p_max]`` (the reliefs stay closed), ``|piston speed| <= v_max``, ``|omega| <=
+    n_max``, each target within its tolerance.  ``topology`` must be evaluated at ``params`` (its ``n_max``).
+
+    ``topology`` must be evaluated at ``params`` (its ``n_max``).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The optimiser model.
+    topology : IehecTopology
+        Its IEHEC roles, evaluated at ``params``.
+    problem : OcpProblem
+        The constraints and targets.
+    params : numpy.ndarray
+        Parameter vector.
+    p_max : float
+        Upper pressure bound [Pa].
+
+    Returns
+    -------
+    PathConstraints
+        The bounds and target points.
+    """
     nx = model.nx
     lb, ub = np.full(nx, -np.inf), np.full(nx, np.inf)
     nodes = [topology.line1, topology.line2] + [n for c in topology.cylinders for n in (c.chamber_A, c.chamber_B)]

@@ -41,6 +41,22 @@ class OcpSolution:
         The integer schedule on the full model.
     thesis : Verification
         The thesis schedule with the velocity PI on the same cycle (full model).
+    timings : dict
+        Wall times of each step [s].
+    pump : str
+        Name of the IEHEC pump component.
+    thesis_schedule : Schedule or None
+        The thesis schedule.
+    grid : NlpResult or None
+        The fixed-mode solution on the slot grid.
+    reduced_integer : NlpResult or None
+        The final solution on the quasi-static model (None with valve dynamics).
+    final_stage : str
+        How the final solve was made (switching times or slot grid, valve model).
+    omega_ref : numpy.ndarray or None
+        Final shaft-speed references per slot [rad/s] (after the correction).
+    correction : TargetCorrection or None
+        The target correction, None if not needed.
     sequential : Verification
         The few-switch sequential schedule with the velocity PI (full model).
     conventional : ConventionalRun or None
@@ -49,8 +65,6 @@ class OcpSolution:
         Upper pressure bound of the optimiser [Pa].
     transcription : str
         Description of the transcription used.
-    timings : dict
-        Wall times of each step [s].
     """
 
     problem: OcpProblem
@@ -88,16 +102,29 @@ class OcpSolution:
         """Relative gap ``(final integer solution - relaxed) / |relaxed|`` on the optimiser model.
 
         Negative when the switching-time solution (off the slot grid) beats the best local optimum the
-        relaxation found; with ``valve_dynamics`` the final model differs from the relaxation's."""
+        relaxation found; with ``valve_dynamics`` the final model differs from the relaxation's.
+        """
         return (self.integer.energy - self.relaxed.energy) / max(abs(self.relaxed.energy), 1e-9)
 
     def to_schedule(self) -> Schedule:
-        """The optimal schedule (``iehec.omega_ref`` and the eight valve commands per slot)."""
+        """The optimal schedule (``iehec.omega_ref`` and the eight valve commands per slot).
+
+        Returns
+        -------
+        Schedule
+            One row per slot and a closing row.
+        """
         omega = self.integer.omega_ref if self.omega_ref is None else self.omega_ref
         return modes_to_schedule(self.modes, self.slot_modes, self.integer.slot_lengths, omega, self.pump)
 
     def summary(self) -> dict:
-        """Key numbers as a flat dict (J, s)."""
+        """Key numbers as a flat dict (J, s).
+
+        Returns
+        -------
+        dict
+            Name -> energy [J], time [s] or count.
+        """
         v, th = self.verification, self.thesis
         return {
             "relaxed_energy_J": self.relaxed.energy, "integer_energy_J": self.integer.energy,
@@ -112,7 +139,13 @@ class OcpSolution:
         }
 
     def table(self) -> str:
-        """A text table of the results."""
+        """A text table of the results.
+
+        Returns
+        -------
+        str
+            One line per solution and reference: energy, targets, constraints.
+        """
         v, th = self.verification, self.thesis
         rows = [
             ("relaxed optimum (best local, quasi-static valves, slot grid)", self.relaxed.energy),
@@ -162,7 +195,13 @@ class OcpSolution:
         return "\n".join(lines)
 
     def breakdown(self) -> str:
-        """Where the electric energy goes (kJ), optimal schedule against the references, on the full model."""
+        """Where the electric energy goes (kJ), optimal schedule against the references, on the full model.
+
+        Returns
+        -------
+        str
+            One column per schedule, one line per energy item [kJ].
+        """
         cols = [("optimal", self.verification), ("thesis", self.thesis)]
         if self.sequential is not None:
             cols.append(("sequential", self.sequential))

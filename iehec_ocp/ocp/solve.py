@@ -39,8 +39,9 @@ __all__ = ["OcpError", "OcpSolution", "solve_problem"]
 def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[str], None] = print,
                   hessian: str | None = None, print_level: int = 0,
                   transcription: Transcription | None = None) -> OcpSolution:
-    """Run the whole pipeline on one problem, its models read from ``problem.model`` and
-    ``problem.conventional_model``.
+    """Run the whole pipeline on one problem, its models read from its model files.
+
+    The files are ``problem.model`` and ``problem.conventional_model``.
 
     Parameters
     ----------
@@ -56,6 +57,11 @@ def solve_problem(problem: OcpProblem, *, quick: bool = False, log: Callable[[st
         IPOPT print level (5: one line per iteration, every 10th printed).
     transcription : Transcription, optional
         See :class:`~iehec_ocp.ocp.ocp.Ocp`.
+
+    Returns
+    -------
+    OcpSolution
+        The solution (see :class:`~iehec_ocp.ocp.ocp.Ocp`).
 
     Raises
     ------

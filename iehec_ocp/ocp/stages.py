@@ -27,7 +27,20 @@ def _cuts(problem: OcpProblem) -> set[int]:
 
 
 def mode_stages(problem: OcpProblem, slot_modes: np.ndarray) -> list[Stage]:
-    """Runs of equal modes, split at target times: (mode, slot indices)."""
+    """Runs of equal modes, split at target times: (mode, slot indices).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The target times.
+    slot_modes : numpy.ndarray
+        Mode per slot.
+
+    Returns
+    -------
+    list[Stage]
+        ``(mode, slot indices)`` per stage.
+    """
     cut = _cuts(problem)
     stages: list[Stage] = []
     for i, m in enumerate(np.asarray(slot_modes, int)):
@@ -39,7 +52,20 @@ def mode_stages(problem: OcpProblem, slot_modes: np.ndarray) -> list[Stage]:
 
 
 def stage_segments(problem: OcpProblem, stages: list[Stage]) -> list[tuple[int, int, float]]:
-    """Stage ranges ``[a, b)`` between target times with their fixed lengths [s]."""
+    """Stage ranges ``[a, b)`` between target times with their fixed lengths [s].
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The target times and slot length.
+    stages : list[Stage]
+        The stages (:func:`mode_stages`).
+
+    Returns
+    -------
+    list[tuple[int, int, float]]
+        ``(a, b, length [s])`` per segment.
+    """
     cuts = sorted({0} | _cuts(problem) | {problem.n_slots})
     out = []
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
@@ -50,13 +76,40 @@ def stage_segments(problem: OcpProblem, stages: list[Stage]) -> list[tuple[int, 
 
 
 def stage_lower_bound(problem: OcpProblem, stage: Stage) -> float:
-    """Smallest duration of a stage [s]."""
+    """Smallest duration of a stage [s].
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The slot length.
+    stage : Stage
+        ``(mode, slot indices)``.
+
+    Returns
+    -------
+    float
+        The lower bound [s].
+    """
     return MIN_STAGE_SHARE * problem.slot * len(stage[1])
 
 
 def dwell_groups(problem: OcpProblem, stages: list[Stage]) -> list[list[int]]:
-    """Stage groups forming one mode run, except the last run, whose duration lower bound would not
-    already imply the dwell time."""
+    """Stage groups forming one mode run whose lower bounds do not already imply the dwell time.
+
+    The last run is excluded (it need not meet the dwell time).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The dwell time and slot length.
+    stages : list[Stage]
+        The stages (:func:`mode_stages`).
+
+    Returns
+    -------
+    list[list[int]]
+        Stage indices per run.
+    """
     runs: list[list[int]] = []
     for j, (m, _) in enumerate(stages):
         if runs and stages[runs[-1][-1]][0] == m:
@@ -68,7 +121,20 @@ def dwell_groups(problem: OcpProblem, stages: list[Stage]) -> list[list[int]]:
 
 
 def slot_share(stages: list[Stage], n_slots: int) -> np.ndarray:
-    """Matrix (N, stages): slot length = ``slot_share @ stage durations``."""
+    """Matrix (N, stages): slot length = ``slot_share @ stage durations``.
+
+    Parameters
+    ----------
+    stages : list[Stage]
+        The stages.
+    n_slots : int
+        Number of slots ``N``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (N, stages).
+    """
     out = np.zeros((n_slots, len(stages)))
     for j, (_, slots) in enumerate(stages):
         out[slots, j] = 1.0 / len(slots)

@@ -76,8 +76,28 @@ class Verification:
 
 def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_ref,
                       pump: str = "iehec") -> Schedule:
-    """The schedule file of a solution: one row per slot, ``<pump>.omega_ref`` and every valve command,
-    plus a closing row at the end of the horizon (all valves closed, zero speed reference)."""
+    """The schedule file of a solution: ``<pump>.omega_ref`` and every valve command per slot.
+
+    One row per slot, plus a closing row at the end of the horizon (all valves closed, zero speed reference).
+
+    Parameters
+    ----------
+    modes : tuple[Mode, ...]
+        The modes.
+    slot_modes : array_like of int
+        Mode per slot.
+    slot_lengths : array_like
+        Slot lengths [s].
+    omega_ref : array_like
+        Shaft-speed reference per slot [rad/s].
+    pump : str, optional
+        Name of the IEHEC pump component.
+
+    Returns
+    -------
+    Schedule
+        The schedule.
+    """
     slot_modes = np.asarray(slot_modes, int)
     h = np.asarray(slot_lengths, float)
     t = np.concatenate([[0.0], np.cumsum(h)[:-1]])
@@ -93,15 +113,56 @@ def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_r
 
 def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule, x0: np.ndarray,
                     params: np.ndarray, *, p_max: float, rtol: float = 1e-4) -> Verification:
-    """Replay ``schedule`` on the full model and check targets and constraints."""
+    """Replay ``schedule`` on the full model and check targets and constraints.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model.
+    problem : OcpProblem
+        Targets and constraints.
+    schedule : Schedule
+        The schedule to replay.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    p_max : float
+        Upper pressure bound [Pa].
+    rtol : float, optional
+        Relative integrator tolerance.
+
+    Returns
+    -------
+    Verification
+        Energies, target errors and constraint violations of the replay.
+    """
     sim = Simulator(plant, rtol=rtol, atol=rtol, dt_out=2e-3)
     res = sim.run(schedule, problem.horizon, x0=x0, params=params)
     return assess_result(res, plant, problem, p_max)
 
 
 def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem, p_max: float) -> Verification:
-    """Target errors (the cylinders' position signals), constraint violations and the energy account of a
-    simulation of ``plant`` on the problem's cycle."""
+    """Target errors, constraint violations and energy account of a run on the problem's cycle.
+
+    Target errors are taken on the cylinders' position signals.
+
+    Parameters
+    ----------
+    res : SimulationResult
+        Simulation of ``plant``.
+    plant : SystemModel
+        The full model.
+    problem : OcpProblem
+        Targets and constraints.
+    p_max : float
+        Upper pressure bound [Pa].
+
+    Returns
+    -------
+    Verification
+        The assessment.
+    """
     topo = iehec_topology(plant, res.params)
     errs = {}
     met = True
@@ -125,6 +186,17 @@ def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem
 
 
 def main_relief_valves(plant: SystemModel) -> list[str]:
-    """Names of the relief valves outside the charge circuit."""
+    """Names of the relief valves outside the charge circuit.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The circuit.
+
+    Returns
+    -------
+    list[str]
+        Relief valve names.
+    """
     return list(plant.topology.hydraulics.main_reliefs)
 
