@@ -207,7 +207,13 @@ def _cmd_sweep(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``iehec-ocp``."""
+    """The argument parser of ``iehec-ocp``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser with every sub-command.
+    """
     p = argparse.ArgumentParser(
         prog="iehec-ocp",
         description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
@@ -307,6 +313,16 @@ def main(argv: list[str] | None = None) -> int:
     :class:`~iehec_ocp.io.validation.RangeWarning` too.  A command's output folder is replaced
     only when its run completed (:mod:`iehec_ocp.io.output_folder`): after exit status 2, 130 or
     a failed run, ``--out`` is as it was.
+
+    Parameters
+    ----------
+    argv : list[str], optional
+        Command-line arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status (0, 1, 2 or 130, as above).
     """
     args = build_parser().parse_args(argv)  # before the imports below: --help needs neither numpy nor casadi
     if args.command == "simulate" and "numpy" not in sys.modules:

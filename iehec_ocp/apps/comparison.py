@@ -52,6 +52,10 @@ class ComparisonResult:
         (time, cylinder -> target position) of the cycle.
     reached : dict
         (circuit, time, cylinder) -> reached position [m].
+    phase : float
+        Length of each phase of the cycle [s] (out and back).
+    tolerance : float
+        Target tolerance of the reached positions [m] (informative; not used in the tables).
     """
 
     iehec: SimulationResult
@@ -69,7 +73,13 @@ class ComparisonResult:
             self.accounts["conventional", "cycle"].electric["total"]
 
     def target_errors(self) -> dict[tuple[str, float, str], float]:
-        """(circuit, time, cylinder) -> reached minus target [m]."""
+        """(circuit, time, cylinder) -> reached minus target [m].
+
+        Returns
+        -------
+        dict[tuple[str, float, str], float]
+            Signed errors [m].
+        """
         out = {}
         for t, tgt in self.targets:
             for circuit in ("iehec", "conventional"):
@@ -78,7 +88,13 @@ class ComparisonResult:
         return out
 
     def rows(self) -> list[dict]:
-        """One row per circuit and phase: energies [J] and their breakdown."""
+        """One row per circuit and phase: energies [J] and their breakdown.
+
+        Returns
+        -------
+        list[dict]
+            One dict per (circuit, phase).
+        """
         rows = []
         for (circuit, phase), acc in self.accounts.items():
             row = {"circuit": circuit, "phase": phase, "electric_total": acc.electric["total"]}
@@ -97,6 +113,18 @@ class ComparisonResult:
 
         ``metering_<valve>_<edge>`` for the edges of each 4/3 valve, ``metering_<valve>``
         for each fast on/off valve: the integral of ``Q dp`` over the phase.
+
+        Parameters
+        ----------
+        circuit : str
+            ``"iehec"`` or ``"conventional"``.
+        phase : str
+            A phase of :data:`PHASES`, or ``"cycle"``.
+
+        Returns
+        -------
+        dict[str, float]
+            Name -> throttling energy [J].
         """
         r = self.iehec if circuit == "iehec" else self.conventional
         if phase != "cycle":
@@ -113,7 +141,13 @@ class ComparisonResult:
         return out
 
     def table(self) -> str:
-        """The comparison as a text table (kJ) with the ratio and reached targets."""
+        """The comparison as a text table (kJ) with the ratio and reached targets.
+
+        Returns
+        -------
+        str
+            The table.
+        """
         lines = [f"{'':<28}" + "".join(f"{c[:4] + ' ' + p:>16}" for c in ("iehec", "conventional")
                                        for p in (*PHASES, "cycle"))]
         keys = ["electric_total", "regenerated", "loss_throttling", "loss_relief", "loss_check_valves",
@@ -131,7 +165,18 @@ class ComparisonResult:
         return "\n".join(lines)
 
     def to_csv(self, path) -> Path:
-        """Write :meth:`rows` as CSV (whole or not at all)."""
+        """Write :meth:`rows` as CSV (whole or not at all).
+
+        Parameters
+        ----------
+        path : path-like
+            Destination ``.csv`` file.
+
+        Returns
+        -------
+        Path
+            ``path`` as a :class:`pathlib.Path`.
+        """
         rows = self.rows()
         cols = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("circuit", "phase"), k))
         buf = io.StringIO()
@@ -141,7 +186,18 @@ class ComparisonResult:
         return write_atomic(path, buf.getvalue())
 
     def figures(self, out_dir) -> dict[str, list[Path]]:
-        """Stacked energy bars and the Fig. 7.7-7.12 analogues."""
+        """Stacked energy bars and the Fig. 7.7-7.12 analogues.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            Folder to write into.
+
+        Returns
+        -------
+        dict[str, list[Path]]
+            Figure key -> the written files (PNG and PDF).
+        """
         out_dir = Path(out_dir)
         files = {"energy_bars": self._energy_bars(out_dir / "comparison_energy")}
         for label, r, figs in (("iehec", self.iehec, ("7.7", "7.8", "7.9")),

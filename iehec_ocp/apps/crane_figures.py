@@ -90,11 +90,15 @@ def draw_crane(ax, theta, values: dict[str, float], *, color: str = "k", alpha: 
     Parameters
     ----------
     ax : matplotlib axes
+        Axes to draw on.
     theta : (float, float)
         ``(theta1, theta2)`` [rad].
     values : dict
         Numeric crane parameters (SI).
-    color, alpha : matplotlib style of this pose.
+    color : str, optional
+        Matplotlib colour of this pose.
+    alpha : float, optional
+        Opacity of this pose, in [0, 1].
     label : str, optional
         Legend label (on the booms).
     cylinders : bool
@@ -120,7 +124,20 @@ def draw_crane(ax, theta, values: dict[str, float], *, color: str = "k", alpha: 
 
 
 def pose_times(result: SimulationResult, n_poses: int = 5) -> np.ndarray:
-    """``n_poses`` sample times spread over the result (ends included) [s]."""
+    """``n_poses`` sample times spread over the result (ends included) [s].
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The simulation.
+    n_poses : int, optional
+        Number of times.
+
+    Returns
+    -------
+    numpy.ndarray
+        Times [s], shape (n_poses,).
+    """
     if n_poses < 1:
         raise ValueError(f"n_poses = {n_poses!r}: must be >= 1")
     return np.linspace(result.t[0], result.t[-1], n_poses)
@@ -150,7 +167,8 @@ def crane_poses_figure(result: SimulationResult, out_stem: str | os.PathLike, *,
 
     Returns
     -------
-    list of Path
+    list[Path]
+        The PNG and PDF files written.
     """
     values = crane_values(result.system, {n: v for n, v in zip(result.system.param_names,
                                                                 result.params, strict=True)
@@ -185,12 +203,16 @@ def tip_path_figure(result: SimulationResult, cycle: JoystickCycle,
     result : SimulationResult
         Simulation of the Cartesian loop under ``cycle.schedule``.
     cycle : JoystickCycle
+        The joystick cycle simulated (its planned line).
     out_stem : path
+        File stem (``.png`` and ``.pdf`` are written).
     title : str, optional
+        Figure title.
 
     Returns
     -------
-    list of Path
+    list[Path]
+        The PNG and PDF files written.
     """
     tip = np.column_stack([result["load.tip_x"], result["load.tip_y"]])
     seg = cycle.end - cycle.start
@@ -229,6 +251,7 @@ def crane_cycle_figures(result: SimulationResult, out_dir: str | os.PathLike, pr
         Any simulation of a crane model (piston ``x``, ``v`` are read as
         outputs).
     out_dir : path
+        Folder to write into.
     prefix : str
         File-name prefix (e.g. the cycle name).
     label : str
@@ -261,6 +284,7 @@ def crane_figures(result: SimulationResult, out_dir: str | os.PathLike, *,
     result : SimulationResult
         Simulation of a crane model.
     out_dir : path
+        Folder to write into.
     cycle : JoystickCycle, optional
         The joystick cycle simulated (adds the tip-path figure).
     prefix, label : str

@@ -94,7 +94,13 @@ def _write_solution(sol, out: Path) -> dict:
 
 
 def add_optimize_parser(sub) -> None:
-    """Add the ``optimize`` sub-command to an ``argparse`` sub-parser collection."""
+    """Add the ``optimize`` sub-command to an ``argparse`` sub-parser collection.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The collection (from ``add_subparsers``).
+    """
     from iehec_ocp.apps.simulate_cli import output_folder_option
 
     p = sub.add_parser("optimize",
@@ -109,7 +115,18 @@ def add_optimize_parser(sub) -> None:
 
 
 def run_from_args(args) -> int:
-    """Entry point for parsed ``argparse`` arguments."""
+    """Entry point for parsed ``argparse`` arguments.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed ``optimize`` arguments.
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     return optimize_command(args.problem, args.out, quick=args.quick, verbose=args.verbose)
 
 

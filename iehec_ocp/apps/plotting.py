@@ -33,7 +33,28 @@ STYLE = {
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.0,
                width: float = 6.5, sharex: bool = True):
-    """A figure and its axes in the report style."""
+    """A figure and its axes in the report style.
+
+    Parameters
+    ----------
+    nrows : int, optional
+        Rows of axes.
+    ncols : int, optional
+        Columns of axes.
+    height : float, optional
+        Height per row [in].
+    width : float, optional
+        Figure width [in].
+    sharex : bool, optional
+        Share the x axis.
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+        The figure.
+    axes : matplotlib.axes.Axes or numpy.ndarray
+        Its axes.
+    """
     import matplotlib as mpl
 
     with mpl.rc_context(STYLE):
@@ -43,7 +64,20 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, height: float = 3.0,
 
 
 def save_figure(fig: Figure, path_stem: str | os.PathLike) -> list[Path]:
-    """Save ``fig`` as ``<stem>.png`` and ``<stem>.pdf`` (each written whole)."""
+    """Save ``fig`` as ``<stem>.png`` and ``<stem>.pdf`` (each written whole).
+
+    Parameters
+    ----------
+    fig : Figure
+        The figure (closed afterwards).
+    path_stem : str | os.PathLike
+        Path without suffix.
+
+    Returns
+    -------
+    list[Path]
+        The two files.
+    """
     import matplotlib as mpl
 
     stem = Path(path_stem)
@@ -68,7 +102,24 @@ def _window(result: SimulationResult, t_max: float | None) -> np.ndarray:
 
 
 def position_figure(result: SimulationResult, stem, title: str, *, t_max: float | None = None) -> list[Path]:
-    """Piston positions [mm] of every cylinder (0 = retracted); PNG and PDF at ``stem``."""
+    """Piston positions [mm] of every cylinder (0 = retracted); PNG and PDF at ``stem``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The simulation.
+    stem : path-like
+        Path without suffix.
+    title : str
+        Figure title.
+    t_max : float, optional
+        Last time plotted [s] (default: all).
+
+    Returns
+    -------
+    list[Path]
+        The PNG and PDF files.
+    """
     fig, ax = new_figure(height=2.8)
     m = _window(result, t_max)
     for c in _cylinders(result):
@@ -79,7 +130,24 @@ def position_figure(result: SimulationResult, stem, title: str, *, t_max: float 
 
 
 def velocity_figure(result: SimulationResult, stem, title: str, *, t_max: float | None = None) -> list[Path]:
-    """Piston velocities [m/s] of every cylinder (+ = extending); PNG and PDF at ``stem``."""
+    """Piston velocities [m/s] of every cylinder (+ = extending); PNG and PDF at ``stem``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The simulation.
+    stem : path-like
+        Path without suffix.
+    title : str
+        Figure title.
+    t_max : float, optional
+        Last time plotted [s] (default: all).
+
+    Returns
+    -------
+    list[Path]
+        The PNG and PDF files.
+    """
     fig, ax = new_figure(height=2.8)
     m = _window(result, t_max)
     for c in _cylinders(result):
@@ -90,7 +158,22 @@ def velocity_figure(result: SimulationResult, stem, title: str, *, t_max: float 
 
 
 def power_figure(result: SimulationResult, stem, title: str) -> list[Path]:
-    """Electric and hydraulic power [kW] of the circuit's main machine(s) (not the boost pump)."""
+    """Electric and hydraulic power [kW] of the circuit's main machine(s) (not the boost pump).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The simulation.
+    stem : path-like
+        Path without suffix.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    list[Path]
+        The PNG and PDF files.
+    """
     s = result.system
     machines = [n.split(".", 1)[1] for n in s.output_names if n.startswith("hydraulic.")]
     machines = [m for m in machines if m != "boost"] or machines
@@ -111,6 +194,15 @@ def thesis_figures(result: SimulationResult, out_dir: str | os.PathLike,
     Fig. 7.1 direction signal; 7.2 valve signals over the first 2 s;
     7.3 shaft speed and its reference; 7.4 piston positions; 7.5 piston
     velocities over the first 6 s; 7.6 IEHEC power.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A thesis-cycle simulation.
+    out_dir : str | os.PathLike
+        Folder to write into.
+    prefix : str, optional
+        File-name prefix.
 
     Returns
     -------

@@ -55,7 +55,23 @@ class Artifact:
 
 @dataclass
 class StudyOutcome:
-    """What one study produced (or why it failed)."""
+    """What one study produced (or why it failed).
+
+    Attributes
+    ----------
+    name : str
+        Study file stem.
+    title : str
+        Study title.
+    artifacts : list of Artifact
+        Figures and tables written.
+    seconds : float
+        Wall time [s].
+    error : str
+        Why it failed (empty: it did not).
+    models : list of str
+        Model files it used.
+    """
 
     name: str
     title: str
@@ -66,15 +82,33 @@ class StudyOutcome:
 
 
 def default_studies_dir() -> Path:
-    """The bundled ``studies/`` (:func:`~iehec_ocp.io.bundled.bundled_file`: installed with the package, or
-    the source tree's), never the working directory's."""
+    """The bundled ``studies/`` folder, never the working directory's.
+
+    Installed with the package, or the source tree's (:func:`~iehec_ocp.io.bundled.bundled_file`).
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
     from iehec_ocp.io.bundled import bundled_file
 
     return bundled_file("studies")
 
 
 def discover_studies(folder: str | Path):
-    """Import every study file of ``folder``; return (name, module) sorted by ``ORDER``."""
+    """Import every study file of ``folder``; return (name, module) sorted by ``ORDER``.
+
+    Parameters
+    ----------
+    folder : str | Path
+        Folder of the study files.
+
+    Returns
+    -------
+    list of tuple
+        ``(name, module)`` pairs, sorted by the modules' ``ORDER``.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"no studies folder {folder}")
@@ -189,6 +223,7 @@ def run_report(out: str | Path = "report", *, quick: bool = False, studies_dir: 
     index : pathlib.Path
         The written ``index.html``.
     outcomes : list of StudyOutcome
+        What each study produced.
     """
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -31,6 +31,24 @@ def number_option(allowed: str, lo: float | None = None, hi: float | None = None
     """An argparse ``type``: a finite number (an integer) in ``(lo, hi)`` (``[lo, hi]`` if ``closed``).
 
     A bad value is an argparse error (exit status 2, the option, the value and ``allowed``).
+
+    Parameters
+    ----------
+    allowed : str
+        What is allowed, in words (quoted in the error).
+    lo : float, optional
+        Lower bound (None: none).
+    hi : float, optional
+        Upper bound (None: none).
+    closed : bool, optional
+        Include the bounds.
+    integer : bool, optional
+        Require an integer.
+
+    Returns
+    -------
+    Callable[[str], float]
+        The parser of the option's value.
     """
     def parse(text: str) -> float:
         try:
@@ -49,8 +67,20 @@ def number_option(allowed: str, lo: float | None = None, hi: float | None = None
 
 
 def output_folder_option(text: str) -> str:
-    """An argparse ``type`` for ``--out``: a folder a run may replace whole
-    (:func:`~iehec_ocp.io.output_folder.check_output_folder`); a bad one is an argparse error (exit 2)."""
+    """An argparse ``type`` for ``--out``: a folder a run may replace whole.
+
+    Checked by :func:`~iehec_ocp.io.output_folder.check_output_folder`; a bad one is an argparse error (exit 2).
+
+    Parameters
+    ----------
+    text : str
+        The option's value.
+
+    Returns
+    -------
+    str
+        ``text`` unchanged.
+    """
     from iehec_ocp.io.output_folder import check_output_folder
 
     try:
@@ -64,13 +94,40 @@ output_folder_option.__name__ = "folder"
 
 
 def gains_option(parser: argparse.ArgumentParser, help: str = "PI gains file") -> None:
-    """Add ``--gains FILE`` with the bundled thesis gains as its default (found beside the package)."""
+    """Add ``--gains FILE`` with the bundled thesis gains as its default (found beside the package).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The (sub-)parser.
+    help : str, optional
+        Help text of the option.
+    """
     parser.add_argument("--gains", default=str(bundled_file(DEFAULT_GAINS)), metavar="FILE",
                         help=f"{help} (default: the bundled {DEFAULT_GAINS})")
 
 
 def build_run(args):
-    """Model, system to integrate, schedule, duration and cycle of ``simulate`` (imports only what it needs)."""
+    """Model, system to integrate, schedule, duration and cycle of ``simulate`` (imports only what it needs).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed ``simulate`` arguments.
+
+    Returns
+    -------
+    model : ModelFile
+        The model file read.
+    system : SystemModel
+        The system to integrate (plant or closed loop).
+    schedule : Schedule
+        The inputs.
+    duration : float
+        Simulated time [s].
+    cycle : Cycle or None
+        The built-in cycle, None for a schedule file.
+    """
     from iehec_ocp.io.model_file import load_model
 
     model = load_model(args.model)
@@ -213,6 +270,18 @@ def _simulation_figures(args, system, model, result, cycle, out: Path) -> dict:
 
 
 def cmd_simulate(args) -> int:
+    """Run ``simulate``: integrate, print the energy account, write the tables and figures into ``--out``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed ``simulate`` arguments.
+
+    Returns
+    -------
+    int
+        Exit status 0 (errors are raised).
+    """
     import math
 
     from iehec_ocp.simulation.energy import energy_account
@@ -258,7 +327,13 @@ def cmd_simulate(args) -> int:
 
 
 def add_simulate_parser(sub) -> None:
-    """The ``simulate`` sub-command and its options."""
+    """The ``simulate`` sub-command and its options.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The collection (from ``add_subparsers``).
+    """
     s = sub.add_parser(
         "simulate", help="simulate a model file on a work cycle or a schedule file",
         description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "

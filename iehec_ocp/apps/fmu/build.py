@@ -24,6 +24,11 @@ COMPILER_CANDIDATES = ("cc", "gcc", "clang")
 def find_compiler() -> list[str]:
     """The C compiler command: ``$CC`` if set, else the first of ``cc``, ``gcc``, ``clang`` on PATH.
 
+    Returns
+    -------
+    list[str]
+        The compiler command and its leading arguments.
+
     Raises
     ------
     FmuExportError
@@ -44,7 +49,15 @@ def find_compiler() -> list[str]:
 
 
 def platform_folder() -> tuple[str, str]:
-    """The FMI 2.0 ``binaries/`` folder of this platform and its shared-library suffix."""
+    """The FMI 2.0 ``binaries/`` folder of this platform and its shared-library suffix.
+
+    Returns
+    -------
+    folder : str
+        E.g. ``"linux64"``.
+    suffix : str
+        E.g. ``".so"``.
+    """
     system, machine = platform.system(), platform.machine().lower()
     bits = "64" if sys.maxsize > 2 ** 32 else "32"
     x86 = machine in ("x86_64", "amd64", "i386", "i686", "x86")
@@ -125,6 +138,11 @@ def pack_fmu(path: str | Path, model_description: str, sources: GeneratedSources
         Shared library, put under ``binaries/<platform>/`` (None: a source-code FMU).
     documentation : str, optional
         Text of ``documentation/index.html``.
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`pathlib.Path`.
     """
     path = Path(path)
     with atomic_path(path) as tmp:  # whole or not at all, with the permissions of a new file

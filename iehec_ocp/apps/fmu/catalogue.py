@@ -49,7 +49,13 @@ class VariableInfo:
     unit: str = ""
 
     def text(self) -> str:
-        """The description attribute of the FMU: description, file source and provenance."""
+        """The description attribute of the FMU: description, file source and provenance.
+
+        Returns
+        -------
+        str
+            The parts joined by ``"; "``.
+        """
         parts = [self.description]
         if self.source:
             parts.append(f"model file {self.source}")
@@ -102,7 +108,18 @@ def read_comments(path: str | Path) -> dict[tuple[str, str], str]:
 
 
 def file_display_unit(key: str) -> str:
-    """The display unit of a model-file key's unit suffix (``"bore_mm"`` -> ``"mm"``), or ``""``."""
+    """The display unit of a model-file key's unit suffix (``"bore_mm"`` -> ``"mm"``), or ``""``.
+
+    Parameters
+    ----------
+    key : str
+        Model-file key, e.g. ``"bore_mm"``.
+
+    Returns
+    -------
+    str
+        The display unit, or ``""`` for an SI or unknown suffix.
+    """
     for suffix, (_, _, display) in SUFFIXES.items():
         if key.endswith(suffix) and len(key) > len(suffix):
             return display

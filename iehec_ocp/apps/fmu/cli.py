@@ -15,7 +15,18 @@ __all__ = ["add_fmu_parsers", "run_export_fmu", "run_export_controller", "DEFAUL
 
 
 def run_export_fmu(args) -> int:
-    """``export-fmu``: write the FMU, print one summary line (and FMPy's verdict with --check)."""
+    """``export-fmu``: write the FMU, print one summary line (and FMPy's verdict with --check).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed ``export-fmu`` arguments.
+
+    Returns
+    -------
+    int
+        Exit status 0 (errors are raised).
+    """
     from iehec_ocp.apps.fmu.errors import FmuExportError
     from iehec_ocp.apps.fmu.export import export_fmu
 
@@ -35,7 +46,18 @@ def run_export_fmu(args) -> int:
 
 
 def run_export_controller(args) -> int:
-    """``export-controller``: write the plain-C velocity PI (and build its example with --build)."""
+    """``export-controller``: write the plain-C velocity PI (and build its example with --build).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed ``export-controller`` arguments.
+
+    Returns
+    -------
+    int
+        Exit status 0 (errors are raised).
+    """
     from iehec_ocp.apps.fmu.controller import build_example, export_velocity_pi_c
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
@@ -61,7 +83,13 @@ def _output_folder(text: str) -> str:
 
 
 def add_fmu_parsers(sub) -> None:
-    """Add ``export-fmu`` and ``export-controller`` to an ``argparse`` sub-parser collection."""
+    """Add ``export-fmu`` and ``export-controller`` to an ``argparse`` sub-parser collection.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The collection (from ``add_subparsers``).
+    """
     from iehec_ocp.apps.fmu.options import ENERGY_CHOICES, KIND_CHOICES, LOOP_CHOICES
 
     e = sub.add_parser(

@@ -56,7 +56,18 @@ class GeneratedSources:
 
 
 def template_path(name: str) -> Path:
-    """Path of a file shipped under ``iehec_ocp/apps/fmu/templates``."""
+    """Path of a file shipped under ``iehec_ocp/apps/fmu/templates``.
+
+    Parameters
+    ----------
+    name : str
+        File name under ``templates/``, e.g. ``"fmu.c"``.
+
+    Returns
+    -------
+    Path
+        The path (in the installed package or the source tree).
+    """
     return Path(str(resources.files("iehec_ocp.apps.fmu").joinpath("templates", name)))
 
 
@@ -135,6 +146,7 @@ def generate_sources(model: FmuModel, directory: str | Path) -> GeneratedSources
     Returns
     -------
     GeneratedSources
+        The folder, the compile units, every file written and the GUID.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -84,6 +84,11 @@ def velocity_pi_law(plant: SystemModel, gains: PIGains, *, name: str = "iehec_ve
     source : str
         Where the plant comes from, for messages.
 
+    Returns
+    -------
+    VelocityPiLaw
+        The law as a ``casadi.Function`` with the cylinder and valve order and the full valve command.
+
     Raises
     ------
     FmuExportError
@@ -117,7 +122,19 @@ def velocity_pi_law(plant: SystemModel, gains: PIGains, *, name: str = "iehec_ve
 
 @dataclass(frozen=True)
 class ControllerCode:
-    """The files :func:`export_velocity_pi_c` wrote."""
+    """The files :func:`export_velocity_pi_c` wrote.
+
+    Attributes
+    ----------
+    directory : pathlib.Path
+        The folder written.
+    name : str
+        C prefix of every symbol.
+    files : tuple of str
+        Names of the files written.
+    law : VelocityPiLaw
+        The law the code implements.
+    """
 
     directory: Path
     name: str
@@ -145,6 +162,11 @@ def export_velocity_pi_c(plant: SystemModel, gains: PIGains, out_dir: str | Path
         C prefix of every symbol.
     source : str
         Where the plant came from (named in the header).
+
+    Returns
+    -------
+    ControllerCode
+        The folder, prefix, files and law.
     """
     if not name.isidentifier():
         raise FmuExportError(f"--name {name!r}: must be a C identifier")
@@ -179,7 +201,22 @@ def export_velocity_pi_c(plant: SystemModel, gains: PIGains, out_dir: str | Path
 
 def build_example(code: ControllerCode, *, flags: tuple[str, ...] = ("-O2", "-std=c99", "-Wall", "-Werror"),
                   compiler: list[str] | None = None) -> Path:
-    """Compile the example ``main`` of :func:`export_velocity_pi_c` (``-Wall -Werror``); return the executable."""
+    """Compile the example ``main`` of :func:`export_velocity_pi_c` (``-Wall -Werror``); return the executable.
+
+    Parameters
+    ----------
+    code : ControllerCode
+        The exported controller.
+    flags : tuple[str, ...], optional
+        Compiler flags.
+    compiler : list[str], optional
+        Compiler command (default :func:`~iehec_ocp.apps.fmu.build.find_compiler`).
+
+    Returns
+    -------
+    Path
+        The executable.
+    """
     cc = compiler or find_compiler()
     exe = code.directory.resolve() / "example"
     cmd = [*cc, *flags, "-o", str(exe), "example_main.c", f"{code.name}.c", f"{code.name}_law.c", "-lm"]

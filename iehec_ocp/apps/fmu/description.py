@@ -45,6 +45,16 @@ def dependencies(model: FmuModel) -> dict[str, list[tuple[FmuVariable, list[int]
 
     Indices are the 1-based ``<ModelVariables>`` positions of the states and
     inputs (and, for initial unknowns, parameters) each unknown depends on.
+
+    Parameters
+    ----------
+    model : FmuModel
+        The variables and expressions.
+
+    Returns
+    -------
+    dict[str, list[tuple[FmuVariable, list[int]]]]
+        List name -> (unknown, indices of what it depends on).
     """
     states, inputs, params = model.block("state"), model.block("input"), model.block("parameter")
     known = [v.index for v in states + inputs]
@@ -141,6 +151,11 @@ def model_description_xml(model: FmuModel, guid: str, sources: list[str]) -> str
         The FMU's GUID (also compiled into the binary, checked at instantiation).
     sources : list of str
         C files under ``sources/`` to list for importers that compile (empty: none).
+
+    Returns
+    -------
+    str
+        The XML document.
     """
     stamp = float(os.environ.get("SOURCE_DATE_EPOCH", time.time()))
     root = ET.Element("fmiModelDescription", {

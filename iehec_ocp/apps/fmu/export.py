@@ -71,7 +71,13 @@ class FmuExport:
     seconds: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> str:
-        """One line for the command line."""
+        """One line for the command line.
+
+        Returns
+        -------
+        str
+            E.g. ``"wrote x.fmu: FMI 2.0 ME FMU ..."``.
+        """
         m = self.model
         kinds = " + ".join({"me": "Model Exchange", "cs": "Co-Simulation"}[k] for k in m.kinds)
         energies = sum(1 for v in m.block("state") if v.name.startswith("E."))
@@ -83,7 +89,18 @@ class FmuExport:
 
 
 def model_identifier(path: str | Path) -> str:
-    """The FMI ``modelIdentifier`` for an archive path: its stem as a C identifier."""
+    """The FMI ``modelIdentifier`` for an archive path: its stem as a C identifier.
+
+    Parameters
+    ----------
+    path : str | Path
+        The ``.fmu`` path.
+
+    Returns
+    -------
+    str
+        A C identifier.
+    """
     stem = re.sub(r"\W", "_", Path(path).stem)
     return stem if re.match(r"[A-Za-z_]", stem) else f"fmu_{stem}"
 
@@ -128,6 +145,11 @@ def export_system_fmu(system: SystemModel, out: str | Path, *, kind: str = "me",
         C compiler optimisation flag.
     source : str
         Where the system comes from, for messages (default: its name).
+
+    Returns
+    -------
+    FmuExport
+        The archive written, its variables, GUID and timings.
 
     Raises
     ------
@@ -180,8 +202,19 @@ def export_fmu(model_path: str | Path, out: str | Path, *, loop: str = "none", g
         (:mod:`~iehec_ocp.apps.fmu.loops`).
     gains : str or path-like, optional
         PI gains file for the closed loops.
-    kind, source_only, energies, optimization
-        As in :func:`export_system_fmu`.
+    kind : str, optional
+        As in :func:`export_system_fmu`: ``"me"``, ``"cs"`` or ``"both"``.
+    source_only : bool, optional
+        As in :func:`export_system_fmu`: write a source-code FMU.
+    energies : str, optional
+        As in :func:`export_system_fmu`: ``"electric"``, ``"all"`` or ``"none"``.
+    optimization : str, optional
+        As in :func:`export_system_fmu`: C compiler optimisation flag.
+
+    Returns
+    -------
+    FmuExport
+        The archive written, its variables, GUID and timings.
 
     Raises
     ------

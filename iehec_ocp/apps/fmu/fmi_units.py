@@ -41,7 +41,18 @@ DISPLAY_UNITS: dict[str, dict[str, float]] = {
 
 
 def fmi_unit(unit: str) -> str:
-    """The FMI unit name of a model unit string: ``"-"`` (dimensionless) becomes ``"1"``, ``""`` stays empty."""
+    """The FMI unit name of a model unit string: ``"-"`` (dimensionless) becomes ``"1"``, ``""`` stays empty.
+
+    Parameters
+    ----------
+    unit : str
+        Unit string of the model, e.g. ``"Pa"`` or ``"-"``.
+
+    Returns
+    -------
+    str
+        The FMI unit name.
+    """
     unit = unit.strip()
     return "1" if unit == "-" else unit
 
@@ -77,7 +88,18 @@ def base_exponents(unit: str) -> dict[str, int] | None:
 
 
 def derivative_unit(unit: str) -> str:
-    """The unit of a time derivative: ``"m"`` -> ``"m/s"``, ``"m/s"`` -> ``"m/s^2"``, ``"-"`` -> ``"1/s"``."""
+    """The unit of a time derivative: ``"m"`` -> ``"m/s"``, ``"m/s"`` -> ``"m/s^2"``, ``"-"`` -> ``"1/s"``.
+
+    Parameters
+    ----------
+    unit : str
+        Unit of the state.
+
+    Returns
+    -------
+    str
+        Unit of its time derivative.
+    """
     unit = fmi_unit(unit)
     if unit in ("", "1"):
         return "1/s"

@@ -48,6 +48,11 @@ def open_loop_schedule(system: SystemModel, *, speed_rpm: float = 1500.0, phase:
         Duration of each phase [s].
     order : sequence of str, optional
         Cylinder of each phase (default: the first two cylinders, twice).
+
+    Returns
+    -------
+    Schedule
+        The schedule (shaft-speed reference and valve commands).
     """
     topo = iehec_topology(system)
     names = [c.name for c in topo.cylinders]
@@ -78,6 +83,11 @@ def fmpy_input(schedule: Schedule, input_names: Sequence[str], nominal: Sequence
         Their nominal values.
     duration : float
         Simulated time after the schedule's first time [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        A structured array with a ``time`` field and one field per input.
     """
     rows = schedule.input_matrix(list(input_names), np.asarray(nominal, float))
     t0 = float(schedule.times[0])
@@ -93,7 +103,18 @@ def fmpy_input(schedule: Schedule, input_names: Sequence[str], nominal: Sequence
 
 
 def validate_with_fmpy(path: str | Path) -> list[str]:
-    """FMPy's validation problems of an FMU (empty: valid)."""
+    """FMPy's validation problems of an FMU (empty: valid).
+
+    Parameters
+    ----------
+    path : str | Path
+        The ``.fmu`` archive.
+
+    Returns
+    -------
+    list[str]
+        The problems FMPy reports.
+    """
     return list(_fmpy().validation.validate_fmu(str(path)))
 
 

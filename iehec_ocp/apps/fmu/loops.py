@@ -115,6 +115,11 @@ def exported_system(plant: SystemModel, loop: str, *, gains: str | Path | None =
     source : str
         Where the plant comes from (for messages).
 
+    Returns
+    -------
+    ExportedSystem
+        The system to export, its description and constants (e.g. the gains) and the variable catalogue.
+
     Raises
     ------
     FmuExportError

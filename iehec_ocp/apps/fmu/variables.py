@@ -48,13 +48,52 @@ SOLVER_SETTINGS: dict[str, tuple[float | None, str, str]] = {
 
 
 def structured_name(name: str) -> bool:
-    """True when a name follows FMI's structured naming (``a.b_c.d``)."""
+    """True when a name follows FMI's structured naming (``a.b_c.d``).
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+
+    Returns
+    -------
+    bool
+        Whether it matches.
+    """
     return bool(_STRUCTURED.match(name))
 
 
 @dataclass(frozen=True)
 class FmuVariable:
-    """One FMI 2.0 scalar variable (``<ScalarVariable>`` with a ``<Real>`` element)."""
+    """One FMI 2.0 scalar variable (``<ScalarVariable>`` with a ``<Real>`` element).
+
+    Attributes
+    ----------
+    name : str
+        Variable name (structured, ``a.b``).
+    vr : int
+        Value reference.
+    block : str
+        ``"state"``, ``"derivative"``, ``"input"``, ``"parameter"``, ``"output"``, ``"constant"`` or ``"solver"``.
+    causality : str
+        FMI causality.
+    variability : str
+        FMI variability.
+    initial : str or None
+        FMI ``initial`` attribute.
+    start : float or None
+        Start value (SI).
+    unit : str
+        FMI unit.
+    description : str
+        Description attribute.
+    nominal : float or None
+        Nominal magnitude (states).
+    derivative_of : int or None
+        1-based index of the state this is the derivative of.
+    display_unit : str
+        Display unit (e.g. ``"bar"``).
+    """
 
     name: str
     vr: int
@@ -103,6 +142,8 @@ class FmuModel:
         Recommended relative tolerance (the default experiment's and the CS solver's).
     naming : str
         ``"structured"`` or ``"flat"``.
+    constants : dict
+        Informative constant name -> value (e.g. the controller gains).
     """
 
     identifier: str
@@ -121,15 +162,43 @@ class FmuModel:
     constants: dict[str, float] = field(default_factory=dict)
 
     def block(self, name: str) -> list[FmuVariable]:
-        """The variables of one block, in order."""
+        """The variables of one block, in order.
+
+        Parameters
+        ----------
+        name : str
+            Block name (see :class:`FmuVariable`).
+
+        Returns
+        -------
+        list[FmuVariable]
+            The block's variables.
+        """
         return [v for v in self.variables if v.block == name]
 
     def count(self, name: str) -> int:
-        """Number of variables in a block."""
+        """Number of variables in a block.
+
+        Parameters
+        ----------
+        name : str
+            Block name (see :class:`FmuVariable`).
+
+        Returns
+        -------
+        int
+            Number of variables.
+        """
         return sum(1 for v in self.variables if v.block == name)
 
     def by_name(self) -> dict[str, FmuVariable]:
-        """Name -> variable."""
+        """Name -> variable.
+
+        Returns
+        -------
+        dict[str, FmuVariable]
+            Every variable by name.
+        """
         return {v.name: v for v in self.variables}
 
 
@@ -246,6 +315,11 @@ def build_fmu_model(system: SystemModel, identifier: str, *, kinds: Sequence[str
         Recommended relative tolerance.
     source : str
         Where the model comes from, for messages (default: its name).
+
+    Returns
+    -------
+    FmuModel
+        The variables in value-reference order with their expressions.
 
     Raises
     ------

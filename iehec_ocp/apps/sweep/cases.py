@@ -34,6 +34,12 @@ def comparison_energy(mass: float = 500.0, onoff_q_nom_lpm: float = 30.0, valve_
         nominal drop [L/min], > 0 (the valve size).
     valve_period : float
         Alternation period of the on/off valves [s], > 0.
+    iehec_model : str, optional
+        IEHEC model file (as given if it exists, else the bundled file of that name).
+    conventional_model : str, optional
+        Conventional model file (as given if it exists, else the bundled one).
+    gains : str, optional
+        PI gains file of the IEHEC circuit (as given if it exists, else the bundled one).
 
     Returns
     -------

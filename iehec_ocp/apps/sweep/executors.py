@@ -117,6 +117,18 @@ def make_executor(scheduler: str | None = None, max_workers: int | None = None) 
 
 
 def as_cf_executor(executor: Any) -> cf.Executor:
+    """The ``concurrent.futures`` executor of ``executor`` (a dask client's, with ``pure=False``).
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor or dask.distributed.Client
+        Where the cases run.
+
+    Returns
+    -------
+    concurrent.futures.Executor
+        ``executor`` itself, or the client's executor.
+    """
     if isinstance(executor, cf.Executor):
         return executor
     get_executor = getattr(executor, "get_executor", None)

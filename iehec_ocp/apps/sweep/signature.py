@@ -23,7 +23,19 @@ __all__ = ["ArgumentProblem", "argument_problem"]
 
 
 class ArgumentProblem(NamedTuple):
-    """Where a sweep's arguments do not fit the case function, in the terms of an input-file error."""
+    """Where a sweep's arguments do not fit the case function, in the terms of an input-file error.
+
+    Attributes
+    ----------
+    key : str
+        The spec key at fault (e.g. ``"[base] mass"``).
+    value : Any
+        Its value.
+    reason : str
+        What is wrong.
+    allowed : str
+        What is allowed.
+    """
 
     key: str
     value: Any
@@ -89,10 +101,19 @@ def argument_problem(func: Callable[..., Any], base: Mapping[str, Any], grid: Ma
     ----------
     func : callable
         The case function.
-    base, grid, cases
-        The spec's tables.
+    base : Mapping[str, Any]
+        The spec's ``[base]`` table.
+    grid : Mapping[str, Sequence[Any]]
+        The spec's ``[grid]`` table.
+    cases : Sequence[Mapping[str, Any]]
+        The spec's ``[[cases]]``.
     expanded : sequence of mapping
         The expanded cases (to find arguments that some case lacks).
+
+    Returns
+    -------
+    ArgumentProblem | None
+        The first problem, or None when the arguments fit.
     """
     try:
         sig = inspect.signature(func)

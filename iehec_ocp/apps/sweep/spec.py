@@ -320,6 +320,7 @@ def expand_cases(spec: SweepSpec) -> list[dict[str, Any]]:
     Parameters
     ----------
     spec : SweepSpec
+        The sweep spec.
 
     Returns
     -------
