@@ -172,4 +172,5 @@ def test_docstrings_are_numpydoc(module_name):
         for qualified, obj in _public_objects(module_name)
         for code, msg in _errors(qualified, obj)
     ]
-    assert not failures, f"{len(failures)} numpydoc failures in {module_name}:\n" + "\n".join(failures)
+    if failures:
+        pytest.fail(f"{len(failures)} numpydoc failures in {module_name}:\n" + "\n".join(failures), pytrace=False)
