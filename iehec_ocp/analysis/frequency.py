@@ -329,7 +329,7 @@ class LoopMetrics:
 
         Returns
         -------
-        dict[str, float | bool]
+        dict
             Each scalar metric by field name (the closed-loop poles omitted), e.g. for tables.
         """
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "closed_loop_poles"}

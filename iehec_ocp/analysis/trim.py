@@ -458,11 +458,11 @@ def holding_point(system: SystemModel, *, cylinder: str, position: float,
         positions).
     position : float
         Piston position [m].
-    params : Mapping[str, float] | numpy.ndarray, optional
+    params : mapping or numpy.ndarray, optional
         As in :func:`trim`: parameter overrides by name, or a whole parameter vector.
-    x_guess : numpy.ndarray | Mapping[str, float], optional
+    x_guess : numpy.ndarray or mapping, optional
         As in :func:`trim`: initial guess / fixed values of the states.
-    inputs : Mapping[str, float], optional
+    inputs : mapping, optional
         As in :func:`trim`: other input values held.
     tol : float, optional
         As in :func:`trim`: largest accepted scaled residual [1/s].

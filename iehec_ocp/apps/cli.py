@@ -316,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
 
     Parameters
     ----------
-    argv : list[str], optional
+    argv : list of str, optional
         Command-line arguments (default ``sys.argv[1:]``).
 
     Returns

@@ -77,7 +77,7 @@ class ComparisonResult:
 
         Returns
         -------
-        dict[tuple[str, float, str], float]
+        dict
             Signed errors [m].
         """
         out = {}
@@ -92,7 +92,7 @@ class ComparisonResult:
 
         Returns
         -------
-        list[dict]
+        list of dict
             One dict per (circuit, phase).
         """
         rows = []
@@ -123,7 +123,7 @@ class ComparisonResult:
 
         Returns
         -------
-        dict[str, float]
+        dict
             Name -> throttling energy [J].
         """
         r = self.iehec if circuit == "iehec" else self.conventional
@@ -195,7 +195,7 @@ class ComparisonResult:
 
         Returns
         -------
-        dict[str, list[Path]]
+        dict
             Figure key -> the written files (PNG and PDF).
         """
         out_dir = Path(out_dir)

@@ -167,7 +167,7 @@ def crane_poses_figure(result: SimulationResult, out_stem: str | os.PathLike, *,
 
     Returns
     -------
-    list[Path]
+    list of Path
         The PNG and PDF files written.
     """
     values = crane_values(result.system, {n: v for n, v in zip(result.system.param_names,
@@ -211,7 +211,7 @@ def tip_path_figure(result: SimulationResult, cycle: JoystickCycle,
 
     Returns
     -------
-    list[Path]
+    list of Path
         The PNG and PDF files written.
     """
     tip = np.column_stack([result["load.tip_x"], result["load.tip_y"]])

@@ -70,12 +70,12 @@ def save_figure(fig: Figure, path_stem: str | os.PathLike) -> list[Path]:
     ----------
     fig : Figure
         The figure (closed afterwards).
-    path_stem : str | os.PathLike
+    path_stem : str or path-like
         Path without suffix.
 
     Returns
     -------
-    list[Path]
+    list of Path
         The two files.
     """
     import matplotlib as mpl
@@ -117,7 +117,7 @@ def position_figure(result: SimulationResult, stem, title: str, *, t_max: float 
 
     Returns
     -------
-    list[Path]
+    list of Path
         The PNG and PDF files.
     """
     fig, ax = new_figure(height=2.8)
@@ -145,7 +145,7 @@ def velocity_figure(result: SimulationResult, stem, title: str, *, t_max: float 
 
     Returns
     -------
-    list[Path]
+    list of Path
         The PNG and PDF files.
     """
     fig, ax = new_figure(height=2.8)
@@ -171,7 +171,7 @@ def power_figure(result: SimulationResult, stem, title: str) -> list[Path]:
 
     Returns
     -------
-    list[Path]
+    list of Path
         The PNG and PDF files.
     """
     s = result.system
@@ -199,7 +199,7 @@ def thesis_figures(result: SimulationResult, out_dir: str | os.PathLike,
     ----------
     result : SimulationResult
         A thesis-cycle simulation.
-    out_dir : str | os.PathLike
+    out_dir : str or path-like
         Folder to write into.
     prefix : str, optional
         File-name prefix.

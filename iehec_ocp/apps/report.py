@@ -101,7 +101,7 @@ def discover_studies(folder: str | Path):
 
     Parameters
     ----------
-    folder : str | Path
+    folder : str or Path
         Folder of the study files.
 
     Returns

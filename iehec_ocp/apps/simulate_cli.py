@@ -47,7 +47,7 @@ def number_option(allowed: str, lo: float | None = None, hi: float | None = None
 
     Returns
     -------
-    Callable[[str], float]
+    callable
         The parser of the option's value.
     """
     def parse(text: str) -> float:

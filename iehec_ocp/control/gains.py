@@ -115,7 +115,7 @@ def load_gains(path: str | Path) -> PIGains:
 
     Parameters
     ----------
-    path : str | Path
+    path : str or Path
         Design file (TOML) with a ``[pi]`` table.
 
     Returns

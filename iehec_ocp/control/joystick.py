@@ -115,7 +115,7 @@ def crane_values(system: SystemModel, params: dict[str, float] | None = None) ->
 
     Returns
     -------
-    dict[str, float]
+    dict
         SI crane parameter name -> value.
 
     Raises

@@ -87,7 +87,7 @@ class InputFileError(ValueError):
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             The file the error is about.
 
         Returns

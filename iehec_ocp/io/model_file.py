@@ -190,7 +190,7 @@ class ModelFile:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Destination file (``.toml``).
 
         Returns

@@ -140,7 +140,7 @@ class OutputFolder:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             A path inside the temporary folder (other paths are returned unchanged).
 
         Returns

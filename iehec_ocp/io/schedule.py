@@ -100,7 +100,7 @@ class Schedule:
 
         Parameters
         ----------
-        values : Mapping[str, float]
+        values : mapping
             Input name -> value held (SI).
         t0 : float, optional
             Time [s] of the single row.
@@ -117,7 +117,7 @@ class Schedule:
 
         Returns
         -------
-        dict[str, float]
+        dict
             Input name -> value (SI) in force at ``t``.
         """
         k = max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
@@ -177,7 +177,7 @@ class Schedule:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Destination ``.csv`` file.
 
         Returns
@@ -200,7 +200,7 @@ class Schedule:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Schedule ``.csv`` file: a ``t`` column [s] and one column per input.
         """
         path = Path(path)

@@ -102,13 +102,13 @@ def validate_spec(data: Any, model: type[M], path: str | os.PathLike,
 
     Parameters
     ----------
-    data : Any
+    data : dict
         Parsed data (e.g. from ``tomllib``).
-    model : type[M]
+    model : type
         The spec layout (a :class:`SpecModel` subclass).
-    path : str | os.PathLike
+    path : str or path-like
         The file the data came from, named in the errors.
-    error : type[InputFileError], optional
+    error : type of InputFileError, optional
         Exception class raised (a subclass of :class:`InputFileError`).
 
     Returns

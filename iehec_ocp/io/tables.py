@@ -45,7 +45,7 @@ def available_formats() -> tuple[str, ...]:
 
     Returns
     -------
-    tuple[str, ...]
+    tuple of str
         The format names, e.g. ``("csv", "npz")``.
     """
     return tuple(f for f in FORMATS if f != "parquet" or parquet_available())
@@ -86,9 +86,9 @@ def write_csv(path: str | os.PathLike, names: Sequence[str], table: np.ndarray, 
 
     Parameters
     ----------
-    path : str | os.PathLike
+    path : str or path-like
         Destination file.
-    names : Sequence[str]
+    names : sequence of str
         Column names.
     table : numpy.ndarray
         Array of shape ``(rows, len(names))``.
@@ -137,13 +137,13 @@ def write_parquet(path: str | os.PathLike, names: Sequence[str], table: np.ndarr
 
     Parameters
     ----------
-    path : str | os.PathLike
+    path : str or path-like
         Destination file.
-    names : Sequence[str]
+    names : sequence of str
         Column names.
     table : numpy.ndarray
         Array of shape ``(rows, len(names))``.
-    metadata : Mapping[str, str], optional
+    metadata : mapping, optional
         Key-value pairs stored in the file's schema metadata.
 
     Returns

@@ -86,9 +86,9 @@ class Finding:
 
         Parameters
         ----------
-        path : str | os.PathLike, optional
+        path : str or path-like, optional
             The file named in the message.
-        cls : type[InputFileError], optional
+        cls : type of InputFileError, optional
             Exception class (a subclass of :class:`InputFileError`).
 
         Returns
@@ -103,7 +103,7 @@ class Finding:
 
         Parameters
         ----------
-        path : str | os.PathLike, optional
+        path : str or path-like, optional
             The file named in the message.
 
         Returns
@@ -172,14 +172,14 @@ class CylinderLimits:
             ("lift.F_ext", 1e9)]``.
         key : str
             Name of the offending input or parameter, e.g. ``"lift.F_ext"``.
-        value : Any
+        value : object
             Its value, quoted in the message.
         allowed : str, optional
             What is allowed (default: the range of the static force).
 
         Returns
         -------
-        Finding | None
+        Finding or None
             An error (non-finite force, or beyond the model's range), a warning (beyond what the circuit can hold), or
             None.
         """
@@ -286,7 +286,7 @@ def check_parameters(system: SystemModel, p: np.ndarray | None = None) -> list[F
 
     Returns
     -------
-    list[Finding]
+    list of Finding
         The findings, errors and warnings (empty when all is well).
     """
     p = np.asarray(system.p0 if p is None else p, float)
@@ -323,7 +323,7 @@ def check_initial_state(system: SystemModel, x0: np.ndarray, p: np.ndarray | Non
 
     Returns
     -------
-    list[Finding]
+    list of Finding
         The findings (empty when all is well).
     """
     x0 = np.asarray(x0, float)
@@ -373,7 +373,7 @@ def check_schedule(system: SystemModel, schedule: Schedule, p: np.ndarray | None
 
     Returns
     -------
-    list[Finding]
+    list of Finding
         The findings (empty when all is well).
     """
     p = np.asarray(system.p0 if p is None else p, float)
@@ -454,11 +454,11 @@ def raise_findings(findings: Iterable[Finding], path: str | os.PathLike | None =
 
     Parameters
     ----------
-    findings : Iterable[Finding]
+    findings : iterable of Finding
         Findings from the ``check_*`` functions.
-    path : str | os.PathLike, optional
+    path : str or path-like, optional
         The file named in the messages.
-    cls : type[InputFileError], optional
+    cls : type of InputFileError, optional
         Exception class for the first error.
     stacklevel : int, optional
         Stack level of the warnings (as for :func:`warnings.warn`).
@@ -482,7 +482,7 @@ def validate_run(system: SystemModel, schedule: Schedule | None, p: np.ndarray |
     ----------
     system : SystemModel
         The system to integrate (a plant or a closed loop).
-    schedule : Schedule | None
+    schedule : Schedule or None
         The input schedule, or None.
     p : numpy.ndarray, optional
         Parameter vector (default ``system.p0``).
@@ -492,7 +492,7 @@ def validate_run(system: SystemModel, schedule: Schedule | None, p: np.ndarray |
         The schedule file (named in schedule errors).
     params_path : path-like, optional
         The file the parameters came from (named in parameter errors).
-    extra_inputs : Sequence[str], optional
+    extra_inputs : sequence of str, optional
         See :func:`check_schedule`.
     closed_hint : str, optional
         See :func:`check_schedule`.

@@ -133,29 +133,29 @@ class Equations:
 
     Attributes
     ----------
-    flows : dict[str, Any], optional
+    flows : dict, optional
         Port name -> volume flow out of that port's node into the component [m^3/s] (positive ``a -> b``).
-    volumes : dict[str, Any], optional
+    volumes : dict, optional
         Port name -> volume the component adds to that node [m^3] (e.g. a cylinder chamber).
-    volume_rates : dict[str, Any], optional
+    volume_rates : dict, optional
         Port name -> rate of that volume [m^3/s].
-    capacitances : dict[str, Any], optional
+    capacitances : dict, optional
         Port name -> extra capacitance at that node [m^3/Pa] (e.g. an accumulator).
-    stored_volumes : dict[str, Any], optional
+    stored_volumes : dict, optional
         Port name -> oil volume stored in the component [m^3] (energy account).
-    derivatives : dict[str, Any], optional
+    derivatives : dict, optional
         Own state name -> its time derivative.
-    outputs : dict[str, Any], optional
+    outputs : dict, optional
         Local output name -> expression.
-    losses : dict[str, Any], optional
+    losses : dict, optional
         Loss class of :data:`LOSS_CLASSES` -> dissipated power [W].
-    electric : dict[str, Any], optional
+    electric : dict, optional
         Supply name -> electric power drawn [W] (negative when returned).
-    hydraulic_sources : dict[str, Any], optional
+    hydraulic_sources : dict, optional
         Name -> hydraulic power delivered into the circuit [W].
-    stored_energy : dict[str, Any], optional
+    stored_energy : dict, optional
         Name -> energy stored in the component [J].
-    forces : dict[str, Any], optional
+    forces : dict, optional
         Mechanical slot -> force the component exerts on it [N].
     """
 
@@ -239,7 +239,7 @@ class Component:
 
         Returns
         -------
-        tuple[ParamSpec, ...]
+        tuple of ParamSpec
             The declared parameters (name, description, check, SI unit, default).
         """
         return self.params
@@ -249,7 +249,7 @@ class Component:
 
         Returns
         -------
-        tuple[StateSpec, ...]
+        tuple of StateSpec
             The declared states (empty for a stateless component).
         """
         return ()
@@ -259,7 +259,7 @@ class Component:
 
         Returns
         -------
-        tuple[InputSpec, ...]
+        tuple of InputSpec
             The declared inputs (empty when the component has none).
         """
         return ()
@@ -269,12 +269,12 @@ class Component:
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI parameter values of this component by key.
 
         Returns
         -------
-        dict[str, float]
+        dict
             Local state name -> initial value (zero by default).
         """
         return {s.name: 0.0 for s in self.states()}

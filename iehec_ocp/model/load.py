@@ -84,7 +84,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        tuple[ParamSpec, ...]
+        tuple of ParamSpec
             The load's parameters, keys prefixed as they appear in the model file.
         """
         specs = list(self.global_params)
@@ -103,7 +103,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        tuple[InputSpec, ...]
+        tuple of InputSpec
             External inputs (forces [N]); none by default.
         """
         return ()
@@ -120,7 +120,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        dict[str, tuple[Any, Any]]
+        dict
             Slot -> (stroke position [m], stroke velocity [m/s]) as expressions.
         """
         raise NotImplementedError
@@ -151,12 +151,12 @@ class MechanicalLoad:
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI parameter values of the load by key.
 
         Returns
         -------
-        dict[str, float]
+        dict
             Local state name -> initial value.
         """
         raise NotImplementedError
@@ -171,7 +171,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        str | None
+        str or None
             The key, or None when no load mass acts on the slot.
         """
         return None
@@ -186,7 +186,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        str | None
+        str or None
             The output name, or None when the load has no gravity force on the slot.
         """
         return None
@@ -201,7 +201,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        str | None
+        str or None
             The input name, or None when the load has no external force on the slot.
         """
         return None
@@ -216,7 +216,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        tuple[str, str]
+        (str, str)
             Local names of the position-like and velocity-like states.
         """
         raise NotImplementedError
@@ -229,7 +229,7 @@ class MechanicalLoad:
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI parameter values of the load by key (the geometry maps strokes to states).
         slot : str
             Mechanical slot (cylinder) name.
@@ -240,7 +240,7 @@ class MechanicalLoad:
 
         Returns
         -------
-        dict[str, float]
+        dict
             Local state name -> value.
         """
         raise NotImplementedError

@@ -122,7 +122,7 @@ class LoadInfo:
 
         Parameters
         ----------
-        param_names : Sequence[str]
+        param_names : sequence of str
             Names of the model parameters, in the order of ``p``.
         p : numpy.ndarray
             Parameter vector (SI).
@@ -135,7 +135,7 @@ class LoadInfo:
 
         Returns
         -------
-        dict[str, float]
+        dict
             Local load state name -> value.
         """
         values = {n[len("load."):]: float(v) for n, v in zip(param_names, p, strict=True) if n.startswith("load.")}

@@ -111,7 +111,7 @@ class SystemModel:
 
         Parameters
         ----------
-        names : Sequence[str]
+        names : sequence of str
             Output names to evaluate, in this order.
         columns : int, optional
             Number of samples evaluated per call (``casadi.Function.map``).
@@ -353,7 +353,7 @@ class SystemModel:
         ----------
         name : str
             Qualified quantity name, ``"<component>.<quantity>"``.
-        p : numpy.ndarray | Mapping[str, float], optional
+        p : numpy.ndarray or mapping, optional
             Parameter vector, or overrides of ``p0`` by name (default ``p0``).
 
         Returns
@@ -401,7 +401,7 @@ class SystemModel:
 
         Parameters
         ----------
-        overrides : Mapping[str, float], optional
+        overrides : mapping, optional
             Parameter name -> SI value.
 
         Returns
@@ -419,7 +419,7 @@ class SystemModel:
 
         Parameters
         ----------
-        values : Mapping[str, float], optional
+        values : mapping, optional
             Input name -> SI value.
 
         Returns
@@ -438,7 +438,7 @@ class SystemModel:
 
         Parameters
         ----------
-        values : Mapping[str, float], optional
+        values : mapping, optional
             State name -> SI value.
         base : numpy.ndarray, optional
             State vector to start from (default ``x0``).
@@ -498,7 +498,7 @@ class SystemModel:
 
         Returns
         -------
-        dict[str, float]
+        dict
             Output name -> value (SI).
         """
         p = self.p0 if p is None else p

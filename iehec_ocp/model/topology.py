@@ -292,7 +292,7 @@ class Topology:
 
         Returns
         -------
-        tuple[ComponentInfo, ...]
+        tuple of ComponentInfo
             The matching components (possibly none).
         """
         return tuple(c for c in self.components if c.kind == kind)
@@ -344,7 +344,7 @@ class Topology:
 
         Parameters
         ----------
-        p : numpy.ndarray | Sequence[float]
+        p : numpy.ndarray or sequence of float
             Parameter vector (SI), length ``system.np``.
 
         Returns
@@ -463,16 +463,16 @@ def proportional_roles(system: Any, params: Mapping[str, float] | np.ndarray | N
 
     Parameters
     ----------
-    system : Any
+    system : SystemModel
         A valve-controlled circuit (or a closed loop built on one).
-    params : Mapping[str, float] | numpy.ndarray, optional
+    params : mapping or numpy.ndarray, optional
         Parameter overrides by name, or a whole parameter vector: the numbers are evaluated there (default: ``p0``).
     symbolic : bool, optional
         Return the numbers as CasADi expressions of ``system.p`` instead.
 
     Returns
     -------
-    tuple[ProportionalRole, ...]
+    tuple of ProportionalRole
         One role per 4/3 valve: the valve, its cylinder and the ports it meters.
 
     Raises

@@ -67,7 +67,7 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
         Initial state of ``plant``.
     params : numpy.ndarray
         Parameter vector of ``plant``.
-    gains : PIGains | str | Path, optional
+    gains : PIGains or str or Path, optional
         Velocity-PI gains, or a gains file.
     period : float, optional
         Valve alternation period [s].
@@ -180,7 +180,7 @@ def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
         Initial state of ``plant``.
     params : numpy.ndarray
         Parameter vector of ``plant``.
-    gains : PIGains | str | Path, optional
+    gains : PIGains or str or Path, optional
         Velocity-PI gains, or a gains file.
 
     Returns
@@ -202,7 +202,7 @@ def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.n
     ----------
     problem : OcpProblem
         The cycle (targets and their times).
-    x_start : dict[str, float]
+    x_start : dict
         Cylinder -> start position [m].
 
     Returns

@@ -211,27 +211,27 @@ def validate_bnb_problem(
 
     Parameters
     ----------
-    weights : ArrayLike
+    weights : array_like
         Relaxed mode weights, shape (N, M), rows summing to 1.
-    dt : ArrayLike
+    dt : array_like
         Slot lengths [s], shape (N,) or one float.
-    min_dwell : float | None
+    min_dwell : float or None
         Minimum run duration [s] (None or 0: none).
-    max_switches : int | None
+    max_switches : int or None
         Maximum number of mode changes (None: no limit).
-    initial_mode : int | None
+    initial_mode : int or None
         Mode active before slot 0 (None: none).
     initial_dwell : float
         Time [s] ``initial_mode`` has been active at the start.
     time_limit : float
         Wall-clock limit of the tree search [s].
-    upper_bound : float | None
+    upper_bound : float or None
         Known upper bound on the objective (None: none).
     first_run_dwell : bool
         Whether the first run must satisfy ``min_dwell``.
-    forbidden : ArrayLike | None
+    forbidden : array_like or None
         Boolean (M, M): forbidden direct mode changes (None: none).
-    allowed : ArrayLike | None
+    allowed : array_like or None
         Boolean (N, M): modes allowed per slot (None: all).
 
     Returns

@@ -110,19 +110,19 @@ def build_rules(
         Slot lengths (s).
     m : int
         Number of modes.
-    min_dwell : float | None
+    min_dwell : float or None
         As in :func:`~iehec_ocp.ocp.cia.cia_branch_and_bound`: minimum run duration [s] (None or 0: none).
     first_run_dwell : bool
         As there: whether the first run must satisfy ``min_dwell``.
-    initial_mode : int | None
+    initial_mode : int or None
         As there: mode active before slot 0 (None: none).
     initial_dwell : float
         As there: time [s] ``initial_mode`` has been active at the start.
-    max_switches : int | None
+    max_switches : int or None
         As there: maximum number of mode changes (None: no limit).
-    forbidden : NDArray[numpy.bool_] | None
+    forbidden : numpy.ndarray of bool or None
         Boolean (M, M): forbidden direct mode changes (None: none).
-    allowed : NDArray[numpy.bool_] | None
+    allowed : numpy.ndarray of bool or None
         Boolean (N, M): modes allowed per slot (None: all).
     use_dwell, use_forbidden : bool, default True
         False drops the dwell constraint or the forbidden transitions (used to

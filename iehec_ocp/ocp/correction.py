@@ -63,7 +63,7 @@ def stage_groups(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, slot_
     ----------
     problem : OcpProblem
         The targets.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     slot_modes : numpy.ndarray of int
         Mode per slot.
@@ -72,7 +72,7 @@ def stage_groups(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, slot_
 
     Returns
     -------
-    list[numpy.ndarray]
+    list of numpy.ndarray
         One index array per target.
     """
     seq = np.asarray(slot_modes, int)
@@ -118,7 +118,7 @@ def correct_targets(problem: OcpProblem, modes: tuple[Mode, ...], slot_modes, sl
         Relative speed change of the finite-difference Jacobian.
     first : Verification, optional
         The verification of the uncorrected schedule, if already simulated.
-    log : Callable[[str], None], optional
+    log : callable, optional
         Progress messages.
 
     Returns

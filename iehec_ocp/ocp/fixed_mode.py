@@ -64,7 +64,7 @@ def fixed_mode_solve(model: SystemModel, problem: OcpProblem, modes: tuple[Mode,
         Optimiser model.
     problem : OcpProblem
         The (tightened) problem.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     params : numpy.ndarray
         Parameter vector of ``model``.
@@ -123,7 +123,7 @@ def admissible(problem: OcpProblem, modes: tuple[Mode, ...], seq) -> bool:
     ----------
     problem : OcpProblem
         Dwell time, switch budget and targets.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     seq : array_like of int
         Mode per slot.
@@ -161,7 +161,7 @@ def switch_search(model: SystemModel, problem: OcpProblem, modes: tuple[Mode, ..
         Optimiser model.
     problem : OcpProblem
         The (tightened) problem.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     params : numpy.ndarray
         Parameter vector of ``model``.
@@ -232,7 +232,7 @@ def neighbours(seq: np.ndarray) -> list[np.ndarray]:
 
     Returns
     -------
-    list[numpy.ndarray]
+    list of numpy.ndarray
         The neighbouring sequences.
     """
     out = []

@@ -175,7 +175,7 @@ class ConvexifiedModel:
         ----------
         model : SystemModel
             Optimiser model.
-        modes : tuple[Mode, ...]
+        modes : tuple of Mode
             The modes.
         params : numpy.ndarray
             Parameter vector of ``model``.

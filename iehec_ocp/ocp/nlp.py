@@ -117,7 +117,7 @@ class Transcription(Protocol):
             Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
         problem : OcpProblem
             Horizon, slots, targets, constraints and solver settings.
-        modes : tuple[Mode, ...]
+        modes : tuple of Mode
             The modes (``modes[0]`` all valves closed).
         params : numpy.ndarray
             Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
@@ -284,12 +284,12 @@ class TranscribedNlp:
 
         Parameters
         ----------
-        stage_durations : numpy.ndarray | None
+        stage_durations : numpy.ndarray or None
             Stage durations [s], or None.
 
         Returns
         -------
-        numpy.ndarray | None
+        numpy.ndarray or None
             Slot lengths [s], shape (N,), or None.
         """
         if not (self.switching_times and stage_durations is not None):

@@ -155,7 +155,7 @@ class Ocp:
         ----------
         quick : bool, optional
             Looser solver settings.
-        log : Callable[[str], None], optional
+        log : callable, optional
             Progress messages.
         print_level : int, optional
             IPOPT print level.

@@ -204,7 +204,7 @@ def reference_guess(nlp: TranscribedNlp, base: Verification, modes: tuple[Mode, 
         The NLP to seed.
     base : Verification
         The reference run.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     pump : str
         Name of the IEHEC pump component.

@@ -87,7 +87,7 @@ class MultipleShooting:
             Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
         problem : OcpProblem
             Horizon, slots, targets, constraints and solver settings.
-        modes : tuple[Mode, ...]
+        modes : tuple of Mode
             The modes (``modes[0]`` all valves closed).
         params : numpy.ndarray
             Parameter vector of ``model`` (bounds and efficiencies are evaluated there).
@@ -128,7 +128,7 @@ class ShootingNlp(TranscribedNlp):
         Optimiser model (usually :func:`~iehec_ocp.ocp.models.quasi_static_valves` of the plant).
     problem : OcpProblem
         Horizon, slots, targets, constraints and solver settings.
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes (``modes[0]`` all valves closed).
     params : numpy.ndarray
         Parameter vector of ``model`` (bounds and efficiencies are evaluated there).

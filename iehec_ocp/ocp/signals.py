@@ -32,7 +32,7 @@ def signal_function(model: SystemModel, names: tuple[str, ...], params: np.ndarr
     ----------
     model : SystemModel
         The model.
-    names : tuple[str, ...]
+    names : tuple of str
         State or output names.
     params : numpy.ndarray
         Parameter vector.
@@ -69,7 +69,7 @@ def cylinder_positions(model: SystemModel, topology: IehecTopology, x: np.ndarra
 
     Returns
     -------
-    dict[str, float]
+    dict
         Cylinder name -> piston position [m].
     """
     names = tuple(c.position for c in topology.cylinders)
@@ -141,7 +141,7 @@ class PathConstraints:
 
         Parameters
         ----------
-        names : tuple[str, ...]
+        names : tuple of str
             Signal names.
 
         Returns
@@ -169,7 +169,7 @@ class PathConstraints:
 
         Parameters
         ----------
-        names : tuple[str, ...]
+        names : tuple of str
             Signal names.
         X : numpy.ndarray
             SI states, one row per point.

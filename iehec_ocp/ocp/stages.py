@@ -38,7 +38,7 @@ def mode_stages(problem: OcpProblem, slot_modes: np.ndarray) -> list[Stage]:
 
     Returns
     -------
-    list[Stage]
+    list of Stage
         ``(mode, slot indices)`` per stage.
     """
     cut = _cuts(problem)
@@ -58,12 +58,12 @@ def stage_segments(problem: OcpProblem, stages: list[Stage]) -> list[tuple[int, 
     ----------
     problem : OcpProblem
         The target times and slot length.
-    stages : list[Stage]
+    stages : list of Stage
         The stages (:func:`mode_stages`).
 
     Returns
     -------
-    list[tuple[int, int, float]]
+    list of (int, int, float)
         ``(a, b, length [s])`` per segment.
     """
     cuts = sorted({0} | _cuts(problem) | {problem.n_slots})
@@ -102,12 +102,12 @@ def dwell_groups(problem: OcpProblem, stages: list[Stage]) -> list[list[int]]:
     ----------
     problem : OcpProblem
         The dwell time and slot length.
-    stages : list[Stage]
+    stages : list of Stage
         The stages (:func:`mode_stages`).
 
     Returns
     -------
-    list[list[int]]
+    list of list of int
         Stage indices per run.
     """
     runs: list[list[int]] = []
@@ -125,7 +125,7 @@ def slot_share(stages: list[Stage], n_slots: int) -> np.ndarray:
 
     Parameters
     ----------
-    stages : list[Stage]
+    stages : list of Stage
         The stages.
     n_slots : int
         Number of slots ``N``.

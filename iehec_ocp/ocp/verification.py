@@ -82,7 +82,7 @@ def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_r
 
     Parameters
     ----------
-    modes : tuple[Mode, ...]
+    modes : tuple of Mode
         The modes.
     slot_modes : array_like of int
         Mode per slot.
@@ -195,7 +195,7 @@ def main_relief_valves(plant: SystemModel) -> list[str]:
 
     Returns
     -------
-    list[str]
+    list of str
         Relief valve names.
     """
     return list(plant.topology.hydraulics.main_reliefs)

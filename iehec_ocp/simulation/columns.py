@@ -32,7 +32,7 @@ def all_columns(system: SystemModel) -> list[str]:
 
     Returns
     -------
-    list[str]
+    list of str
         ``t``, the states, ``input.<name>`` per input, the outputs and ``integral.<name>`` per quadrature.
     """
     return (["t", *system.state_names] + [f"input.{n}" for n in system.input_names]
@@ -53,7 +53,7 @@ def select_columns(system: SystemModel, spec: str | Sequence[str] = "all") -> li
 
     Returns
     -------
-    list[str]
+    list of str
         The chosen column names, ``t`` first.
 
     Raises

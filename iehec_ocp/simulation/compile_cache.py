@@ -102,7 +102,7 @@ def compiler_command() -> list[str]:
 
     Returns
     -------
-    list[str]
+    list of str
         The compiler command and its leading arguments.
 
     Raises

@@ -106,9 +106,9 @@ def comparison_targets(signs: dict[str, int], x0: dict[str, float], travel: floa
 
     Parameters
     ----------
-    signs : dict[str, int]
+    signs : dict
         Cylinder name -> lifting direction (+1 extends, -1 retracts).
-    x0 : dict[str, float]
+    x0 : dict
         Cylinder name -> start position [m].
     travel : float, optional
         Distance each cylinder travels [m].
@@ -117,7 +117,7 @@ def comparison_targets(signs: dict[str, int], x0: dict[str, float], travel: floa
 
     Returns
     -------
-    list[tuple[float, dict[str, float]]]
+    list of (float, dict)
         ``(time [s], cylinder -> target position [m])`` at the far end and back at the start.
     """
     out = {c: x0[c] + signs[c] * travel for c in signs}
@@ -173,7 +173,7 @@ def comparison_cycle_conventional(cylinders: dict[str, int], *, travel: float = 
 
     Parameters
     ----------
-    cylinders : dict[str, int]
+    cylinders : dict
         Cylinder name -> lifting direction (+1 extends, -1 retracts), in the order they move.
     travel : float, optional
         Distance each cylinder travels [m].

@@ -82,7 +82,7 @@ class EnergyAccount:
 
         Returns
         -------
-        list[tuple[str, str, float]]
+        list of (str, str, float)
             ``(group, item, energy [J])`` for every entry, in table order.
         """
         out = [("electric", k, v) for k, v in self.electric.items()]
@@ -117,7 +117,7 @@ class EnergyAccount:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Destination ``.csv`` file.
 
         Returns

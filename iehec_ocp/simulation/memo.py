@@ -94,7 +94,7 @@ class RunMemo:
 
         Returns
         -------
-        SimulationResult | None
+        SimulationResult or None
             A copy of the stored result, or None on a miss.
         """
         r = self._store.get(key)
@@ -131,7 +131,7 @@ def active_memo() -> RunMemo | None:
 
     Returns
     -------
-    RunMemo | None
+    RunMemo or None
         The active memo, or None outside any :func:`memoized_runs` block.
     """
     return _ACTIVE[-1] if _ACTIVE else None

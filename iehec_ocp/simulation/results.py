@@ -92,7 +92,7 @@ def evaluate_outputs(system: SystemModel, X: np.ndarray, U: np.ndarray, p: np.nd
         Inputs, shape ``(n, nu)``.
     p : numpy.ndarray
         Parameter vector, shape ``(np,)``.
-    names : Sequence[str], optional
+    names : sequence of str, optional
         Output names (default all).
 
     Returns
@@ -184,7 +184,7 @@ class SimulationResult:
 
         Parameters
         ----------
-        names : Sequence[str]
+        names : sequence of str
             Output names.
 
         Returns
@@ -283,7 +283,7 @@ class SimulationResult:
 
         Parameters
         ----------
-        dt : float | None
+        dt : float or None
             Grid spacing [s], or None.
 
         Returns
@@ -364,9 +364,9 @@ class SimulationResult:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Destination file.
-        columns : str | Sequence[str], optional
+        columns : str or sequence of str, optional
             Which columns (:meth:`columns`); default every signal.
         dt : float, optional
             Sample spacing of the rows [s] (:meth:`sampled`); default every sample.
@@ -388,7 +388,7 @@ class SimulationResult:
 
         Parameters
         ----------
-        path : str | os.PathLike
+        path : str or path-like
             Destination file.
         dt : float, optional
             Sample spacing [s] (:meth:`sampled`); default every sample.

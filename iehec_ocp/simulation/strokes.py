@@ -90,7 +90,7 @@ class StrokeMonitor:
 
         Returns
         -------
-        str | None
+        str or None
             The message (cylinder, time, position, stroke), or None when every piston stays in range.
         """
         if not self.limits or X.size == 0:

@@ -108,12 +108,12 @@ def plant_list(plants: Sequence[control.LTI] | control.LTI) -> list[control.LTI]
 
     Parameters
     ----------
-    plants : Sequence[control.LTI] | control.LTI
+    plants : sequence of control.LTI or control.LTI
         One SISO plant or a non-empty sequence of them.
 
     Returns
     -------
-    list[control.LTI]
+    list of control.LTI
         The plants, each checked to be SISO.
     """
     if isinstance(plants, control.LTI):

@@ -154,7 +154,7 @@ class TuningResult:
 
         Returns
         -------
-        list[dict]
+        list of dict
             One dict per grid point, keyed by column name.
         """
         rows = []
@@ -210,7 +210,7 @@ class TuningResult:
 
         Parameters
         ----------
-        out_dir : str | Path
+        out_dir : str or Path
             Output folder.
 
         Returns
@@ -233,7 +233,7 @@ class TuningResult:
 
         Parameters
         ----------
-        path : str | Path
+        path : str or Path
             Destination gains file (TOML).
 
         Returns
@@ -283,7 +283,7 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
     ----------
     system : SystemModel
         Open-loop IEHEC plant.
-    plants : list[control.StateSpace]
+    plants : list of control.StateSpace
         Linearised loop plants of the grid (for the Ms constraint).
     Ms_max : float, optional
         Bound on the maximum sensitivity [-].
@@ -387,7 +387,7 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
 
     Returns
     -------
-    list[dict]
+    list of dict
         Per point: time [s], nonlinear and linear velocity responses [m/s], overshoot, settling time [s] and IAE [m].
     """
     loop = close_velocity_loop(system, gains)

@@ -126,7 +126,7 @@ class TuningSpec:
 
         Returns
         -------
-        list[GridPoint]
+        list of GridPoint
             The grid points, cylinders varying slowest.
         """
         return [GridPoint(c, d, x, m) for c, d, x, m in
@@ -170,7 +170,7 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
 
     Parameters
     ----------
-    path : str | Path
+    path : str or Path
         The spec file (TOML).
 
     Returns

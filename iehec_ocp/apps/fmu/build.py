@@ -26,7 +26,7 @@ def find_compiler() -> list[str]:
 
     Returns
     -------
-    list[str]
+    list of str
         The compiler command and its leading arguments.
 
     Raises

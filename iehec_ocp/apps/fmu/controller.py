@@ -207,9 +207,9 @@ def build_example(code: ControllerCode, *, flags: tuple[str, ...] = ("-O2", "-st
     ----------
     code : ControllerCode
         The exported controller.
-    flags : tuple[str, ...], optional
+    flags : tuple of str, optional
         Compiler flags.
-    compiler : list[str], optional
+    compiler : list of str, optional
         Compiler command (default :func:`~iehec_ocp.apps.fmu.build.find_compiler`).
 
     Returns

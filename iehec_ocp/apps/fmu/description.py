@@ -53,7 +53,7 @@ def dependencies(model: FmuModel) -> dict[str, list[tuple[FmuVariable, list[int]
 
     Returns
     -------
-    dict[str, list[tuple[FmuVariable, list[int]]]]
+    dict
         List name -> (unknown, indices of what it depends on).
     """
     states, inputs, params = model.block("state"), model.block("input"), model.block("parameter")

@@ -93,7 +93,7 @@ def model_identifier(path: str | Path) -> str:
 
     Parameters
     ----------
-    path : str | Path
+    path : str or Path
         The ``.fmu`` path.
 
     Returns

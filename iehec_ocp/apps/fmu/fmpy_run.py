@@ -107,12 +107,12 @@ def validate_with_fmpy(path: str | Path) -> list[str]:
 
     Parameters
     ----------
-    path : str | Path
+    path : str or Path
         The ``.fmu`` archive.
 
     Returns
     -------
-    list[str]
+    list of str
         The problems FMPy reports.
     """
     return list(_fmpy().validation.validate_fmu(str(path)))

@@ -171,7 +171,7 @@ class FmuModel:
 
         Returns
         -------
-        list[FmuVariable]
+        list of FmuVariable
             The block's variables.
         """
         return [v for v in self.variables if v.block == name]
@@ -196,7 +196,7 @@ class FmuModel:
 
         Returns
         -------
-        dict[str, FmuVariable]
+        dict
             Every variable by name.
         """
         return {v.name: v for v in self.variables}

@@ -29,7 +29,7 @@ class ArgumentProblem(NamedTuple):
     ----------
     key : str
         The spec key at fault (e.g. ``"[base] mass"``).
-    value : Any
+    value : object
         Its value.
     reason : str
         What is wrong.
@@ -101,18 +101,18 @@ def argument_problem(func: Callable[..., Any], base: Mapping[str, Any], grid: Ma
     ----------
     func : callable
         The case function.
-    base : Mapping[str, Any]
+    base : mapping
         The spec's ``[base]`` table.
-    grid : Mapping[str, Sequence[Any]]
+    grid : mapping
         The spec's ``[grid]`` table.
-    cases : Sequence[Mapping[str, Any]]
+    cases : sequence of mapping
         The spec's ``[[cases]]``.
     expanded : sequence of mapping
         The expanded cases (to find arguments that some case lacks).
 
     Returns
     -------
-    ArgumentProblem | None
+    ArgumentProblem or None
         The first problem, or None when the arguments fit.
     """
     try:

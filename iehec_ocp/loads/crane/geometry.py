@@ -451,7 +451,7 @@ def mount_report(mount: CylinderMount, samples: int = 201) -> dict[str, float]:
 
     Returns
     -------
-    dict[str, float]
+    dict
         The figures listed above, by key.
     """
     _numeric(mount, "mount_report")
@@ -494,7 +494,7 @@ def check_mount(mount: CylinderMount, min_margin_deg: float = 5.0) -> str | None
 
     Returns
     -------
-    str | None
+    str or None
         A one-line description of the problem, or None when the mount is valid.
     """
     try:

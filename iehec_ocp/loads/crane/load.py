@@ -175,7 +175,7 @@ def default_values() -> dict[str, float]:
 
     Returns
     -------
-    dict[str, float]
+    dict
         SI parameter name -> default value (SI).
     """
     return {split_key(k)[0]: v * split_key(k)[1] for k, v in CRANE_FILE_DEFAULTS.items()}
@@ -272,7 +272,7 @@ def gravity_load_report(values: dict[str, float], samples: int = 21) -> dict[str
 
     Parameters
     ----------
-    values : dict[str, float]
+    values : dict
         SI crane parameters by name (numbers).
     samples : int, optional
         Grid points per stroke.
@@ -362,7 +362,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        tuple[StateSpec, ...]
+        tuple of StateSpec
             The four joint states.
         """
         return (
@@ -377,7 +377,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        tuple[InputSpec, ...]
+        tuple of InputSpec
             The two tip-force inputs, or none without the ``tip_force`` option.
         """
         if not self.tip_force:
@@ -398,7 +398,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        dict[str, tuple[Any, Any]]
+        dict
             Slot -> (stroke position [m], stroke velocity [m/s]).
         """
         lift, tilt = mounts_from_params(p)
@@ -474,7 +474,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        str | None
+        str or None
             ``"payload_mass"``.
         """
         self._joint(slot)
@@ -490,7 +490,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        str | None
+        str or None
             ``"<slot>.F_gravity"``.
         """
         self._joint(slot)
@@ -506,7 +506,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        tuple[str, str]
+        (str, str)
             Names of the joint angle and rate states.
         """
         k = self._joint(slot)
@@ -518,7 +518,7 @@ class CraneLoad(MechanicalLoad):
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI crane parameters by name (numbers).
         slot : str
             Cylinder name.
@@ -529,7 +529,7 @@ class CraneLoad(MechanicalLoad):
 
         Returns
         -------
-        dict[str, float]
+        dict
             Joint angle [rad] and rate [rad/s] by state name.
         """
         k = self._joint(slot)
@@ -547,12 +547,12 @@ class CraneLoad(MechanicalLoad):
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI crane parameters by name (numbers).
 
         Returns
         -------
-        dict[str, float]
+        dict
             Joint angles [rad] and rates (zero) by state name.
         """
         lift, tilt = mounts_from_params(values)
@@ -573,12 +573,12 @@ class CraneLoad(MechanicalLoad):
 
         Parameters
         ----------
-        values : dict[str, float]
+        values : dict
             SI crane parameters by name (numbers).
 
         Returns
         -------
-        str | None
+        str or None
             The problems joined by ``"; "``, or None when the values are valid.
         """
         problems = []
