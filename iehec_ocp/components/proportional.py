@@ -248,7 +248,8 @@ class ConstantPressurePump(Component):
         Returns
         -------
         dict
-            The electric-to-hydraulic efficiency ``eta eta_drive`` [-] and zero regeneration efficiency.
+            ``eta_pump`` (electric to hydraulic, ``eta eta_drive``) [-], ``eta_regen`` = 0 (no regeneration) and
+            ``p_set`` [Pa].
         """
         return {"eta_pump": p["eta"] * p["eta_drive"], "eta_regen": 0.0 * p["eta"], "p_set": p["p_set"]}
 

@@ -59,7 +59,8 @@ def close_iehec_position_loop(closed_velocity_loop: SystemModel, *, gain: float 
     Returns
     -------
     SystemModel
-        The closed loop, with a ``<cyl>.x_ref`` input [m] per cylinder in place of the velocity references.
+        The closed loop: inputs ``<cyl>.v_avg`` [m/s] (ramp speeds) in place of the velocity references,
+        reference states ``ref.<cyl>.x`` [m].
     """
     topo = iehec_topology(closed_velocity_loop, symbolic=True)
     duty = 1.0 / len(topo.cylinders) if duty is None else duty
@@ -94,7 +95,8 @@ def close_valve_position_loop(system: SystemModel, *, gain: float = 1000.0,
     Returns
     -------
     SystemModel
-        The closed loop, with a ``<cyl>.x_ref`` input [m] per cylinder in place of the valve commands.
+        The closed loop: inputs ``<cyl>.v_avg`` [m/s] (ramp speeds) in place of the valve commands,
+        reference states ``ref.<cyl>.x`` [m].
     """
     roles = proportional_roles(system, symbolic=True)
     states, inputs, refs = _reference_states(system, [r.cylinder for r in roles])

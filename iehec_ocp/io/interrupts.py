@@ -158,7 +158,7 @@ def raise_if_interrupted(watch: InterruptWatch, at: float | None = None) -> None
     watch : InterruptWatch
         The watch of the enclosing :func:`watch_interrupts` block.
     at : float, optional
-        Simulation time [s] (or iteration) reached, named in the exception's message.
+        Simulated time [s] of the interval being integrated, named in the exception's message.
     """
     if watch.triggered:
         raise Interrupted(at)

@@ -83,7 +83,7 @@ class MassLoad(MechanicalLoad):
         Returns
         -------
         MechanicsEquations
-            State derivatives and outputs (gravity forces, energies).
+            State derivatives, the gravity-force outputs and the kinetic, potential and external-power terms.
         """
         eq = MechanicsEquations()
         kinetic = 0.0

@@ -134,7 +134,7 @@ class Equations:
     Attributes
     ----------
     flows : dict, optional
-        Port name -> volume flow out of that port's node into the component [m^3/s] (positive ``a -> b``).
+        Port name -> volume flow leaving that port's node into the component [m^3/s] (Eq. 2.9).
     volumes : dict, optional
         Port name -> volume the component adds to that node [m^3] (e.g. a cylinder chamber).
     volume_rates : dict, optional

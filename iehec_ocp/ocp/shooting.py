@@ -112,7 +112,7 @@ class MultipleShooting:
         Returns
         -------
         str
-            E.g. ``"multiple shooting (CVODES), one interval per slot"``.
+            E.g. ``"multiple shooting (CVODES, tol 1e-08), one interval per slot"``.
         """
         how = f"RK4, {self.rk4_steps} steps/slot" if self.integrator == "rk4" else \
             f"CVODES, tol {self.reltol:g}"

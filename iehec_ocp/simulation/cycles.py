@@ -148,7 +148,8 @@ def comparison_cycle_iehec(topology: IehecTopology, *, travel: float = 0.2, phas
     Returns
     -------
     Cycle
-        The schedule (valve commands and ``<cyl>.x_ref`` [m] ramps) and its duration ``2 phase`` [s].
+        The schedule (valve commands and the ramp speeds ``<cyl>.v_avg`` [m/s]) and its duration ``2 phase``
+        [s].
     """
     duration = 2 * phase
     times, modes = alternating_modes(duration, valve_period, len(topology.cylinders))
@@ -183,7 +184,7 @@ def comparison_cycle_conventional(cylinders: dict[str, int], *, travel: float = 
     Returns
     -------
     Cycle
-        The schedule of ``<cyl>.x_ref`` [m] ramps and its duration ``2 phase`` [s].
+        The schedule of the ramp speeds ``<cyl>.v_avg`` [m/s] and its duration ``2 phase`` [s].
     """
     names = list(cylinders)
     n = len(names)

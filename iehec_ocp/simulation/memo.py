@@ -65,7 +65,7 @@ class RunMemo:
         model_code : str
             Generated code of the model (identifies it).
         parts : tuple
-            The run's arguments (schedule arrays, duration, ``x0``, parameters, tolerances).
+            The run's arguments (names, scaling, parameters, ``x0``, schedule, duration, integrator settings).
 
         Returns
         -------

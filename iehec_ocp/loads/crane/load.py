@@ -426,7 +426,8 @@ class CraneLoad(MechanicalLoad):
         Returns
         -------
         MechanicsEquations
-            Joint-state derivatives and outputs (gravity forces, tip position, energies).
+            Joint-state derivatives, outputs (tip position, joint torques, lever arms, gravity forces) and the
+            kinetic, potential and external-power terms.
         """
         links, bodies = links_from_params(p), bodies_from_params(p)
         lift, tilt = mounts_from_params(p)
