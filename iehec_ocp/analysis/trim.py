@@ -87,7 +87,7 @@ class OperatingPoint:
         Parameters
         ----------
         name : str
-            Input name, e.g. ``"pump.omega_ref"``.
+            Input name, e.g. ``"iehec.omega_ref"``.
 
         Returns
         -------
