@@ -153,7 +153,8 @@ def physical_bound(result: SimulationResult, eta_pump: float, eta_regen: float) 
     Returns
     -------
     float
-        The bound [J]: the least electric energy a drive with these efficiencies needs for the cycle's lifts.
+        Lifting energy over ``eta_pump`` less lowering energy times ``eta_regen`` [J]: the least electric energy
+        a drive with these efficiencies needs for the cycle's motion.
     """
     pe = result.output("mech.potential")
     d = np.diff(pe)

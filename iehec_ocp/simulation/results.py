@@ -117,11 +117,11 @@ class SimulationResult:
         Sample times [s].
     x : ndarray (n, nx)
         States.
-    y : ndarray (n, ny)
-        Outputs (evaluated from the states on first access).
     u : ndarray (n, nu)
         Inputs in force on the interval that ends at each sample (the
         first sample: the first interval's).
+    y : ndarray (n, ny)
+        Outputs (evaluated from the states on first access).
     q : ndarray (n, nq)
         Cumulative integrals from ``t[0]`` of the quadrature outputs
         (energies [J], volumes [m^3]).

@@ -138,7 +138,7 @@ class TuningResult:
         Parameters
         ----------
         base : PIGains, optional
-            Gains whose feed-forward and tracking time are kept (default: ``PIGains(0, 0)``, their defaults).
+            Gains whose feed-forward and tracking time are kept (default ``PIGains(0, 0)``: the default ones).
 
         Returns
         -------
