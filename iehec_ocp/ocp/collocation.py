@@ -29,8 +29,6 @@ __all__ = ["Collocation", "CollocationNlp", "radau_matrices"]
 def radau_matrices(degree: int) -> tuple[np.ndarray, np.ndarray]:
     """Collocation matrix ``C`` ((d+1) x d) and quadrature weights ``B`` (d,) of Radau IIA.
 
-    ``Z @ C`` with ``Z = [z_start, z_1 .. z_d]`` is ``h zdot`` at the collocation points (``casadi.collocation_coeff``).
-
     ``Z @ C`` with ``Z = [z_start, z_1 .. z_d]`` is ``h zdot`` at the collocation points
     (``casadi.collocation_coeff``).
 

@@ -490,8 +490,6 @@ def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
     Where it misses a target, shoot on the full model with one speed factor per target (measured: re-solving the NLP
     with shifted targets failed to converge).
 
-    Returns the verification, the correction (None if not needed) and the final speed references.
-
     Parameters
     ----------
     s : OcpSetup

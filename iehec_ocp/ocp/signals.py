@@ -191,8 +191,6 @@ def path_constraints(model: SystemModel, topology: IehecTopology, problem: OcpPr
     Every main pressure in ``[p_min, p_max]`` (the reliefs stay closed), ``|piston speed| <= v_max``, ``|omega| <=
     n_max``, each target within its tolerance.  ``topology`` must be evaluated at ``params`` (its ``n_max``).
 
-    ``topology`` must be evaluated at ``params`` (its ``n_max``).
-
     Parameters
     ----------
     model : SystemModel
