@@ -53,7 +53,7 @@ class ComparisonResult:
     reached : dict
         (circuit, time, cylinder) -> reached position [m].
     phase : float
-        Length of each phase of the cycle [s] (out and back).
+        Length of each phase of the cycle, :data:`PHASES` [s].
     tolerance : float
         Target tolerance of the reached positions [m] (informative; not used in the tables).
     """

@@ -69,7 +69,7 @@ def save_figure(fig: Figure, path_stem: str | os.PathLike) -> list[Path]:
     Parameters
     ----------
     fig : Figure
-        The figure (closed afterwards).
+        The figure.
     path_stem : str or path-like
         Path without suffix.
 

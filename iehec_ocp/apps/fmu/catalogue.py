@@ -118,7 +118,7 @@ def file_display_unit(key: str) -> str:
     Returns
     -------
     str
-        The display unit, or ``""`` for an SI or unknown suffix.
+        The display unit, or ``""`` for a key without a unit suffix.
     """
     for suffix, (_, _, display) in SUFFIXES.items():
         if key.endswith(suffix) and len(key) > len(suffix):

@@ -61,7 +61,7 @@ def template_path(name: str) -> Path:
     Parameters
     ----------
     name : str
-        File name under ``templates/``, e.g. ``"fmu.c"``.
+        File name under ``templates/``, e.g. ``"fmi2_wrapper.c"``.
 
     Returns
     -------
