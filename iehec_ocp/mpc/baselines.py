@@ -206,8 +206,10 @@ def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.nda
 
 
 def offline_optimum(plant: SystemModel, problem, *, conventional: SystemModel | None = None, log=None):
-    """The offline optimum of a problem (:class:`~iehec_ocp.ocp.ocp.Ocp`; the whole cycle known):
-    its :class:`~iehec_ocp.ocp.solution.OcpSolution` (``verification.energy_iehec`` is the verified energy).
+    """The offline optimum of a problem, the whole cycle known.
+
+    The pipeline of :class:`~iehec_ocp.ocp.ocp.Ocp`; in its :class:`~iehec_ocp.ocp.solution.OcpSolution`
+    ``verification.energy_iehec`` is the verified energy.
 
     Parameters
     ----------

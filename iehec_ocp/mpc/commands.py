@@ -116,12 +116,6 @@ def commands_from_schedule(plant: SystemModel, sched: Schedule, *, v_max: float 
                            path: str | Path | None = None) -> CommandTrace:
     """Validate a schedule of velocity commands for ``plant`` (columns ``<cylinder>.v_ref``).
 
-    Raises
-    ------
-    ScheduleError
-        For an unknown column (with a suggestion), a first row not at ``t = 0``, a command beyond
-        ``v_max``; each names ``path``, the row and the column.
-
     Parameters
     ----------
     plant : SystemModel
@@ -141,6 +135,12 @@ def commands_from_schedule(plant: SystemModel, sched: Schedule, *, v_max: float 
     -------
     CommandTrace
         The validated commands.
+
+    Raises
+    ------
+    ScheduleError
+        For an unknown column (with a suggestion), a first row not at ``t = 0``, a command beyond
+        ``v_max``; each names ``path``, the row and the column.
     """
     cyls = iehec_topology(plant).names
     allowed_cols = [f"{c}.v_ref" for c in cyls]
@@ -170,12 +170,6 @@ def load_commands(path: str | Path, plant: SystemModel, *, v_max: float = 0.15,
                   duration: float | None = None) -> CommandTrace:
     """Read and validate a command file (see the module docstring).
 
-    Raises
-    ------
-    ScheduleError
-        A missing ``t`` column, a non-number or non-finite value (NaN), an unknown column, a command
-        beyond ``v_max``: the message names the file, the row, the column, the value and what is allowed.
-
     Parameters
     ----------
     path : str or Path
@@ -191,6 +185,12 @@ def load_commands(path: str | Path, plant: SystemModel, *, v_max: float = 0.15,
     -------
     CommandTrace
         The validated commands.
+
+    Raises
+    ------
+    ScheduleError
+        A missing ``t`` column, a non-number or non-finite value (NaN), an unknown column, a command
+        beyond ``v_max``: the message names the file, the row, the column, the value and what is allowed.
     """
     sched = Schedule.from_csv(path)
     return commands_from_schedule(plant, sched, v_max=v_max, duration=duration, name=Path(path).stem, path=path)
@@ -198,9 +198,10 @@ def load_commands(path: str | Path, plant: SystemModel, *, v_max: float = 0.15,
 
 def comparison_commands(plant: SystemModel,
                         problem_file: str | Path = COMPARISON_PROBLEM) -> tuple[CommandTrace, OcpProblem]:
-    """The comparison cycle as velocity commands: the straight paths between the problem's targets from the
-    plant's initial positions (:func:`~iehec_ocp.ocp.baselines.straight_paths`); returns the trace and the
-    problem (its targets and horizon).
+    """The comparison cycle as velocity commands.
+
+    The straight paths between the problem's targets from the plant's initial positions
+    (:func:`~iehec_ocp.ocp.baselines.straight_paths`).
 
     Parameters
     ----------
@@ -226,9 +227,10 @@ def comparison_commands(plant: SystemModel,
 
 def references(trace: CommandTrace, start: np.ndarray, t: np.ndarray, lower: np.ndarray,
                upper: np.ndarray) -> np.ndarray:
-    """The positions the commands integrate to at the times ``t`` (from ``start`` at 0, clipped to
-    ``[lower, upper]`` as they integrate; a start outside the box stays until a command moves it
-    inwards), shape (len(t), n_cyl).
+    """The positions the commands integrate to at the times ``t``.
+
+    From ``start`` at 0, clipped to ``[lower, upper]`` as they integrate; a start outside the box stays
+    until a command moves it inwards.
 
     Parameters
     ----------

@@ -249,6 +249,7 @@ class MpcController:
     plant : SystemModel
         The full open-loop IEHEC circuit (mass loads).
     settings : MpcSettings, optional
+        Slot, horizon, dwell, solver, weights (default :class:`MpcSettings`).
     params : ndarray or mapping, optional
         The controller model's parameters (e.g. its payload); default the plant's.
     model : ReducedModel, optional
@@ -293,8 +294,9 @@ class MpcController:
         self._dprev = np.zeros(self.nlp.nc)  # mean speeds of the last slot [m/s]
 
     def applied(self, mode: int, decision: Decision | None = None, positions: np.ndarray | None = None) -> None:
-        """Record the mode applied in the slot just decided (also after a fallback), and for the estimator
-        the decision and the positions it was taken at.
+        """Record the mode applied in the slot just decided (also after a fallback).
+
+        For the estimator also the decision and the positions it was taken at.
 
         Parameters
         ----------

@@ -129,8 +129,11 @@ class HorizonSolution:
 
     @property
     def feasible(self) -> bool:
-        """The iterate satisfies every constraint to :data:`FEASIBLE_TOL` (also when the solver stopped at its
-        iteration limit: a suboptimal but admissible plan, as a real-time iteration's)."""
+        """Whether the iterate satisfies every constraint to :data:`FEASIBLE_TOL`.
+
+        Also when the solver stopped at its iteration limit: a suboptimal but admissible plan, as a
+        real-time iteration's.
+        """
         return bool(np.isfinite(self.violation) and self.violation <= FEASIBLE_TOL and np.all(np.isfinite(self.primal)))
 
 
@@ -140,11 +143,13 @@ class HorizonNlp:
     Parameters
     ----------
     model : ReducedModel
+        The controller model.
     n_slots : int
         ``N``.
     slot : float
         ``h`` [s].
     weights : HorizonWeights
+        Objective weights (default :class:`HorizonWeights`).
     fixed_first : bool
         The first slot's weights are parameters (equality rows ``w_0 = p_w``, the last ``M`` entries of the
         parameter vector): the problem after rounding the first slot, the rest relaxed.  The variables
@@ -321,8 +326,10 @@ class HorizonNlp:
 
     def state(self, positions: np.ndarray, charge: float, previous_mode: int,
               previous_speeds: np.ndarray | None = None, omega: float = 0.0) -> np.ndarray:
-        """A stage state: positions [m], stored charge oil [fraction], the last mode, its mean speeds [m/s],
-        the shaft speed [rad/s].
+        """A stage state from the measurements and the last slot.
+
+        Positions [m], stored charge oil [fraction], the last mode, its mean speeds [m/s], the shaft
+        speed [rad/s].
 
         Parameters
         ----------
@@ -349,8 +356,10 @@ class HorizonNlp:
                                [float(np.clip(omega / self.model.n_max, -1.0, 1.0))]])
 
     def parameters(self, x0: np.ndarray, references: np.ndarray, first_mode: int | None = None) -> np.ndarray:
-        """The parameter vector: the initial stage state (:meth:`state`), references (N, n_cyl) [m] and, for
-        ``fixed_first``, the first slot's mode.
+        """The parameter vector of one solve.
+
+        The initial stage state (:meth:`state`), references (N, n_cyl) [m] and, for ``fixed_first``,
+        the first slot's mode.
 
         Parameters
         ----------
@@ -417,8 +426,10 @@ class HorizonNlp:
 
     # -- initial points ------------------------------------------------------------------------
     def initial_guess(self, x0: np.ndarray, references: np.ndarray) -> np.ndarray:
-        """A consistent point: equal weights, the mean speeds that follow the references (half the bounds at
-        most), the charge held, slacks just off their bounds.
+        """A consistent initial point.
+
+        Equal weights, the mean speeds that follow the references (half the bounds at most), the
+        charge held, slacks just off their bounds.
 
         Parameters
         ----------
@@ -451,8 +462,9 @@ class HorizonNlp:
         return z
 
     def shifted(self, z: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """The previous solution shifted by one slot (the last stage repeated), re-anchored at ``x0``: the
-        measured positions and charge offset every stage, the first stage's memory replaced.
+        """The previous solution shifted by one slot (the last stage repeated), re-anchored at ``x0``.
+
+        The measured positions and charge offset every stage, the first stage's memory replaced.
 
         Parameters
         ----------

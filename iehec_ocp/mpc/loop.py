@@ -35,8 +35,10 @@ __all__ = ["ClosedLoopRun", "run_closed_loop", "resting_state", "tracking_errors
 
 
 def resting_state(plant: SystemModel, positions: dict[str, float] | None, params: np.ndarray) -> np.ndarray:
-    """The plant at rest at the given positions, every load held by its closed chambers (a holding point
-    of :func:`~iehec_ocp.analysis.trim.holding_point`); ``None``: the model's initial state.
+    """The plant at rest at the given positions.
+
+    Every load held by its closed chambers (a holding point of
+    :func:`~iehec_ocp.analysis.trim.holding_point`); ``None``: the model's initial state.
 
     Parameters
     ----------
@@ -66,8 +68,10 @@ STROKE_MARGIN = 0.005
 
 
 def stroke_box(plant: SystemModel, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper reference positions of each cylinder: its stroke less :data:`STROKE_MARGIN` at
-    either end (a load driven onto its end stop leaves the model's valid range).
+    """Lower and upper reference positions of each cylinder.
+
+    Its stroke less :data:`STROKE_MARGIN` at either end (a load driven onto its end stop leaves the
+    model's valid range).
 
     Parameters
     ----------
@@ -130,8 +134,12 @@ class ClosedLoopRun:
         Reference positions at ``result.t`` [m].
     positions : ndarray (n, n_cyl)
         Measured positions at ``result.t`` [m].
+    cylinders : tuple of str
+        The columns of ``positions`` and ``reference``.
     shadow_times : ndarray
         Wall time of the same steps with the shadow solver [s] (empty without one).
+    shadow_cpu : ndarray
+        Process time of the same steps with the shadow solver [s].
     aborted : str
         Why the run stopped early (the full model left its valid range: a piston beyond its end stop's
         compliance, the integrator gave up); empty when it ran to the end.
@@ -269,6 +277,7 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     controller : MpcController
         Its model may differ from the plant (e.g. another payload).
     trace : CommandTrace
+        The operator's commands.
     x0 : ndarray, optional
         Plant start state (default: at rest at ``trace.start``, else the model's initial state).
     params : ndarray or mapping, optional

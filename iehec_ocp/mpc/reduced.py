@@ -325,8 +325,12 @@ class ReducedModel:
 
         Returns
         -------
-        (r1, r2, t_b) : rad/s, rad/s, s
-            Both levels within ``+-n_max``.
+        r1 : float
+            First level [rad/s], within ``+-n_max``.
+        r2 : float
+            Second level [rad/s], within ``+-n_max``.
+        t_b : float
+            Length of the first level [s].
         """
         tb = min(self.tau, 0.5 * slot)
         a = math.exp(-tb / self.tau)
@@ -458,6 +462,7 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
     Returns
     -------
     ReducedModel
+        The per-cylinder maps, the charge circuit and the drive's numbers.
     """
     p = plant.p0.copy() if params is None else np.asarray(params, float)
     topo = iehec_topology(plant, p)

@@ -100,8 +100,10 @@ def baseline_summary(run: BaselineRun) -> dict:
 
 
 def decisions_csv(run: ClosedLoopRun) -> str:
-    """The per-slot table: ``t, mode, mode_name, fallback, reason, solve_time, cpu_time, iterations,
-    proposal, speed, omega_ref, predicted_energy`` (SI).
+    """The per-slot table of a run.
+
+    Columns ``t, mode, mode_name, fallback, reason, solve_time, cpu_time, iterations, proposal, speed,
+    omega_ref, predicted_energy`` (SI).
 
     Parameters
     ----------
