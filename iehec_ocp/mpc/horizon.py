@@ -65,7 +65,10 @@ class HorizonWeights:
     Attributes
     ----------
     tracking : float
-        ``q`` [J / (m^2 s)]: a 1 cm error held for 1 s costs ``1e-4 q`` J.
+        ``q`` [J / (m^2 s)]: a 1 cm error held for 1 s costs ``1e-4 q`` J.  Measured on the comparison
+        cycle as velocity commands (benchmarks/bench_mpc.py): 2e6 ends 5.5 mm off the lift's last target
+        at 1.124 x the offline optimum's energy, 3e6 within 4.0 mm at 1.141 x, 5e6 within 4.9 mm at
+        1.150 x (the target errors move by about 1 mm with the weight, not monotonically).
     terminal : float
         ``q_N`` [J / m^2] on the position error at the end of the horizon.
     switch : float
@@ -80,8 +83,8 @@ class HorizonWeights:
         does not see; a reversal at a switch lets the connected load run the wrong way for a moment.
     """
 
-    tracking: float = 2e6
-    terminal: float = 2e5
+    tracking: float = 3e6
+    terminal: float = 3e5
     switch: float = 10.0
     speed_regularisation: float = 10.0
     shaft: float = 1e-3
