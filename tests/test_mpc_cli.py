@@ -67,3 +67,42 @@ def test_crane_model_refused_clearly(tmp_path, capsys):
     crane = str(bundled_file("models/iehec_crane.toml"))
     assert main(["mpc", crane, "--cycle", "comparison", "--out", str(tmp_path / "c")]) == 2
     assert "mass loads only" in capsys.readouterr().err
+
+
+def test_ctrl_c_mid_run_is_exit_130_and_out_untouched(tmp_path):
+    """A real SIGINT while the controller runs (in a solve or an integration): one line, --out as it was."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from iehec_ocp.io.output_folder import MARKER
+
+    from .conftest import ROOT
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / MARKER).write_text("written by iehec-ocp mpc\n")
+    (out / "summary.txt").write_text("old\n")
+    log = tmp_path / "stdout.txt"
+    with open(log, "w") as stdout:
+        proc = subprocess.Popen([sys.executable, "-m", "iehec_ocp.apps.cli", "mpc", MODEL, "--cycle", "operator",
+                                 "--no-baselines", "--no-figures", "--out", str(out)], stdout=stdout,
+                                stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                                env={**os.environ, "PYTHONPATH": str(ROOT)},
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        deadline = time.monotonic() + 120
+        while "slot 1/" not in log.read_text():
+            assert proc.poll() is None, proc.stderr.read()
+            assert time.monotonic() < deadline, "the run never started"
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("iehec-ocp mpc: interrupted"), err
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "summary.txt"])
+    assert (out / "summary.txt").read_text() == "old\n"

@@ -359,8 +359,7 @@ class MpcController:
                 raise_if_interrupted(watch)  # a Ctrl-C that CasADi turned into a failed solve: stop the run
                 text = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
                 dec = Decision(-1, 0.0, 0.0, fallback=True, reason=f"error: {text}")
-            if dec.fallback:
-                raise_if_interrupted(watch)
+            raise_if_interrupted(watch)  # CasADi may have stopped a solve on it quietly (a usable iterate)
         dec.solve_time = time.perf_counter() - t0
         dec.cpu_time = time.process_time() - c0
         budget = s.budget if s.budget is not None else s.slot
