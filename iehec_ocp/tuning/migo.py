@@ -38,17 +38,18 @@ class _LoopSet:
     def __init__(
         self,
         plants: list[control.LTI],
-        Ms_max: float,
+        Ms_max: float | np.ndarray,
         Mt_max: float | None,
         omega: np.ndarray | None,
         points_per_decade: int,
     ) -> None:
-        self.Ms_max = Ms_max
+        self.Ms_max = np.broadcast_to(np.asarray(Ms_max, dtype=float), (len(plants),))
         self.Mt_max = Mt_max
         self.G: list[np.ndarray] = []
         self.inv_jw: list[np.ndarray] = []
         self.ss: list[tuple[np.ndarray, ...]] = []
         self.n_eval = 0
+        self._last_unstable = 0
         dc = []
         for i, p in enumerate(plants):
             poles = np.asarray(control.poles(p), dtype=complex)
@@ -97,24 +98,53 @@ class _LoopSet:
         return bool(np.all(np.linalg.eigvals(Acl).real < 0.0))
 
     def peaks(self, kp: float, ki: float) -> tuple[float, float]:
-        """Worst grid Ms and Mt over the plants (inf if any loop is unstable)."""
+        """Worst grid ``Ms / Ms_max`` (each plant's own bound) and Mt over the plants (inf if a loop is unstable)."""
         self.n_eval += 1
         ms_w, mt_w = 0.0, 0.0
         for j, g in enumerate(self.G):
             lv = (kp + ki * self.inv_jw[j]) * g
             one = 1.0 + lv
-            ms = float(np.max(1.0 / np.abs(one)))
+            ms = float(np.max(1.0 / np.abs(one))) / self.Ms_max[j]
             mt = float(np.max(np.abs(lv / one))) if self.Mt_max is not None else 0.0
-            if not self._stable(kp, ki, j):
-                return math.inf, math.inf
             ms_w, mt_w = max(ms_w, ms), max(mt_w, mt)
+        if not self._all_stable(kp, ki):
+            return math.inf, math.inf
         return ms_w, mt_w
 
+    def near_bound(self, kp: float, ki: float, margin: float = 0.02) -> np.ndarray:
+        """Per plant: whether its grid ``Ms`` (or ``Mt``) is within ``margin`` (relative) of its bound."""
+        out = np.zeros(len(self.G), dtype=bool)
+        for j, g in enumerate(self.G):
+            lv = (kp + ki * self.inv_jw[j]) * g
+            one = 1.0 + lv
+            out[j] = float(np.max(1.0 / np.abs(one))) >= (1.0 - margin) * self.Ms_max[j]
+            if self.Mt_max is not None:
+                out[j] |= float(np.max(np.abs(lv / one))) >= (1.0 - margin) * self.Mt_max
+        return out
+
+    def _all_stable(self, kp: float, ki: float) -> bool:
+        """Every closed loop stable; the plant found unstable last is checked first."""
+        order = [self._last_unstable, *(j for j in range(len(self.G)) if j != self._last_unstable)]
+        for j in order:
+            if not self._stable(kp, ki, j):
+                self._last_unstable = j
+                return False
+        return True
+
     def feasible(self, kp: float, ki: float) -> bool:
-        ms, mt = self.peaks(kp, ki)
-        if ms > self.Ms_max:
-            return False
-        return self.Mt_max is None or mt <= self.Mt_max
+        """Whether every plant meets its ``Ms`` (and ``Mt``) bound with a stable loop.
+
+        The grid peaks are checked first (cheap); the closed-loop poles only when they pass.
+        """
+        self.n_eval += 1
+        for j, g in enumerate(self.G):
+            lv = (kp + ki * self.inv_jw[j]) * g
+            one = 1.0 + lv
+            if float(np.max(1.0 / np.abs(one))) > self.Ms_max[j]:
+                return False
+            if self.Mt_max is not None and float(np.max(np.abs(lv / one))) > self.Mt_max:
+                return False
+        return self._all_stable(kp, ki)
 
     def kp_max(self) -> float:
         """Largest Kp for which the P loop (Ki -> 0+) satisfies the constraints."""
@@ -162,17 +192,24 @@ class _LoopSet:
         return lo
 
 
-def _refined_worst(plants: list[control.LTI], kp: float, ki: float, Mt: bool) -> tuple[float, ...]:
-    """Independent check: refined Ms (and Mt) and stability via python-control."""
+def _refined_worst(plants: list[control.LTI], kp: float, ki: float, Mt: bool,
+                   bounds: np.ndarray, near: np.ndarray) -> tuple[float, ...]:
+    """Independent check: worst refined ``Ms / bound`` (and Mt) and stability via python-control.
+
+    Every loop's stability is checked; the refined peaks only of the plants ``near`` their bound on
+    the design grid (a refinement between grid points 0.77 % apart cannot lift a peak by 2 %).
+    """
     C = PIGains(kp, ki).controller()
     ms_w, mt_w = 0.0, 0.0
-    for p in plants:
+    for p, b, check in zip(plants, bounds, near, strict=True):
         L = control.series(C, p)
         poles = np.asarray(control.poles(control.feedback(L, 1)), dtype=complex)
         if poles.size and np.any(poles.real >= 0.0):
             return math.inf, math.inf
+        if not check:
+            continue
         w = frequency_grid(p, L)
-        ms_w = max(ms_w, max_sensitivity(L, w)[0])
+        ms_w = max(ms_w, max_sensitivity(L, w)[0] / b)
         if Mt:
             mt_w = max(mt_w, max_complementary_sensitivity(L, w)[0])
     return ms_w, mt_w
@@ -180,7 +217,7 @@ def _refined_worst(plants: list[control.LTI], kp: float, ki: float, Mt: bool) ->
 
 def tune_migo(
     plants: Sequence[control.LTI] | control.LTI,
-    Ms_max: float = 1.4,
+    Ms_max: float | Sequence[float] = 1.4,
     *,
     Mt_max: float | None = None,
     omega: np.ndarray | None = None,
@@ -196,9 +233,11 @@ def tune_migo(
         Asymptotically stable SISO plants with positive DC gain (e.g. the
         linearisations on an operating grid).  One gain set is designed for
         all of them.
-    Ms_max : float, optional
+    Ms_max : float or sequence of float, optional
         Bound on the maximum sensitivity ``max|1/(1 + L)|`` (default 1.4,
-        i.e. a distance >= 0.71 of the Nyquist curve from -1), must be > 1.
+        i.e. a distance >= 0.71 of the Nyquist curve from -1), must be > 1;
+        a sequence gives each plant its own bound (e.g. 1.4 at nominal
+        parameters, 1.5 at the corners of an uncertainty box).
     Mt_max : float, optional
         Optional additional bound on ``max|T|`` (> 1).  The original MIGO uses
         a combined Ms/Mt circle; here the constraints are applied separately.
@@ -244,11 +283,11 @@ def tune_migo(
     the optimum is typically ``Kp = 0`` (pure integral control): proportional
     gain only lifts the resonance peak towards the Ms circle.
     """
-    ms_max, mt_max = _bounds(Ms_max, Mt_max)
+    plist = plant_list(plants)
+    ms_max, mt_max = _bounds(Ms_max, Mt_max, len(plist))
     if int(n_kp) < 5:
         raise ValueError(f"n_kp must be >= 5, got {n_kp}")
     rtol = check_positive("rtol", rtol)
-    plist = plant_list(plants)
     if omega is not None:
         omega = np.unique(np.asarray(omega, dtype=float))
         if omega.ndim != 1 or omega.size < 3 or np.any(omega <= 0):
@@ -259,9 +298,9 @@ def tune_migo(
     kps, kis, best_kp, best_ki = _best_gains(prob, kp_hi, int(n_kp), rtol)
     if best_ki <= 0.0:
         raise ValueError("no PI gains with Ki > 0 satisfy the constraints for all plants")
-    ki = _verified_ki(plist, best_kp, best_ki, ms_max, mt_max)
+    ki = _verified_ki(prob, plist, best_kp, best_ki, ms_max, mt_max)
     info = {
-        "Ms_max": ms_max,
+        "Ms_max": float(ms_max[0]) if np.ndim(Ms_max) == 0 else tuple(float(b) for b in ms_max),
         "Mt_max": mt_max,
         "Kp_max": kp_hi,
         "n_plants": len(plist),
@@ -278,10 +317,13 @@ def tune_migo(
 
 
 
-def _bounds(Ms_max: float, Mt_max: float | None) -> tuple[float, float | None]:
-    """The checked ``Ms`` and ``Mt`` bounds (> 1; ``Mt`` optional)."""
-    ms_max = float(Ms_max)
-    if not (math.isfinite(ms_max) and ms_max > 1.0):
+def _bounds(Ms_max: float | Sequence[float], Mt_max: float | None, n: int) -> tuple[np.ndarray, float | None]:
+    """The checked ``Ms`` bounds, one per plant, and ``Mt`` bound (> 1; ``Mt`` optional)."""
+    try:
+        ms_max = np.broadcast_to(np.asarray(Ms_max, dtype=float), (n,)).copy()
+    except ValueError:
+        raise ValueError(f"Ms_max must be a number or one bound per plant ({n}), got {Ms_max!r}") from None
+    if not (np.all(np.isfinite(ms_max)) and np.all(ms_max > 1.0)):
         raise ValueError(f"Ms_max must be finite and > 1, got {Ms_max!r}")
     if Mt_max is None:
         return ms_max, None
@@ -313,13 +355,15 @@ def _best_gains(prob: _LoopSet, kp_hi: float, n_kp: int, rtol: float) -> tuple[n
     return kps, kis, best_kp, best_ki
 
 
-def _verified_ki(plants: list[control.LTI], kp: float, ki: float, ms_max: float, mt_max: float | None) -> float:
+def _verified_ki(prob: _LoopSet, plants: list[control.LTI], kp: float, ki: float, ms_max: np.ndarray,
+                 mt_max: float | None) -> float:
     """``ki``, reduced until the refined peaks and python-control's poles confirm the bounds."""
+    near = prob.near_bound(kp, ki)
     for _ in range(500):
-        ms_v, mt_v = _refined_worst(plants, kp, ki, mt_max is not None)
-        if ms_v <= ms_max * (1.0 + 1e-9) and (mt_max is None or mt_v <= mt_max * (1 + 1e-9)):
+        ms_v, mt_v = _refined_worst(plants, kp, ki, mt_max is not None, ms_max, near)
+        if ms_v <= 1.0 + 1e-9 and (mt_max is None or mt_v <= mt_max * (1 + 1e-9)):
             return ki
-        excess = (ms_v - ms_max) / ms_max if math.isfinite(ms_v) else 0.05
+        excess = ms_v - 1.0 if math.isfinite(ms_v) else 0.05
         if mt_max is not None and math.isfinite(mt_v):
             excess = max(excess, (mt_v - mt_max) / mt_max)
         ki *= 1.0 - min(max(excess, 1e-4), 0.05)
