@@ -1,0 +1,183 @@
+"""The certificate of a robust tuning: the worst ``Ms`` found over the envelope, where, and how it was found.
+
+A :class:`Certificate` is what :func:`~iehec_ocp.tuning.robust.tune_envelope` and
+:func:`~iehec_ocp.tuning.schedule_design.tune_schedule` return next to the gains: for the nominal
+model and for every corner of the uncertainty box the largest maximum sensitivity the worst-case
+search (:mod:`iehec_ocp.tuning.worst_case`) found with the final gains, at which operating point,
+with how many evaluations; the refinement rounds; the final design grid.  It is *empirical*: a
+search, not a proof, but one that re-evaluates every point any round visited and adds a fresh
+space-filling sample and local searches at the end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from iehec_ocp.control.gain_schedule import GainSchedule
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.tuning.envelope import Envelope, EnvelopePoint
+from iehec_ocp.tuning.uncertainty import UncertaintyBox
+
+__all__ = ["WorstSummary", "RoundRecord", "Certificate"]
+
+
+@dataclass(frozen=True)
+class WorstSummary:
+    """The worst ``Ms`` found in one search (nominal model or one uncertainty corner).
+
+    Attributes
+    ----------
+    corner : tuple of float
+        The corner's factors (empty: nominal).
+    bound : float
+        The ``Ms`` bound there.
+    value : float
+        Worst ``Ms`` found (``inf``: a closed loop is unstable).
+    point : EnvelopePoint or None
+        Where.
+    n_evaluations, n_failures : int
+        Distinct points evaluated, and those without a physical steady state.
+    growth_rate : float
+        Largest real part of the plant's poles at the worst point [1/s] (``> 0``: the plant itself is
+        unstable there, no PI loop can be certified).
+    """
+
+    corner: tuple[float, ...]
+    bound: float
+    value: float
+    point: EnvelopePoint | None
+    n_evaluations: int
+    n_failures: int = 0
+    growth_rate: float = -math.inf
+
+    def ok(self, tolerance: float) -> bool:
+        """Whether the worst found is within ``bound + tolerance``."""
+        return self.value <= self.bound + tolerance
+
+
+@dataclass(frozen=True)
+class RoundRecord:
+    """One refinement round: the gains tuned, the worst found with them, the points added."""
+
+    round: int
+    n_design: int
+    kp: float
+    ki: float
+    worst_nominal: float
+    worst_corner: float
+    added: tuple[EnvelopePoint, ...]
+    n_evaluations: int
+    seconds: float
+
+
+@dataclass
+class Certificate:
+    """Worst ``Ms`` over the envelope (nominal and every uncertainty corner) of a gain set or schedule.
+
+    Attributes
+    ----------
+    gains : PIGains or GainSchedule
+    envelope : Envelope
+    uncertainty : UncertaintyBox or None
+    Ms_max, Ms_max_uncertain : float
+        The bounds (nominal; at the uncertainty corners).
+    tolerance : float
+        Accepted excess of the worst found over the bound.
+    nominal : WorstSummary
+    corners : list of WorstSummary
+        One per corner of the uncertainty box.
+    rounds : list of RoundRecord
+    design : list of EnvelopePoint
+        The final design grid (the plants the gains were tuned on).
+    n_trims : int
+        Trims and linearisations made.
+    seconds : float
+        Wall time of the tuning and certification.
+    backoff : float
+        Factor the tuned gains were scaled by to bring the worst found within the bound (1: none).
+    """
+
+    gains: PIGains | GainSchedule
+    envelope: Envelope
+    uncertainty: UncertaintyBox | None
+    Ms_max: float
+    Ms_max_uncertain: float
+    tolerance: float
+    nominal: WorstSummary
+    corners: list[WorstSummary] = field(default_factory=list)
+    rounds: list[RoundRecord] = field(default_factory=list)
+    design: list[EnvelopePoint] = field(default_factory=list)
+    n_trims: int = 0
+    seconds: float = 0.0
+    backoff: float = 1.0
+
+    @property
+    def certified(self) -> bool:
+        """Whether the nominal and every corner's worst found are within their bound + tolerance."""
+        return self.nominal.ok(self.tolerance) and all(c.ok(self.tolerance) for c in self.corners)
+
+    @property
+    def worst_corner(self) -> WorstSummary | None:
+        """The corner with the largest worst ``Ms``."""
+        return max(self.corners, key=lambda c: c.value, default=None)
+
+    @property
+    def n_evaluations(self) -> int:
+        """Distinct (point, corner) evaluations of the final gains."""
+        return self.nominal.n_evaluations + sum(c.n_evaluations for c in self.corners)
+
+    def _gains_text(self) -> str:
+        g = self.gains
+        if isinstance(g, PIGains):
+            return f"Kp = {g.kp:.4g} (rad/s)/(m/s), Ki = {g.ki:.4g} (rad/s)/m"
+        n = sum(t.kp.size for t in g.tables.values())
+        return f"gain schedule, {n} nodes on (speed, load) for {', '.join(g.tables)}"
+
+    def table(self) -> str:
+        """The certificate as text."""
+        verdict = "CERTIFIED" if self.certified else "NOT CERTIFIED"
+        lines = [f"certificate ({verdict}, tolerance {self.tolerance:g}): {self._gains_text()}",
+                 self.envelope.describe()]
+        if self.uncertainty is not None:
+            lines.append(self.uncertainty.describe())
+        n = self.nominal
+        lines.append(f"nominal: worst Ms = {n.value:.4f} (bound {n.bound:g}) at {n.point.label if n.point else '-'}"
+                     f"; {n.n_evaluations} evaluations, {n.n_failures} without steady state")
+        if self.corners:
+            w = self.worst_corner
+            ok = sum(c.ok(self.tolerance) for c in self.corners)
+            lines.append(f"uncertainty corners: {ok}/{len(self.corners)} within {self.Ms_max_uncertain:g} + "
+                         f"{self.tolerance:g}; worst Ms = {w.value:.4f} at {w.point.label if w.point else '-'} "
+                         f"[{self.uncertainty.describe_corner(w.corner)}]; {sum(c.n_evaluations for c in self.corners)}"
+                         " evaluations")
+            for c in sorted(self.corners, key=lambda c: -c.value)[:5]:
+                lines.append(f"  {c.value:.4f} at {c.point.label if c.point else '-'} "
+                             f"[{self.uncertainty.describe_corner(c.corner)}]")
+        lines.append(f"refinement: {len(self.rounds)} rounds, final design grid {len(self.design)} points, "
+                     f"{self.n_trims} trims + linearisations, {self.seconds:.1f} s"
+                     + (f"; gains backed off x{self.backoff:.4f} into the bound" if self.backoff != 1.0 else ""))
+        for r in self.rounds:
+            lines.append(f"  round {r.round}: {r.n_design} design points, Kp = {r.kp:.4g}, Ki = {r.ki:.4g}; worst "
+                         f"nominal {r.worst_nominal:.4f}, corners {r.worst_corner:.4f}; added "
+                         + (", ".join(p.label for p in r.added) if r.added else "none"))
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values for a TOML/JSON file."""
+        def summary(s: WorstSummary) -> dict:
+            d = {"bound": s.bound, "worst_Ms": s.value if math.isfinite(s.value) else "inf",
+                 "evaluations": s.n_evaluations, "failures": s.n_failures}
+            if s.corner:
+                d["corner"] = self.uncertainty.describe_corner(s.corner)
+            if s.point is not None:
+                d["point"] = s.point.as_dict()
+            return d
+
+        return {"certified": self.certified, "tolerance": self.tolerance, "Ms_max": self.Ms_max,
+                "Ms_max_uncertain": self.Ms_max_uncertain, "nominal": summary(self.nominal),
+                "corners": [summary(c) for c in self.corners], "rounds": len(self.rounds),
+                "evaluations": self.n_evaluations, "trims": self.n_trims, "seconds": self.seconds,
+                "backoff": self.backoff,
+                "design": [p.as_dict() for p in self.design]}

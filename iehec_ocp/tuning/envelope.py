@@ -1,0 +1,444 @@
+"""The operating envelope of the velocity loop: the speeds the circuit can feed, the envelope box, its plants.
+
+Feed limits (:func:`feed_limits`).  In a steady motion every pressure is constant, so the continuity
+equations of the chambers and lines (Eq. 3.5-3.6 with ``dp/dt = 0``) say that the flows into the
+closed circuit balance the chamber volume rates ``A_A v`` and ``-A_B v`` (Eq. 3.7).  The pump moves
+oil from one line to the other (Eq. 3.2), so it cannot supply the net volume change
+``(A_A - A_B) v`` of an extending asymmetric cylinder: that comes from the charge line through the
+PO check valve of the low-pressure line, and in steady state the charge line is fed only by the
+boost pump (Eq. 3.9 with the accumulator at rest).  Hence the **boost-flow limit** of an extension,
+
+.. math:: (A_A - A_B)\\,v \\le Q_{boost},
+
+the same for lifting and lowering (the lift cylinder extends when lifting, the tilt cylinder, with
+its ports reversed, when lowering).  A retraction returns ``(A_A - A_B) |v|`` to the charge line,
+which the 20 bar relief drains: no limit.  The **pump limit** is the speed at which the pump's flow
+(Eq. 3.2, ``Q = omega V_p eta_vol``) at ``n_max`` equals the larger chamber's flow (the pump serves
+the chamber on the high-pressure line; the larger area is the conservative choice):
+``A_A |v| <= n_max V_p eta_vol``.  Above either limit no steady state exists (:func:`trim` finds
+none, or, with the model's cavitation floor, one with pressures far below vapour pressure, which
+:func:`envelope_plant` rejects).
+
+An :class:`Envelope` is a box of operating points per cylinder and direction: a speed range (up to
+the feed limit), a stroke range, a load range and, for loads that couple the cylinders (the crane's
+joints), the held cylinder's stroke (the other boom angle).  :func:`envelope_plant` trims and
+linearises exactly at one :class:`EnvelopePoint`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from iehec_ocp.analysis.linearize import linearize
+from iehec_ocp.analysis.loop_states import held_states
+from iehec_ocp.analysis.trim import OperatingPoint, TrimError, trim
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.model.topology import CylinderRole, iehec_topology
+
+__all__ = ["EnvelopeError", "InfeasiblePointError", "FeedLimit", "feed_limits", "EnvelopePoint", "Envelope",
+           "make_envelope", "envelope_plant", "payload_parameter"]
+
+Case = tuple[str, int]
+
+
+class EnvelopeError(ValueError):
+    """An envelope the circuit cannot run: the message names the case, the speed and the limit."""
+
+
+class InfeasiblePointError(ValueError):
+    """No physical steady state at an envelope point (trim failed, or pressures below vapour pressure)."""
+
+
+@dataclass(frozen=True)
+class FeedLimit:
+    """The largest steady piston speed of one cylinder and direction (see the module docstring).
+
+    Attributes
+    ----------
+    cylinder : str
+    direction : int
+        +1 lifts the load (positive pumping), -1 lowers it.
+    extends : bool
+        Whether the piston extends in this direction (the boost-flow limit applies).
+    boost : float
+        ``Q_boost / (A_A - A_B)`` for an extension, ``inf`` otherwise [m/s].
+    pump : float
+        ``n_max V_p eta_vol / A_A`` [m/s].
+    q_boost : float
+        Boost-pump flow [m^3/s].
+    area_difference : float
+        ``A_A - A_B`` [m^2] (the rod area).
+    """
+
+    cylinder: str
+    direction: int
+    extends: bool
+    boost: float
+    pump: float
+    q_boost: float
+    area_difference: float
+
+    @property
+    def limit(self) -> float:
+        """The binding limit [m/s]."""
+        return min(self.boost, self.pump)
+
+    @property
+    def binding(self) -> str:
+        """Which limit binds: ``"boost flow"`` or ``"pump speed"``."""
+        return "boost flow" if self.boost <= self.pump else "pump speed"
+
+    def describe(self) -> str:
+        """One line: the limit, what binds and the physics behind it."""
+        sense = "lifting" if self.direction > 0 else "lowering"
+        motion = "extends" if self.extends else "retracts"
+        if self.binding == "boost flow":
+            why = (f"(A_A - A_B) v <= Q_boost: {self.area_difference * 1e4:.3f} cm^2 x v <= "
+                   f"{self.q_boost * 6e4:.3g} L/min (Eq. 3.6, 3.9)")
+        else:
+            why = "A_A v <= n_max V_p eta_vol (Eq. 3.2)"
+        return (f"{self.cylinder} {sense} ({motion}): v <= {self.limit:.4f} m/s, {self.binding} limit, {why}; "
+                f"pump limit {self.pump:.4f} m/s")
+
+
+def _boost_flow(system: SystemModel, p: np.ndarray) -> float:
+    """Total boost-pump flow [m^3/s] (0 without a boost pump)."""
+    names = [c.name for c in system.topology.of_kind("boost_pump")]
+    return sum(system.quantity_value(f"{n}.q", p) for n in names)
+
+
+def feed_limits(system: SystemModel, params: Mapping[str, float] | np.ndarray | None = None) -> tuple[FeedLimit, ...]:
+    """Boost-flow and pump-speed limits of every cylinder and direction (module docstring).
+
+    Parameters
+    ----------
+    system : SystemModel
+        An IEHEC circuit.
+    params : mapping or array_like, optional
+        Parameter overrides (or a whole vector) at which to evaluate areas, flows and speeds.
+
+    Returns
+    -------
+    tuple of FeedLimit
+        Per cylinder (netlist order), direction +1 then -1.
+    """
+    p = system.params_with(params) if params is None or isinstance(params, Mapping) else np.asarray(params, float)
+    topo = iehec_topology(system, p)
+    q_boost = _boost_flow(system, p)
+    out = []
+    for c in topo.cylinders:
+        for d in (1, -1):
+            extends = d * c.sign > 0
+            diff = c.area_piston - c.area_rod
+            boost = (q_boost / diff if diff > 0 else math.inf) if extends else math.inf
+            pump = topo.n_max * topo.flow_per_radian / max(c.area_piston, c.area_rod)
+            out.append(FeedLimit(c.name, d, extends, boost, pump, q_boost, diff))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class EnvelopePoint:
+    """One operating point of the envelope.
+
+    Attributes
+    ----------
+    cylinder : str
+        Active cylinder.
+    direction : int
+        +1 lifts the load (positive pumping), -1 lowers it.
+    speed : float
+        Piston speed magnitude [m/s].
+    position : float
+        Stroke fraction of the active cylinder in [0, 1].
+    mass : float
+        Load [kg] (the payload parameter of the cylinder's load slot).
+    held_position : float or None
+        Stroke fraction of the other cylinders (held, valves closed); ``None``: their initial state.
+    corner : tuple of float
+        Factors on the uncertain parameter groups (empty: nominal parameters).
+    """
+
+    cylinder: str
+    direction: int
+    speed: float
+    position: float
+    mass: float
+    held_position: float | None = None
+    corner: tuple[float, ...] = ()
+
+    @property
+    def case(self) -> Case:
+        """``(cylinder, direction)``."""
+        return self.cylinder, self.direction
+
+    @property
+    def signed_speed(self) -> float:
+        """Speed in the pumping sense (``< 0`` lowers the load) [m/s], the schedule's speed axis."""
+        return self.direction * self.speed
+
+    @property
+    def label(self) -> str:
+        """Short label, e.g. ``tilt- v=0.150 x=0.10 m=500``."""
+        s = f"{self.cylinder}{'+' if self.direction > 0 else '-'} v={self.speed:.3f} x={self.position:.2f} " \
+            f"m={self.mass:.0f}"
+        if self.held_position is not None:
+            s += f" held x={self.held_position:.2f}"
+        if self.corner:
+            s += " corner(" + ",".join(f"{f:g}" for f in self.corner) + ")"
+        return s
+
+    def as_dict(self) -> dict:
+        """Plain values (for tables and files)."""
+        d = {"cylinder": self.cylinder, "direction": self.direction, "speed": self.speed,
+             "position": self.position, "mass": self.mass}
+        if self.held_position is not None:
+            d["held_position"] = self.held_position
+        if self.corner:
+            d["corner"] = list(self.corner)
+        return d
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A box of operating points per cylinder and direction (see the module docstring).
+
+    Attributes
+    ----------
+    speeds : Mapping
+        ``(cylinder, direction)`` -> ``(v_min, v_max)`` [m/s]; its keys are the envelope's cases.
+    positions : tuple of float
+        Stroke-fraction range of the active cylinder.
+    masses : tuple of float
+        Load range [kg].
+    held_positions : tuple of float or None
+        Stroke-fraction range of the held cylinders (a coordinate only for loads that couple them).
+    limits : tuple of FeedLimit
+        The circuit's feed limits the speed ranges were checked against.
+    """
+
+    speeds: Mapping[Case, tuple[float, float]]
+    positions: tuple[float, float]
+    masses: tuple[float, float]
+    held_positions: tuple[float, float] | None = None
+    limits: tuple[FeedLimit, ...] = field(default=(), compare=False)
+
+    @property
+    def cases(self) -> tuple[Case, ...]:
+        """``(cylinder, direction)`` pairs."""
+        return tuple(self.speeds)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The continuous coordinates of a point."""
+        return ("speed", "position", "mass") + (("held_position",) if self.held_positions is not None else ())
+
+    def bounds(self, case: Case) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the continuous coordinates of one case."""
+        rng = [self.speeds[case], self.positions, self.masses]
+        if self.held_positions is not None:
+            rng.append(self.held_positions)
+        lo, hi = np.array([r[0] for r in rng], float), np.array([r[1] for r in rng], float)
+        return lo, hi
+
+    def point(self, case: Case, z: Sequence[float], corner: tuple[float, ...] = ()) -> EnvelopePoint:
+        """The point of one case at coordinates ``z`` (clipped into the box)."""
+        lo, hi = self.bounds(case)
+        z = np.clip(np.asarray(z, float), lo, hi)
+        held = float(z[3]) if self.held_positions is not None else None
+        return EnvelopePoint(case[0], case[1], float(z[0]), float(z[1]), float(z[2]), held, tuple(corner))
+
+    @staticmethod
+    def coordinates(point: EnvelopePoint) -> np.ndarray:
+        """The continuous coordinates of a point."""
+        z = [point.speed, point.position, point.mass]
+        if point.held_position is not None:
+            z.append(point.held_position)
+        return np.array(z, float)
+
+    def grid(self, counts: Sequence[int], corner: tuple[float, ...] = ()) -> list[EnvelopePoint]:
+        """A full-factorial grid per case, ``counts[k]`` equidistant values of coordinate ``k`` (1: mid-range)."""
+        out = []
+        for case in self.cases:
+            lo, hi = self.bounds(case)
+            axes = [np.linspace(a, b, n) if n > 1 else np.array([0.5 * (a + b)])
+                    for a, b, n in zip(lo, hi, counts, strict=False)]
+            out += [self.point(case, z, corner) for z in itertools.product(*axes)]
+        return out
+
+    def describe(self) -> str:
+        """The envelope and its limits, one line per case."""
+        lines = [f"envelope: stroke {self.positions[0]:g}-{self.positions[1]:g}, load {self.masses[0]:g}-"
+                 f"{self.masses[1]:g} kg" + (f", held stroke {self.held_positions[0]:g}-{self.held_positions[1]:g}"
+                                             if self.held_positions is not None else "")]
+        by_case = {(f.cylinder, f.direction): f for f in self.limits}
+        for case, (lo, hi) in self.speeds.items():
+            f = by_case.get(case)
+            lines.append(f"  {case[0]}{'+' if case[1] > 0 else '-'}: {lo:.3f}-{hi:.4f} m/s"
+                         + (f"   [{f.describe()}]" if f else ""))
+        return "\n".join(lines)
+
+
+def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: Sequence[int], speed_min: float,
+                  speed_max: float | str, positions: tuple[float, float], masses: tuple[float, float],
+                  held_positions: tuple[float, float] | None = None, feed_margin: float = 0.05,
+                  speed_cap: float = 0.15, params: Mapping[str, float] | None = None) -> Envelope:
+    """The envelope box, its speed ranges checked against the circuit's feed limits.
+
+    Parameters
+    ----------
+    system : SystemModel
+        The circuit.
+    cylinders, directions : sequence
+        The cases.
+    speed_min : float
+        Lowest speed [m/s] (above the Stribeck region of the seal friction).
+    speed_max : float or "limit"
+        Highest speed [m/s]; ``"limit"``: each case up to ``min(speed_cap, (1 - feed_margin) limit)``.
+    positions, masses, held_positions : tuple of float
+        Ranges of the stroke fraction, load [kg] and held cylinders' stroke fraction.
+    feed_margin : float
+        Fraction of the feed limit kept free with ``"limit"`` (the PI's headroom).
+    speed_cap : float
+        The machine's speed limit [m/s] (thesis: 0.15 m/s).
+    params : mapping, optional
+        Parameter overrides at which the limits are evaluated.
+
+    Raises
+    ------
+    EnvelopeError
+        When a speed range reaches above its case's feed limit (every such case with its limit),
+        or a range is empty.
+    """
+    limits = feed_limits(system, params)
+    by_case = {(f.cylinder, f.direction): f for f in limits}
+    speeds, bad = {}, []
+    for case in itertools.product(cylinders, directions):
+        if case not in by_case:
+            raise EnvelopeError(f"{system.name}: no cylinder {case[0]!r}; cylinders are "
+                                f"{sorted({f.cylinder for f in limits})}")
+        f = by_case[case]
+        hi = min(speed_cap, (1.0 - feed_margin) * f.limit) if speed_max == "limit" else float(speed_max)
+        if hi >= f.limit:
+            bad.append(f"{case[0]} {'lifting' if case[1] > 0 else 'lowering'} at {hi:g} m/s: {f.describe()}")
+        elif hi <= speed_min:
+            bad.append(f"{case[0]} {'lifting' if case[1] > 0 else 'lowering'}: empty speed range "
+                       f"[{speed_min:g}, {hi:g}] m/s ({f.describe()})")
+        speeds[case] = (float(speed_min), float(hi))
+    if bad:
+        raise EnvelopeError(f"{system.name}: the envelope contains speeds the circuit cannot feed:\n  "
+                            + "\n  ".join(bad) + "\n(lower speed_max, or set speed_max = \"limit\")")
+    return Envelope(speeds, tuple(positions), tuple(masses), held_positions, limits)
+
+
+def payload_parameter(system: SystemModel, cylinder: str) -> str:
+    """The parameter name of the load mass on a cylinder (its load slot's payload)."""
+    role = iehec_topology(system, symbolic=True).cylinder(cylinder)
+    load = system.topology.load
+    name = load.slot(role.slot).payload if load is not None else None
+    if name is None:
+        raise ValueError(f"{system.name}: the load of {cylinder!r} declares no payload parameter")
+    return name
+
+
+def _held_guess(system: SystemModel, p: np.ndarray, role: CylinderRole, fraction: float) -> dict[str, float]:
+    """States of a held cylinder at a stroke fraction, its low-pressure chamber at the charge pressure.
+
+    Its closed chambers hold whatever pressures they had when its valves closed; after a motion the
+    low-pressure chamber is at the charge pressure and the other holds the load (Eq. 2.16 at rest).
+    """
+    load = system.topology.load
+    values = load.slot_state_values(system.param_names, p, role.slot, fraction * role.stroke, 0.0)
+    x = system.state_with(values)
+    f_need = 0.0
+    g = load.slot(role.slot).gravity_force
+    if g is not None and g in system.output_index:
+        f_need = -float(system.evaluate_outputs(x, system.u0, p)[g])
+    p_c = float(system.topology.at(p).hydraulics.charge_pressure)
+    p_c = p_c if math.isfinite(p_c) else float(system.x0[system.state(f"{role.chamber_B}.p")])
+    if f_need >= 0:
+        p_b, p_a = p_c, (f_need + p_c * role.area_rod) / role.area_piston
+    else:
+        p_a, p_b = p_c, (p_c * role.area_piston - f_need) / role.area_rod
+    return {**values, f"{role.chamber_A}.p": p_a, f"{role.chamber_B}.p": p_b}
+
+
+def _check_pressures(system: SystemModel, op: OperatingPoint, point: EnvelopePoint, skip: set[str]) -> None:
+    """Every pressure of the moving circuit at or above vapour pressure (the cavitation floor's scale)."""
+    names = system.param_names
+    p_atm, p_cav = (float(op.p[names.index(k)]) if k in names else v
+                    for k, v in (("fluid.p_atm", 101325.0), ("fluid.p_cav", 0.3e5)))
+    for i, n in enumerate(system.state_names):
+        if n.endswith(".p") and n not in skip and op.x[i] + p_atm < p_cav:
+            raise InfeasiblePointError(f"no physical steady state at {point.label}: {n} = {op.x[i] / 1e5:.4g} bar is "
+                                  f"below vapour pressure ({(p_cav - p_atm) / 1e5:.3g} bar gauge)")
+
+
+#: Chamber pressures (A, B) above the charge pressure [bar] of the extra trim starts near the quadrant change.
+_CROSSOVER_STARTS = ((0.5, 2.0), (2.0, 0.5), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (-0.5, 1.5), (1.5, -0.5))
+
+
+def _linear_plant(system: SystemModel, op: OperatingPoint, role: CylinderRole, pump: str) -> control.StateSpace:
+    G = linearize(system, op, inputs=[f"{pump}.omega_ref"], outputs=[role.velocity],
+                  remove_states=held_states(system, role.name))
+    return role.sign * G
+
+
+def envelope_plant(system: SystemModel, point: EnvelopePoint,
+                   params: Mapping[str, float] | None = None) -> tuple[control.StateSpace, OperatingPoint]:
+    """Exact loop plant at an envelope point: shaft-speed reference -> piston velocity (pumping sense).
+
+    As :func:`~iehec_ocp.tuning.run.velocity_plant`, at the point's speed, stroke, load, held
+    stroke and parameter overrides ``params`` (the uncertainty corner's values).
+
+    Near the quadrant change of thesis Fig. 3.2 (the load carried by the charge pressure on the
+    area difference, both lines near the charge pressure) the steady state is not unique: the PO
+    check valves give a fold with two stable branches and an unstable middle one (a real pole in
+    the right half-plane; the "critical load region" of pump-controlled asymmetric cylinders).
+    The machine rests on a stable branch, so when the first trim is unstable, or fails there, the
+    trim is restarted from chamber pressures near the charge pressure and the first stable
+    steady state is taken (the unstable one if no start finds another).
+
+    Raises
+    ------
+    InfeasiblePointError
+        If no steady state exists there (the trim's message), or one below vapour pressure.
+    """
+    pv = system.params_with({**(params or {}), payload_parameter(system, point.cylinder): point.mass})
+    topo = iehec_topology(system, pv)
+    role = topo.cylinder(point.cylinder)
+    held = [c for c in topo.cylinders if c.name != point.cylinder]
+    skip = {f"{c.chamber_A}.p" for c in held} | {f"{c.chamber_B}.p" for c in held}
+    skip |= {f"{n}.p" for n in system.topology.hydraulics.relief_lines}
+    guess: dict[str, float] = {}
+    if point.held_position is not None:
+        for c in held:
+            guess.update(_held_guess(system, pv, c, point.held_position))
+    p_c = float(system.topology.at(pv).hydraulics.charge_pressure)
+    starts: list[dict | None] = [guess or None]
+    if math.isfinite(p_c):
+        lines = (topo.line1, topo.line2) if role.sign > 0 else (topo.line2, topo.line1)
+        starts += [{**guess, f"{role.chamber_A}.p": p_c + 1e5 * da, f"{lines[0]}.p": p_c + 1e5 * da,
+                    f"{role.chamber_B}.p": p_c + 1e5 * db, f"{lines[1]}.p": p_c + 1e5 * db}
+                   for da, db in _CROSSOVER_STARTS]
+    first_error, unstable = None, None
+    for x_guess in starts:
+        try:
+            op = trim(system, cylinder=point.cylinder, speed=point.direction * role.sign * point.speed,
+                      position=point.position * role.stroke, params=pv, x_guess=x_guess)
+            _check_pressures(system, op, point, skip)
+        except (TrimError, InfeasiblePointError) as exc:
+            first_error = first_error or exc
+            continue
+        G = _linear_plant(system, op, role, topo.pump)
+        if G.nstates == 0 or np.all(np.linalg.eigvals(G.A).real < 0):
+            return G, op
+        unstable = unstable or (G, op)
+    if unstable is not None:
+        return unstable
+    raise InfeasiblePointError(str(first_error)) from None

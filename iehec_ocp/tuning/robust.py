@@ -1,0 +1,365 @@
+"""PI tuning that holds over the operating envelope and the model's uncertainty, by adaptive refinement.
+
+:func:`tune_envelope` tunes one gain set (MIGO, :func:`~iehec_ocp.tuning.migo.tune_migo`: the
+largest ``Ki`` with ``Ms <= Ms_max`` on every design plant; ``Ms_max_uncertain`` on the plants of
+uncertainty corners) on a design grid, then searches the continuous envelope for the worst ``Ms``
+of those gains (:func:`~iehec_ocp.tuning.worst_case.search_worst`: a Latin-hypercube sample per
+cylinder, direction and uncertainty corner, and local Nelder-Mead maximisation from the worst
+points; every plant is the exact linearisation at a trimmed operating point,
+:func:`~iehec_ocp.tuning.envelope.envelope_plant`), adds the worst points found to the design grid
+and re-tunes, until the worst found is within ``Ms_max + tolerance`` everywhere.  A final
+certification re-evaluates every point any round visited and adds a fresh sample and local searches
+from the worst point of every case; its result is the :class:`~iehec_ocp.tuning.certificate.Certificate`.
+
+:class:`EnvelopeProblem` keeps the plants (one trim and linearisation per point, cached), so that
+every round re-evaluates the earlier rounds' points at the cost of a frequency response only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.tuning.certificate import Certificate, RoundRecord, WorstSummary
+from iehec_ocp.tuning.envelope import Envelope, EnvelopePoint, InfeasiblePointError, envelope_plant
+from iehec_ocp.tuning.loop_response import LoopResponse
+from iehec_ocp.tuning.migo import tune_migo
+from iehec_ocp.tuning.pi_design import PIDesign
+from iehec_ocp.tuning.uncertainty import UncertaintyBox
+from iehec_ocp.tuning.worst_case import WorstCase, search_worst
+
+__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "certify",
+           "tune_envelope", "tune_design", "worst_violations", "scaled_gains", "back_off", "finish"]
+
+#: ``gains_at(point) -> (kp, ki)``: the gains a controller applies at an envelope point.
+GainsAt = Callable[[EnvelopePoint], tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Settings of the adaptive refinement and the certification.
+
+    Attributes
+    ----------
+    tolerance : float
+        Accepted excess of the worst ``Ms`` found over its bound (0.01).
+    max_rounds : int
+        Largest number of tune-and-search rounds.
+    grid : tuple of int
+        Points per envelope coordinate of the initial design grid (speed, stroke, load, held stroke).
+    n_sample, n_starts : int
+        Latin-hypercube points per case and local searches, nominal model.
+    corner_sample, corner_starts : int
+        The same per (case, uncertainty corner), and local searches over all corners.
+    max_local : int
+        Evaluations per local search.
+    add_per_round : int
+        Largest number of points added to the design grid per round (the worst of distinct cases).
+    final_factor : int
+        The final certification samples ``final_factor`` times as many fresh points and starts a
+        local search from the worst point of every case.
+    strict : bool
+        After convergence, scale the gains down (:func:`back_off`) until the worst ``Ms`` of every
+        point visited is within its bound itself, not bound + tolerance, and certify again.
+    seed : int
+        Seed of the samples.
+    """
+
+    tolerance: float = 0.01
+    max_rounds: int = 8
+    grid: tuple[int, ...] = (3, 3, 2, 2)
+    n_sample: int = 24
+    n_starts: int = 4
+    corner_sample: int = 4
+    corner_starts: int = 6
+    max_local: int = 40
+    add_per_round: int = 4
+    final_factor: int = 2
+    strict: bool = True
+    seed: int = 0
+
+
+class EnvelopeProblem:
+    """The model, its envelope and uncertainty, the ``Ms`` bounds, and the cached plants.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC circuit.
+    envelope : Envelope
+    uncertainty : UncertaintyBox, optional
+    Ms_max : float
+        Bound at nominal parameters.
+    Ms_max_uncertain : float
+        Bound at the corners of the uncertainty box.
+    points_per_decade : int
+        Frequency-grid density of the plants' responses.
+    plant : callable, optional
+        ``plant(point, params) -> control.LTI``, the loop plant at a point with parameter overrides;
+        default :func:`~iehec_ocp.tuning.envelope.envelope_plant` of ``system`` (a synthetic family
+        of plants in tests).  It raises :class:`InfeasiblePointError` where no steady state exists.
+    """
+
+    def __init__(self, system: SystemModel | None, envelope: Envelope, uncertainty: UncertaintyBox | None = None,
+                 Ms_max: float = 1.4, Ms_max_uncertain: float = 1.5, points_per_decade: int = 120,
+                 plant: Callable[[EnvelopePoint, dict], control.LTI] | None = None) -> None:
+        self.system, self.envelope, self.uncertainty = system, envelope, uncertainty
+        self.plant = plant or (lambda point, params: envelope_plant(system, point, params)[0])
+        self.Ms_max, self.Ms_max_uncertain = float(Ms_max), float(Ms_max_uncertain)
+        self.points_per_decade = int(points_per_decade)
+        self.cache: dict[EnvelopePoint, LoopResponse | InfeasiblePointError] = {}
+        self.n_trims = 0
+
+    def corners(self) -> list[tuple[float, ...]]:
+        """The uncertainty corners (none without an uncertainty box)."""
+        return self.uncertainty.corners() if self.uncertainty is not None else []
+
+    def bound(self, point: EnvelopePoint) -> float:
+        """The ``Ms`` bound at a point: ``Ms_max`` nominal, ``Ms_max_uncertain`` at a corner."""
+        return self.Ms_max_uncertain if point.corner else self.Ms_max
+
+    def point(self, case: tuple, z: Sequence[float]) -> EnvelopePoint:
+        """The point of a search case ``(cylinder, direction, corner)`` at coordinates ``z``."""
+        p = self.envelope.point(case[:2], z, case[2])
+        return EnvelopePoint(p.cylinder, p.direction, *(round(float(v), 10) for v in (p.speed, p.position, p.mass)),
+                             None if p.held_position is None else round(p.held_position, 10), p.corner)
+
+    def response(self, point: EnvelopePoint) -> LoopResponse:
+        """The plant's frequency response at a point (trimmed and linearised once, then cached).
+
+        Raises
+        ------
+        InfeasiblePointError
+            Where no physical steady state exists.
+        """
+        hit = self.cache.get(point)
+        if hit is None:
+            params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
+            self.n_trims += 1
+            try:
+                hit = LoopResponse(self.plant(point, params), self.points_per_decade)
+            except InfeasiblePointError as exc:
+                hit = exc
+            self.cache[point] = hit
+        if isinstance(hit, InfeasiblePointError):
+            raise hit
+        return hit
+
+    def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
+        """``Ms`` of the loop at a point with the gains the controller applies there."""
+        kp, ki = gains_at(point)
+        return self.response(point).ms(kp, ki)[0]
+
+
+def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
+    """``gains_at(point)`` of fixed gains or of a schedule (interpolated at signed speed and load)."""
+    if isinstance(gains, GainSchedule):
+        def at(point: EnvelopePoint) -> tuple[float, float]:
+            g = gains.gains(point.cylinder, point.signed_speed, point.mass)
+            return g.kp, g.ki
+        return at
+    return lambda point: (gains.kp, gains.ki)
+
+
+def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequence[tuple[float, ...]], *,
+                    n_sample: int, n_starts: int, max_local: int, seed: int, per_case: bool = False,
+                    starts: Iterable[EnvelopePoint] = ()) -> WorstCase:
+    """Worst ``Ms`` over the envelope at the given corners (``()`` for the nominal model)."""
+    env = problem.envelope
+    cases = [(c, d, corner) for corner in corners for (c, d) in env.cases]
+    wanted = set(corners)
+    first = [((p.cylinder, p.direction, p.corner), env.coordinates(p)) for p in starts if p.corner in wanted]
+    return search_worst(lambda case, z: problem.ms(problem.point(case, z), gains_at), cases,
+                        lambda case: env.bounds(case[:2]), starts=first, n_sample=n_sample, n_starts=n_starts,
+                        per_case=per_case, max_local=max_local, seed=seed, failures=(InfeasiblePointError,))
+
+
+def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tuple[float, ...]]
+               ) -> list[WorstSummary]:
+    """One :class:`WorstSummary` per corner from a search's evaluations."""
+    out = []
+    for corner in corners:
+        ev = [e for e in result.evaluations if e.case[2] == corner]
+        ok = [e for e in ev if not e.failed]
+        best = max(ok, key=lambda e: e.value, default=None)
+        point = problem.point(best.case, best.z) if best is not None else None
+        growth = problem.response(point).growth_rate if point is not None else -math.inf
+        out.append(WorstSummary(corner, problem.Ms_max_uncertain if corner else problem.Ms_max,
+                                best.value if best else -math.inf, point, len(ev), len(ev) - len(ok), growth))
+    return out
+
+
+def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, *,
+            rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = (), seconds: float = 0.0,
+            seed: int | None = None) -> Certificate:
+    """The certificate of fixed gains or a schedule: every cached point and a fresh search (module docstring)."""
+    gains_at = gains_function(gains)
+    seed = options.seed + 1000 if seed is None else seed
+    visited = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse)]
+    nominal = search_envelope(problem, gains_at, [()], n_sample=options.final_factor * options.n_sample,
+                              n_starts=options.n_starts, max_local=options.max_local, seed=seed, per_case=True,
+                              starts=visited)
+    corners = problem.corners()
+    result = [] if not corners else _summaries(problem, search_envelope(
+        problem, gains_at, corners, n_sample=options.final_factor * options.corner_sample,
+        n_starts=options.final_factor * options.corner_starts, max_local=options.max_local, seed=seed + 1,
+        per_case=False, starts=visited), corners)
+    return Certificate(gains, problem.envelope, problem.uncertainty, problem.Ms_max, problem.Ms_max_uncertain,
+                       options.tolerance, _summaries(problem, nominal, [()])[0], result, list(rounds), list(design),
+                       problem.n_trims, seconds)
+
+
+def scaled_gains(gains: PIGains | GainSchedule, c: float) -> PIGains | GainSchedule:
+    """The gains (every node of a schedule) times ``c``, feed-forward and tracking time unchanged."""
+    if isinstance(gains, GainSchedule):
+        tables = {n: ScheduleTable(t.speeds, t.loads, c * t.kp, c * t.ki) for n, t in gains.tables.items()}
+        return GainSchedule(tables, gains.base, gains.source, gains.info)
+    return dataclasses.replace(gains, kp=c * gains.kp, ki=c * gains.ki)
+
+
+def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: float = 0.0
+             ) -> tuple[PIGains | GainSchedule, float]:
+    """The gains scaled by the largest ``c <= 1`` that keeps ``Ms <= bound - margin`` at every visited point.
+
+    Only the points within 0.05 of their bound at ``c = 1`` are evaluated (lowering both gains
+    moves the loop away from -1 at the frequencies that set these peaks); ``c`` by bisection.
+
+    Returns
+    -------
+    gains, c
+    """
+    pts = [p for p, r in problem.cache.items() if not isinstance(r, InfeasiblePointError)]
+
+    def worst(g, points) -> float:
+        at = gains_function(g)
+        return max((problem.ms(p, at) - problem.bound(p) + margin for p in points), default=-math.inf)
+
+    at1 = gains_function(gains)
+    near = [p for p in pts if problem.ms(p, at1) > problem.bound(p) - margin - 0.05]
+    if worst(gains, near) <= 0.0:
+        return gains, 1.0
+    lo, hi = 0.5, 1.0
+    while worst(scaled_gains(gains, lo), near) > 0.0 and lo > 1e-3:
+        lo, hi = 0.5 * lo, lo
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if worst(scaled_gains(gains, mid), near) <= 0.0 else (lo, mid)
+    return scaled_gains(gains, lo), lo
+
+
+def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, cert: Certificate, *,
+           rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = ()
+           ) -> tuple[PIGains | GainSchedule, Certificate]:
+    """With ``options.strict``: back off and certify again (up to three times) until the worst found is in bounds."""
+    total = 1.0
+    for k in range(3):
+        if not options.strict or all(c.value <= c.bound for c in [cert.nominal, *cert.corners]):
+            break
+        gains, c = back_off(problem, gains)
+        total *= c
+        cert = certify(problem, gains, options, rounds=rounds, design=design, seed=options.seed + 2000 + k)
+        cert.backoff = total
+    return gains, cert
+
+
+def tune_design(problem: EnvelopeProblem, design: Sequence[EnvelopePoint], previous: PIGains | None = None
+                ) -> PIDesign:
+    """MIGO on the design plants, each with its bound, by active sets.
+
+    MIGO is run on the plants whose ``Ms`` at the ``previous`` gains is within 0.15 of their bound
+    (all without previous gains); plants that then exceed their bound join the active set and MIGO
+    runs again, so the result satisfies every design plant's bound.
+    """
+    responses = [problem.response(p) for p in design]
+    unstable = [(p, r.growth_rate) for p, r in zip(design, responses, strict=True) if not r.open_loop_stable]
+    if unstable:
+        p, g = unstable[0]
+        raise ValueError(f"the plant at {p.label} is unstable (pole real part {g:.3g} 1/s): no PI design can be "
+                         "certified there; restrict the envelope")
+    bounds = np.array([problem.bound(p) for p in design])
+    active = list(range(len(design)))
+    if previous is not None:
+        ms = np.array([r.ms(previous.kp, previous.ki)[0] for r in responses])
+        active = [i for i in active if not (ms[i] < bounds[i] - 0.15)]
+    while True:
+        d = tune_migo([responses[i].plant for i in active], Ms_max=bounds[active])
+        ms = np.array([r.ms(d.gains.kp, d.gains.ki)[0] for r in responses])
+        extra = [i for i in range(len(design)) if i not in active and ms[i] > bounds[i] * (1 + 1e-6)]
+        if not extra:
+            return PIDesign(d.gains, "MIGO (envelope)", None, d.metrics, {**d.info, "active": len(active)})
+        active += extra
+
+
+def worst_violations(problem: EnvelopeProblem, results: Iterable[WorstCase], tol: float, n: int) -> list[EnvelopePoint]:
+    """The worst points beyond their bound + ``tol``, one per search case, largest excess first, at most ``n``."""
+    cand = {}
+    for res in results:
+        for e in res.evaluations:
+            if e.failed:
+                continue
+            p = problem.point(e.case, e.z)
+            excess = e.value - problem.bound(p)
+            if excess > tol and excess > cand.get(e.case, (-math.inf, None))[0]:
+                cand[e.case] = (excess, p)
+    return [p for _, p in sorted(cand.values(), key=lambda c: -c[0])[:n]]
+
+
+def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None, *,
+                  progress: bool = False) -> tuple[PIDesign, Certificate]:
+    """One PI gain set that keeps ``Ms`` within its bounds over the envelope (module docstring).
+
+    Returns
+    -------
+    PIDesign
+        The gains (``method="MIGO (envelope)"``).
+    Certificate
+        Their certificate (:func:`certify`), with the rounds and the final design grid.
+    """
+    t0 = time.perf_counter()
+    options = options or RefineOptions()
+    design = problem.envelope.grid(options.grid)
+    rounds: list[RoundRecord] = []
+    corners = problem.corners()
+    d = None
+    for k in range(options.max_rounds):
+        t_round = time.perf_counter()
+        d = tune_design(problem, design, d.gains if d is not None else None)
+        at = gains_function(d.gains)
+        seed = options.seed + 7919 * k
+        res = [search_envelope(problem, at, [()], n_sample=options.n_sample, n_starts=options.n_starts,
+                               max_local=options.max_local, seed=seed, per_case=True, starts=design)]
+        if corners:
+            res.append(search_envelope(problem, at, corners, n_sample=options.corner_sample,
+                                       n_starts=options.corner_starts, max_local=options.max_local, seed=seed + 1,
+                                       starts=design))
+        added = worst_violations(problem, res, options.tolerance, options.add_per_round)
+        worst_c = res[1].value if corners else -math.inf
+        rounds.append(RoundRecord(k + 1, len(design), d.gains.kp, d.gains.ki, res[0].value, worst_c, tuple(added),
+                                  sum(r.n_evaluations for r in res), time.perf_counter() - t_round))
+        if progress:
+            print(f"  round {k + 1}: {len(design)} design points, Kp = {d.gains.kp:.4g}, Ki = {d.gains.ki:.4g}; "
+                  f"worst Ms nominal {res[0].value:.4f}, corners {worst_c:.4f}; {len(added)} points added "
+                  f"({time.perf_counter() - t_round:.1f} s)", flush=True)
+        if not added:
+            cert = certify(problem, d.gains, options, rounds=rounds, design=design)
+            if cert.certified or k == options.max_rounds - 1:
+                break
+            added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
+            added = added[: options.add_per_round]
+        design = design + [p for p in added if p not in design]
+    else:
+        cert = certify(problem, d.gains, options, rounds=rounds, design=design)
+    gains, cert = finish(problem, d.gains, options, cert, rounds=rounds, design=design)
+    cert.seconds = time.perf_counter() - t0
+    if gains is not d.gains:  # backed off: the MIGO metrics belong to other gains
+        d = PIDesign(gains, d.method, None, (), {**d.info, "backoff": cert.backoff})
+    return d, cert

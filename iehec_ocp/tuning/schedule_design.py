@@ -1,0 +1,176 @@
+"""A gain schedule on speed and load, tuned and certified over the envelope between its nodes.
+
+The schedule (:class:`~iehec_ocp.control.gain_schedule.GainSchedule`) has, per cylinder, nodes on
+the signed speed in the pumping sense (``n_speed`` per direction, from the envelope's lowest to its
+highest speed) and on the load (``n_load`` from the lightest to the heaviest).  Each node's gains are
+MIGO gains (:func:`~iehec_ocp.tuning.robust.tune_design`) on its design points: the node's speed
+and load at ``n_position`` strokes (and held strokes), plus every point the refinement adds.
+
+The controller interpolates the gains bilinearly between the nodes, so the certificate must hold
+*between* them: the worst-case search (:func:`~iehec_ocp.tuning.robust.search_envelope`) runs over
+the continuous envelope with the interpolated gains; the worst point of each violating case is
+added to the design points of the (up to four) nodes of its cell, those nodes are re-tuned, and so
+on until the worst found is within the bound + tolerance (nominal and every uncertainty corner).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.tuning.certificate import Certificate, RoundRecord
+from iehec_ocp.tuning.envelope import EnvelopePoint
+from iehec_ocp.tuning.robust import (
+    EnvelopeProblem,
+    RefineOptions,
+    certify,
+    finish,
+    gains_function,
+    search_envelope,
+    tune_design,
+    worst_violations,
+)
+
+__all__ = ["ScheduleGrid", "schedule_axes", "tune_schedule"]
+
+Node = tuple[str, int, int]  # cylinder, speed index, load index
+
+
+@dataclass(frozen=True)
+class ScheduleGrid:
+    """Nodes of a schedule: speeds per direction, loads, and strokes per node's design points."""
+
+    n_speed: int = 3
+    n_load: int = 2
+    n_position: int = 3
+
+
+def schedule_axes(problem: EnvelopeProblem, cylinder: str, grid: ScheduleGrid) -> tuple[tuple[float, ...],
+                                                                                        tuple[float, ...]]:
+    """Signed speed nodes (lowering ``< 0``, lifting ``> 0``, increasing) and load nodes of one cylinder."""
+    env = problem.envelope
+    speeds: list[float] = []
+    for d in (-1, 1):
+        if (cylinder, d) in env.speeds:
+            lo, hi = env.speeds[(cylinder, d)]
+            axis = np.linspace(lo, hi, grid.n_speed) if grid.n_speed > 1 else np.array([0.5 * (lo + hi)])
+            speeds += sorted(float(d * v) for v in axis)
+    m = np.linspace(*env.masses, grid.n_load) if grid.n_load > 1 else np.array([float(np.mean(env.masses))])
+    return tuple(sorted(speeds)), tuple(float(v) for v in m)
+
+
+class _Schedule:
+    """The nodes, their design points and gains, during the refinement."""
+
+    def __init__(self, problem: EnvelopeProblem, grid: ScheduleGrid, base: PIGains) -> None:
+        self.problem, self.base = problem, base
+        self.axes = {c: schedule_axes(problem, c, grid) for c in dict.fromkeys(c for c, _ in problem.envelope.cases)}
+        self.design: dict[Node, list[EnvelopePoint]] = {}
+        self.gains: dict[Node, PIGains] = {}
+        env = problem.envelope
+        pos = np.linspace(*env.positions, grid.n_position) if grid.n_position > 1 else [np.mean(env.positions)]
+        held = [None] if env.held_positions is None else list(np.linspace(*env.held_positions, 2))
+        for c, (speeds, loads) in self.axes.items():
+            for i, s in enumerate(speeds):
+                for j, m in enumerate(loads):
+                    self.design[(c, i, j)] = [EnvelopePoint(c, 1 if s > 0 else -1, abs(s), float(x), m,
+                                                            None if h is None else float(h))
+                                              for x in pos for h in held]
+
+    def cell(self, point: EnvelopePoint) -> list[Node]:
+        """The nodes whose interpolation weight at the point is positive."""
+        speeds, loads = self.axes[point.cylinder]
+
+        def bracket(axis, x):
+            k = bisect.bisect_left(axis, x)
+            if k <= 0 or k >= len(axis):
+                return [min(max(k, 0), len(axis) - 1)]
+            return [k - 1, k] if axis[k] != x else [k]
+
+        return [(point.cylinder, i, j) for i in bracket(speeds, point.signed_speed) for j in bracket(loads, point.mass)]
+
+    def tune(self, nodes) -> None:
+        for n in nodes:
+            self.gains[n] = tune_design(self.problem, self.design[n], self.gains.get(n)).gains
+
+    def schedule(self) -> GainSchedule:
+        tables = {}
+        for c, (speeds, loads) in self.axes.items():
+            kp = np.array([[self.gains[(c, i, j)].kp for j in range(len(loads))] for i in range(len(speeds))])
+            ki = np.array([[self.gains[(c, i, j)].ki for j in range(len(loads))] for i in range(len(speeds))])
+            tables[c] = ScheduleTable(speeds, loads, kp, ki)
+        return GainSchedule(tables, self.base, source="tuned schedule (MIGO per node, certified between nodes)")
+
+
+def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOptions | None = None,
+                  grid: ScheduleGrid | None = None, *, progress: bool = False) -> tuple[GainSchedule, Certificate]:
+    """A gain schedule on speed and load whose interpolated gains keep ``Ms`` within bounds (module docstring).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and bounds.
+    base : PIGains
+        The schedule file's fixed gains (e.g. the robust single gain set), feed-forward and tracking time.
+    options : RefineOptions
+        Refinement and certification settings (``grid`` is not used: the nodes are ``grid`` here).
+    grid : ScheduleGrid
+        The schedule's nodes.
+    progress : bool
+        Print one line per round.
+
+    Returns
+    -------
+    GainSchedule, Certificate
+    """
+    t0 = time.perf_counter()
+    options, grid = options or RefineOptions(), grid or ScheduleGrid()
+    sched = _Schedule(problem, grid, base)
+    sched.tune(list(sched.design))
+    corners = problem.corners()
+    rounds: list[RoundRecord] = []
+    for k in range(options.max_rounds):
+        t_round = time.perf_counter()
+        gs = sched.schedule()
+        at = gains_function(gs)
+        seed = options.seed + 7919 * k
+        starts = [p for pts in sched.design.values() for p in pts]
+        res = [search_envelope(problem, at, [()], n_sample=options.n_sample, n_starts=options.n_starts,
+                               max_local=options.max_local, seed=seed, per_case=True, starts=starts)]
+        if corners:
+            res.append(search_envelope(problem, at, corners, n_sample=options.corner_sample,
+                                       n_starts=options.corner_starts, max_local=options.max_local, seed=seed + 1,
+                                       starts=starts))
+        added = worst_violations(problem, res, options.tolerance, options.add_per_round)
+        worst_c = res[1].value if corners else -math.inf
+        rounds.append(RoundRecord(k + 1, len(starts), math.nan, math.nan, res[0].value, worst_c, tuple(added),
+                                  sum(r.n_evaluations for r in res), time.perf_counter() - t_round))
+        if progress:
+            print(f"  schedule round {k + 1}: {len(sched.design)} nodes, {len(starts)} design points; worst Ms nominal "
+                  f"{res[0].value:.4f}, corners {worst_c:.4f}; {len(added)} points added "
+                  f"({time.perf_counter() - t_round:.1f} s)", flush=True)
+        if not added:
+            cert = certify(problem, gs, options, rounds=rounds, design=starts)
+            if cert.certified or k == options.max_rounds - 1:
+                break
+            added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
+        changed = set()
+        for p in added[: options.add_per_round]:
+            for n in sched.cell(p):
+                if p not in sched.design[n]:
+                    sched.design[n].append(p)
+                    changed.add(n)
+        sched.tune(sorted(changed))
+    else:
+        gs = sched.schedule()
+        starts = [p for pts in sched.design.values() for p in pts]
+        cert = certify(problem, gs, options, rounds=rounds, design=starts)
+    gs, cert = finish(problem, gs, options, cert, rounds=rounds, design=starts)
+    cert.seconds = time.perf_counter() - t0
+    return gs, cert

@@ -1,0 +1,178 @@
+"""Robust PI tuning over an envelope: the worst-case search, the refinement, feed limits and schedules.
+
+The search and the refinement are checked on a synthetic family of plants whose worst point is
+known (a hydraulic resonance whose damping is smallest at a planted point); the tuning on the
+circuit model on a small envelope, its gains at random points not used in tuning, with
+python-control.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import control
+import numpy as np
+import pytest
+
+from iehec_ocp.analysis.frequency import loop_metrics
+from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable, load_schedule
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.tuning.envelope import Envelope, EnvelopeError, feed_limits, make_envelope
+from iehec_ocp.tuning.robust import EnvelopeProblem, RefineOptions, certify, tune_envelope
+from iehec_ocp.tuning.worst_case import search_worst
+
+# --------------------------------------------------------------------------- synthetic family
+Z_STAR = np.array([0.63, 0.27, 0.81])  # planted worst point (unit box), not on any grid used below
+Z_DECOY = np.array([0.15, 0.85, 0.2])  # a second, milder local maximum
+TAU, WH, K = 0.032, 2 * np.pi * 6.0, 2e-4
+
+
+def zeta(z: np.ndarray) -> float:
+    """Damping of the family in [0.06, 0.40]: smallest at Z_STAR, a local minimum of 0.09 at Z_DECOY.
+
+    For the PI gains used here ``Ms`` decreases monotonically with the damping on [0.06, 0.4], so the
+    family's worst point is Z_STAR.
+    """
+    return min(0.06 + 0.34 * math.tanh(float(np.sum((z - Z_STAR) ** 2)) / 0.08),
+               0.09 + 0.34 * math.tanh(float(np.sum((z - Z_DECOY) ** 2)) / 0.02))
+
+
+def family(z: np.ndarray) -> control.TransferFunction:
+    return control.tf([K], np.polymul([TAU, 1.0], [1 / WH**2, 2 * zeta(z) / WH, 1.0]))
+
+
+def ms_numpy(z: np.ndarray, kp: float, ki: float) -> float:
+    """Ms of the PI loop around family(z) by numpy polynomials on a dense grid (independent of the package)."""
+    w = np.logspace(-1, 4, 40001)
+    s = 1j * w
+    den = np.polymul([TAU, 1.0], [1 / WH**2, 2 * zeta(z) / WH, 1.0])
+    char = np.polyadd(np.polymul([1.0, 0.0], den), np.polymul([kp, ki], [K]))
+    if np.any(np.roots(char).real >= 0):
+        return math.inf
+    L = K / np.polyval(den, s) * (kp + ki / s)
+    return float(np.max(1 / np.abs(1 + L)))
+
+
+GAINS = (0.0, 10000.0)
+
+
+def test_worst_case_search_finds_the_planted_worst_point():
+    lo, hi = np.zeros(3), np.ones(3)
+    res = search_worst(lambda case, z: ms_numpy(z, *GAINS), ["a"], lambda case: (lo, hi),
+                       starts=[("a", z) for z in np.array(np.meshgrid(*[[0.0, 0.5, 1.0]] * 3)).reshape(3, -1).T],
+                       n_sample=24, n_starts=3, max_local=80, seed=3)
+    planted = ms_numpy(Z_STAR, *GAINS)
+    # the planted point is the family's maximum (checked on a sample), and the search finds it
+    sample = np.random.default_rng(0).random((200, 3))
+    assert planted > max(ms_numpy(z, *GAINS) for z in sample)
+    assert np.linalg.norm(res.z - Z_STAR) < 0.03, res.z
+    assert res.value == pytest.approx(planted, abs=2e-3)
+    # the decoy was found as a separate, lower local maximum or skipped, never returned as the worst
+    assert res.value > ms_numpy(Z_DECOY, *GAINS)
+    assert res.n_evaluations < 27 + 24 + 3 * 80 + 1
+
+
+def test_refinement_converges_on_the_synthetic_family():
+    env = Envelope({("syn", 1): (0.0, 1.0)}, (0.0, 1.0), (0.0, 1.0))
+    prob = EnvelopeProblem(None, env, plant=lambda p, params: family(np.array([p.speed, p.position, p.mass])))
+    opts = RefineOptions(grid=(2, 2, 2), n_sample=16, n_starts=3, max_local=60, max_rounds=6, seed=1)
+    design, cert = tune_envelope(prob, opts)
+    g = design.gains
+    # the 2x2x2 grid misses the planted point: refinement added it (or a point close to it)
+    assert len(cert.rounds) >= 2
+    assert min(np.linalg.norm(Envelope.coordinates(p) - Z_STAR) for p in cert.design) < 0.05
+    assert cert.certified and cert.nominal.value <= 1.4 + 1e-6  # strict: backed off into the bound
+    assert ms_numpy(Z_STAR, g.kp, g.ki) <= 1.4 + 2e-3
+    # the grid alone gives gains that violate the bound at the planted point
+    grid_only = tune_envelope(prob, RefineOptions(grid=(2, 2, 2), max_rounds=1, n_sample=0, n_starts=0,
+                                                  strict=False))[0].gains
+    assert ms_numpy(Z_STAR, grid_only.kp, grid_only.ki) > 1.45
+
+
+# --------------------------------------------------------------------------- feed limits
+def test_feed_limits_from_continuity(plant):
+    lim = {(f.cylinder, f.direction): f for f in feed_limits(plant)}
+    q_boost = 10.0 / 60000.0
+    # extensions: the boost pump feeds the rod area (A_A - A_B) v (Eq. 3.6, 3.9)
+    assert lim[("lift", 1)].extends and lim[("lift", 1)].limit == pytest.approx(q_boost / (math.pi / 4 * 0.056**2))
+    assert lim[("tilt", -1)].extends and lim[("tilt", -1)].limit == pytest.approx(q_boost / (math.pi / 4 * 0.045**2))
+    # retractions: only the pump speed (Eq. 3.2)
+    v_pump = 3000 * 2 * math.pi / 60 * 28e-6 / (2 * math.pi) * 0.95 / (math.pi / 4 * 0.1**2)
+    assert not lim[("lift", -1)].extends and lim[("lift", -1)].limit == pytest.approx(v_pump)
+    assert lim[("lift", 1)].binding == "boost flow" and lim[("lift", -1)].binding == "pump speed"
+
+
+def test_infeasible_envelope_is_reported_with_the_limit(plant):
+    with pytest.raises(EnvelopeError) as info:
+        make_envelope(plant, cylinders=["lift", "tilt"], directions=[1, -1], speed_min=0.02, speed_max=0.12,
+                      positions=(0.05, 0.95), masses=(50.0, 500.0))
+    msg = str(info.value)
+    assert "lift lifting at 0.12 m/s" in msg and "0.0677 m/s" in msg and "boost flow" in msg
+    assert "tilt lowering at 0.12 m/s" in msg and "0.1048 m/s" in msg
+    assert "lift lowering" not in msg and "Traceback" not in msg
+    env = make_envelope(plant, cylinders=["lift"], directions=[1], speed_min=0.02, speed_max="limit",
+                        positions=(0.05, 0.95), masses=(50.0, 500.0), feed_margin=0.05)
+    assert env.speeds[("lift", 1)][1] == pytest.approx(0.95 * 0.0676679, rel=1e-4)
+
+
+# --------------------------------------------------------------------------- the circuit model
+@pytest.fixture(scope="module")
+def small(plant):
+    """Tilt lifting over speed, stroke and load, tuned with a coarse grid and a small search."""
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    env = make_envelope(plant, cylinders=["tilt"], directions=[1], speed_min=0.03, speed_max=0.15,
+                        positions=(0.05, 0.95), masses=(50.0, 500.0))
+    prob = EnvelopeProblem(plant, env)
+    opts = RefineOptions(grid=(2, 2, 2), n_sample=8, n_starts=2, max_local=25, max_rounds=4, seed=5)
+    return prob, opts, tune_envelope(prob, opts)
+
+
+def test_certified_gains_meet_the_bound_at_random_points(small):
+    prob, opts, (design, cert) = small
+    assert cert.certified, cert.table()
+    rng = np.random.default_rng(12345)
+    lo, hi = prob.envelope.bounds(("tilt", 1))
+    for z in lo + rng.random((6, 3)) * (hi - lo):
+        p = prob.envelope.point(("tilt", 1), z)
+        assert p not in cert.design
+        G = prob.response(p).plant
+        m = loop_metrics(G, design.gains)  # python-control: margins, poles, refined Ms
+        assert m.stable and m.Ms <= 1.4 + opts.tolerance, p.label
+
+
+def test_schedule_interpolates_and_closes_the_loop(plant, tmp_path):
+    t = ScheduleTable((-0.1, 0.02, 0.1), (50.0, 500.0), np.array([[100, 200], [300, 400], [500, 600.0]]),
+                      np.full((3, 2), 1e4))
+    gs = GainSchedule({"lift": t}, PIGains(10.0, 20.0))
+    assert gs.gains("lift", 0.06, 275.0).kp == pytest.approx(450.0)
+    assert gs.gains("lift", 1.0, 1e4).kp == pytest.approx(600.0)  # clamped
+    assert gs.gains("tilt", 0.06, 275.0).kp == 10.0  # no table: the base gains
+    import casadi as ca
+    import tomli_w
+
+    v, m = ca.SX.sym("v"), ca.SX.sym("m")
+    f = ca.Function("f", [v, m], list(gs.expressions("lift", v, m)))
+    for vv, mm in [(-0.2, 0.0), (-0.05, 100.0), (0.02, 500.0), (0.07, 321.0)]:
+        kp, ki = (float(x) for x in f(vv, mm))
+        g = gs.gains("lift", vv, mm)
+        assert (kp, ki) == pytest.approx((g.kp, g.ki))
+    path = tmp_path / "s.toml"
+    path.write_text(tomli_w.dumps(gs.to_toml()))
+    back = load_schedule(path)
+    assert np.array_equal(back.tables["lift"].kp, t.kp) and back.base.kp == 10.0
+    from iehec_ocp.control.velocity_pi import close_velocity_loop
+
+    loop = close_velocity_loop(plant, gs)
+    assert "pi.lift.integral_action" in loop.state_index and "pi.lift.kp" in loop.output_index
+
+
+def test_certificate_of_fixed_gains_on_the_small_envelope(small):
+    prob, opts, (design, cert) = small
+    hand = PIGains(1000.0, 10000.0)
+    c = certify(prob, hand, opts)
+    assert c.nominal.value > cert.nominal.value  # the hand gains are less robust on this envelope
+    text = cert.table()
+    assert "worst Ms" in text and "tilt+" in text and "evaluations" in text
+    d = cert.as_dict()
+    assert d["certified"] and d["nominal"]["point"]["cylinder"] == "tilt"
