@@ -298,7 +298,7 @@ def tune_migo(
     kps, kis, best_kp, best_ki = _best_gains(prob, kp_hi, int(n_kp), rtol)
     if best_ki <= 0.0:
         raise ValueError("no PI gains with Ki > 0 satisfy the constraints for all plants")
-    ki = _verified_ki(prob, plist, best_kp, best_ki, ms_max, mt_max)
+    best_kp, ki = _verified_gains(prob, plist, best_kp, best_ki, ms_max, mt_max)
     info = {
         "Ms_max": float(ms_max[0]) if np.ndim(Ms_max) == 0 else tuple(float(b) for b in ms_max),
         "Mt_max": mt_max,
@@ -355,18 +355,27 @@ def _best_gains(prob: _LoopSet, kp_hi: float, n_kp: int, rtol: float) -> tuple[n
     return kps, kis, best_kp, best_ki
 
 
-def _verified_ki(prob: _LoopSet, plants: list[control.LTI], kp: float, ki: float, ms_max: np.ndarray,
-                 mt_max: float | None) -> float:
-    """``ki``, reduced until the refined peaks and python-control's poles confirm the bounds."""
+def _verified_gains(prob: _LoopSet, plants: list[control.LTI], kp: float, ki: float, ms_max: np.ndarray,
+                    mt_max: float | None) -> tuple[float, float]:
+    """``(kp, ki)``, reduced until the refined peaks and python-control's poles confirm the bounds.
+
+    ``ki`` is reduced first; when that does not lower the excess (a peak above the crossover that
+    the proportional gain sets, with ``kp`` near its largest admissible value), ``kp`` with it.
+    """
     near = prob.near_bound(kp, ki)
+    last = math.inf
     for _ in range(500):
         ms_v, mt_v = _refined_worst(plants, kp, ki, mt_max is not None, ms_max, near)
         if ms_v <= 1.0 + 1e-9 and (mt_max is None or mt_v <= mt_max * (1 + 1e-9)):
-            return ki
+            return kp, ki
         excess = ms_v - 1.0 if math.isfinite(ms_v) else 0.05
         if mt_max is not None and math.isfinite(mt_v):
             excess = max(excess, (mt_v - mt_max) / mt_max)
-        ki *= 1.0 - min(max(excess, 1e-4), 0.05)
+        step = 1.0 - min(max(excess, 1e-4), 0.05)
+        if excess > 0.9 * last:
+            kp *= step
+        last = excess
+        ki *= step
     raise RuntimeError("MIGO result could not be verified against the refined Ms")  # pragma: no cover
 
 
