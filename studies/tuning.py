@@ -8,7 +8,8 @@ from pathlib import Path
 
 from iehec_ocp.apps.report import Artifact
 from iehec_ocp.apps.tuning_figures import tuning_figures
-from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
+from iehec_ocp.tuning.envelope_run import run_spec
+from iehec_ocp.tuning.run import load_tuning_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "PI tuning of the cylinder-velocity loop (MIGO, Ms <= 1.4) and its verification"
@@ -17,13 +18,16 @@ MODELS = [str(ROOT / "design" / "tune_velocity_pi.toml")]
 
 
 def run(out: Path, quick: bool) -> list[Artifact]:
-    """Tune over the grid of ``design/tune_velocity_pi.toml`` (a 4-point grid when quick)."""
+    """Tune over the envelope of ``design/tune_velocity_pi.toml`` (a 4-point grid at 0.05 m/s when quick)."""
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(MODELS[0])
     spec = dataclasses.replace(spec, output=out / "velocity_pi_tuned.toml")  # paths: relative to the spec file
+    if spec.schedule is not None:
+        spec = dataclasses.replace(spec, schedule=dataclasses.replace(spec.schedule, output=out / "schedule.toml"))
     if quick:
-        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4)
-    res = run_tuning(spec, progress=False)
+        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4,
+                                   envelope=None)
+    res = run_spec(spec, progress=False)
     files = res.write(out)
     figs = tuning_figures(res, out)
     d = res.design

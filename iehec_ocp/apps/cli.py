@@ -195,12 +195,14 @@ def _cmd_tune(args) -> int:
     import warnings
 
     from iehec_ocp.apps.tuning_figures import tuning_figures
-    from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
+    from iehec_ocp.tuning.envelope_run import run_spec
+    from iehec_ocp.tuning.run import load_tuning_spec
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(args.spec)
-    print(f"tuning {spec.name}: {len(spec.grid())} grid points, method {spec.method}")
-    res = run_tuning(spec, verify=not args.no_verify, progress=True)
+    print(f"tuning {spec.name}: " + ("over the operating envelope" if spec.envelope else
+                                     f"{len(spec.grid())} grid points") + f", method {spec.method}")
+    res = run_spec(spec, verify=not args.no_verify, progress=True)
     out = Path(args.out)
     files = res.write(out)
     figs = tuning_figures(res, out / "figures")

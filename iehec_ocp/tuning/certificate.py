@@ -97,6 +97,10 @@ class Certificate:
         Wall time of the tuning and certification.
     backoff : float
         Factor the tuned gains were scaled by to bring the worst found within the bound (1: none).
+    cases : list of WorstSummary
+        The worst found per cylinder and direction, nominal parameters.
+    failures : list of EnvelopePoint
+        Points of the nominal search without a physical steady state.
     """
 
     gains: PIGains | GainSchedule
@@ -112,6 +116,8 @@ class Certificate:
     n_trims: int = 0
     seconds: float = 0.0
     backoff: float = 1.0
+    cases: list[WorstSummary] = field(default_factory=list)
+    failures: list[EnvelopePoint] = field(default_factory=list)
 
     @property
     def certified(self) -> bool:
@@ -145,6 +151,11 @@ class Certificate:
         n = self.nominal
         lines.append(f"nominal: worst Ms = {n.value:.4f} (bound {n.bound:g}) at {n.point.label if n.point else '-'}"
                      f"; {n.n_evaluations} evaluations, {n.n_failures} without steady state")
+        for c in self.cases:
+            lines.append(f"  {c.value:.4f} at {c.point.label if c.point else '-'} ({c.n_evaluations} evaluations)")
+        if self.failures:
+            lines.append(f"  no steady state at {len(self.failures)} points, e.g. "
+                         + "; ".join(p.label for p in self.failures[:3]))
         if self.corners:
             w = self.worst_corner
             ok = sum(c.ok(self.tolerance) for c in self.corners)
@@ -179,5 +190,6 @@ class Certificate:
                 "Ms_max_uncertain": self.Ms_max_uncertain, "nominal": summary(self.nominal),
                 "corners": [summary(c) for c in self.corners], "rounds": len(self.rounds),
                 "evaluations": self.n_evaluations, "trims": self.n_trims, "seconds": self.seconds,
-                "backoff": self.backoff,
+                "backoff": self.backoff, "cases": [summary(c) for c in self.cases],
+                "no_steady_state": [p.as_dict() for p in self.failures],
                 "design": [p.as_dict() for p in self.design]}

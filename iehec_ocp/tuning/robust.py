@@ -183,12 +183,14 @@ def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequen
                         per_case=per_case, max_local=max_local, seed=seed, failures=(InfeasiblePointError,))
 
 
-def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tuple[float, ...]]
-               ) -> list[WorstSummary]:
-    """One :class:`WorstSummary` per corner from a search's evaluations."""
+def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tuple[float, ...]],
+               by_case: bool = False) -> list[WorstSummary]:
+    """One :class:`WorstSummary` per corner (or per cylinder and direction) from a search's evaluations."""
+    groups = [(lambda e, c=c: e.case[:2] == c, ()) for c in problem.envelope.cases] if by_case else \
+        [(lambda e, c=c: e.case[2] == c, c) for c in corners]
     out = []
-    for corner in corners:
-        ev = [e for e in result.evaluations if e.case[2] == corner]
+    for member, corner in groups:
+        ev = [e for e in result.evaluations if member(e)]
         ok = [e for e in ev if not e.failed]
         best = max(ok, key=lambda e: e.value, default=None)
         point = problem.point(best.case, best.z) if best is not None else None
@@ -215,7 +217,8 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
         per_case=False, starts=visited), corners)
     return Certificate(gains, problem.envelope, problem.uncertainty, problem.Ms_max, problem.Ms_max_uncertain,
                        options.tolerance, _summaries(problem, nominal, [()])[0], result, list(rounds), list(design),
-                       problem.n_trims, seconds)
+                       problem.n_trims, seconds, cases=_summaries(problem, nominal, [()], by_case=True),
+                       failures=[problem.point(e.case, e.z) for e in nominal.failures])
 
 
 def scaled_gains(gains: PIGains | GainSchedule, c: float) -> PIGains | GainSchedule:

@@ -18,6 +18,7 @@ import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import control
 import numpy as np
@@ -28,6 +29,7 @@ from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.analysis.linearize import linearize
 from iehec_ocp.analysis.loop_states import held_states
 from iehec_ocp.analysis.trim import OperatingPoint, trim
+from iehec_ocp.control.gain_schedule import GainSchedule
 from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.files import write_atomic
@@ -37,6 +39,7 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
+from iehec_ocp.tuning.certificate import Certificate
 from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
 from iehec_ocp.tuning.phase_margin import tune_phase_margin
 from iehec_ocp.tuning.pi_design import PIDesign
@@ -44,7 +47,7 @@ from iehec_ocp.tuning.simc import tune_simc
 from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
-           "verify_steps", "cycle_iae", "METHODS"]
+           "verify_steps", "cycle_iae", "step_metrics", "METHODS"]
 
 def _load_params(system: SystemModel, point: GridPoint) -> dict[str, float]:
     """The grid's load mass as a parameter: the slot's payload (mass on the cylinder, the crane's payload)."""
@@ -86,6 +89,11 @@ class TuningResult:
     schedule: dict[GridPoint, PIDesign] = field(default_factory=dict)
     steps: list[dict] = field(default_factory=list)
     cycle: dict = field(default_factory=dict)
+    # envelope tuning (issue 14): the certificate, the gain schedule and its certificate, the verification
+    certificate: Certificate | None = None
+    gain_schedule: GainSchedule | None = None
+    schedule_certificate: Certificate | None = None
+    verification: Any = None  # an envelope_verify.EnvelopeVerification (that module builds on this one)
 
     def gains(self, base: PIGains | None = None) -> PIGains:
         """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`."""
@@ -102,6 +110,7 @@ class TuningResult:
             osc = poles[np.abs(poles.imag) > 1e-6]
             wn = float(np.abs(osc).min()) if osc.size else float("nan")
             row = {"point": pt.label, "cylinder": pt.cylinder, "direction": pt.direction,
+                   "speed": getattr(pt, "speed", self.spec.speed),
                    "position": pt.position, "mass": pt.mass, "gain_margin_db": m.gain_margin_db,
                    "phase_margin_deg": m.phase_margin_deg, "Ms": m.Ms, "bandwidth_rad_s": m.bandwidth,
                    "stable": m.stable, "resonance_rad_s": wn}
@@ -131,6 +140,11 @@ class TuningResult:
             c = self.cycle
             lines.append(f"thesis cycle: IAE tuned {c['iae_tuned']:.4g} m vs hand gains {c['iae_hand']:.4g} m; "
                          f"late/early error ratio {c['growth_tuned']:.2f} (tuned), {c['growth_hand']:.2f} (hand)")
+        for title, cert in (("fixed gains", self.certificate), ("gain schedule", self.schedule_certificate)):
+            if cert is not None:
+                lines += ["", f"== {title} ==", cert.table()]
+        if self.verification is not None:
+            lines += ["", self.verification.table()]
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
@@ -138,7 +152,8 @@ class TuningResult:
         out_dir = Path(out_dir)
         rows = self.rows()
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n", restval="")
+        names = list(dict.fromkeys(k for r in rows for k in r))  # rows with and without step results
+        w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n", restval="")
         w.writeheader()
         w.writerows(rows)
         files = {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
@@ -149,10 +164,44 @@ class TuningResult:
         header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` ({self.design.method}, "
                   f"Ms_max = {self.spec.Ms_max}); worst Ms over the grid = "
                   f"{max(m.Ms for m in self.metrics):.3f}\n")
+        if self.certificate is not None:
+            c = self.certificate
+            header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` over the operating envelope "
+                      f"({self.design.method}); certificate: worst Ms {c.nominal.value:.4f} nominal (bound "
+                      f"{c.Ms_max:g})" + (f", {c.worst_corner.value:.4f} at the uncertainty corners (bound "
+                                          f"{c.Ms_max_uncertain:g})" if c.corners else "") + "\n")
+            files.update(self._write_envelope(out_dir, g))
         target = self.spec.output or out_dir / f"{self.spec.name}_gains.toml"
         files["gains"] = write_atomic(target, header + tomli_w.dumps(doc))
         return files
 
+    def _write_envelope(self, out_dir: Path, gains: PIGains) -> dict[str, Path]:
+        """The certificates (TOML) and the schedule file of an envelope tuning."""
+        files = {"certificate": write_atomic(out_dir / f"{self.spec.name}_certificate.toml",
+                                             tomli_w.dumps(_toml_safe(self.certificate.as_dict())))}
+        if self.gain_schedule is not None:
+            sched = dataclasses.replace(self.gain_schedule, base=gains)
+            c = self.schedule_certificate
+            corners = f", {c.worst_corner.value:.4f} at the uncertainty corners" if c.corners else ""
+            head = (f"# gain schedule tuned by `iehec-ocp tune {self.spec.source}`; certificate between the "
+                    f"nodes: worst Ms {c.nominal.value:.4f} nominal{corners}\n")
+            target = self.spec.schedule.output or out_dir / f"{self.spec.name}_schedule.toml"
+            files["schedule"] = write_atomic(target, head + tomli_w.dumps(sched.to_toml()))
+            files["schedule_certificate"] = write_atomic(out_dir / f"{self.spec.name}_schedule_certificate.toml",
+                                                         tomli_w.dumps(_toml_safe(c.as_dict())))
+        return files
+
+
+
+def _toml_safe(obj):
+    """``obj`` with tuples as lists and non-finite floats as strings (TOML has neither)."""
+    if isinstance(obj, dict):
+        return {k: _toml_safe(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list | tuple):
+        return [_toml_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    return obj
 
 
 def _tune(spec: TuningSpec, plants: list[control.StateSpace], system: SystemModel,
@@ -231,7 +280,7 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
                           "cycle_duration_s": duration, "start": (start.gains.kp, start.gains.ki)})
 
 
-def _step_metrics(t, y, final) -> tuple[float, float, float]:
+def step_metrics(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
     """Overshoot (fraction), 2 % settling time [s], IAE of ``final - y`` [m]."""
     overshoot = max(0.0, (np.max(y) - final) / final)
     outside = np.abs(y - final) > 0.02 * abs(final)
@@ -270,8 +319,8 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
         dv = role.sign * (r[role.velocity] - v0)
         T = control.feedback(G * C, 1) + control.feedback(G, C) * ff
         _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, step))
-        os_, st, iae = _step_metrics(r.t, dv, step)
-        os_l, st_l, iae_l = _step_metrics(r.t, np.asarray(y_lin).ravel(), step)
+        os_, st, iae = step_metrics(r.t, dv, step)
+        os_l, st_l, iae_l = step_metrics(r.t, np.asarray(y_lin).ravel(), step)
         out.append({"point": pt.label, "t": r.t, "v": dv, "v_linear": np.asarray(y_lin).ravel(),
                     "overshoot": os_, "settling_time": st, "iae": iae, "overshoot_linear": os_l,
                     "settling_time_linear": st_l, "iae_linear": iae_l})
@@ -312,6 +361,9 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     progress : bool
         Print one line per grid point.
     """
+    if spec.envelope is not None:
+        raise ValueError(f"{spec.source}: an [envelope] spec is run by iehec_ocp.tuning.envelope_run.run_spec "
+                         "(or `iehec-ocp tune`)")
     system = load_model(spec.model).system
     points = spec.grid()
     plants, ops = [], []

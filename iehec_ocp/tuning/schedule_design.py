@@ -18,6 +18,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,11 +45,25 @@ Node = tuple[str, int, int]  # cylinder, speed index, load index
 
 @dataclass(frozen=True)
 class ScheduleGrid:
-    """Nodes of a schedule: speeds per direction, loads, and strokes per node's design points."""
+    """Nodes of a schedule and its refinement.
+
+    Attributes
+    ----------
+    n_speed, n_load : int
+        Nodes per direction on the speed axis, and on the load axis.
+    n_position : int
+        Strokes of each node's initial design points.
+    add_per_round : int
+        Points added per round (the cells of a schedule violate independently).
+    max_rounds : int
+        Largest number of refinement rounds.
+    """
 
     n_speed: int = 3
     n_load: int = 2
     n_position: int = 3
+    add_per_round: int = 12
+    max_rounds: int = 16
 
 
 def schedule_axes(problem: EnvelopeProblem, cylinder: str, grid: ScheduleGrid) -> tuple[tuple[float, ...],
@@ -68,7 +83,8 @@ def schedule_axes(problem: EnvelopeProblem, cylinder: str, grid: ScheduleGrid) -
 class _Schedule:
     """The nodes, their design points and gains, during the refinement."""
 
-    def __init__(self, problem: EnvelopeProblem, grid: ScheduleGrid, base: PIGains) -> None:
+    def __init__(self, problem: EnvelopeProblem, grid: ScheduleGrid, base: PIGains,
+                 corners: Sequence[tuple[float, ...]] = ()) -> None:
         self.problem, self.base = problem, base
         self.axes = {c: schedule_axes(problem, c, grid) for c in dict.fromkeys(c for c, _ in problem.envelope.cases)}
         self.design: dict[Node, list[EnvelopePoint]] = {}
@@ -80,8 +96,8 @@ class _Schedule:
             for i, s in enumerate(speeds):
                 for j, m in enumerate(loads):
                     self.design[(c, i, j)] = [EnvelopePoint(c, 1 if s > 0 else -1, abs(s), float(x), m,
-                                                            None if h is None else float(h))
-                                              for x in pos for h in held]
+                                                            None if h is None else float(h), k)
+                                              for k in ((), *corners) for x in pos for h in held]
 
     def cell(self, point: EnvelopePoint) -> list[Node]:
         """The nodes whose interpolation weight at the point is positive."""
@@ -109,7 +125,8 @@ class _Schedule:
 
 
 def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOptions | None = None,
-                  grid: ScheduleGrid | None = None, *, progress: bool = False) -> tuple[GainSchedule, Certificate]:
+                  grid: ScheduleGrid | None = None, *, corners: Sequence[tuple[float, ...]] = (),
+                  progress: bool = False) -> tuple[GainSchedule, Certificate]:
     """A gain schedule on speed and load whose interpolated gains keep ``Ms`` within bounds (module docstring).
 
     Parameters
@@ -121,7 +138,10 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
     options : RefineOptions
         Refinement and certification settings (``grid`` is not used: the nodes are ``grid`` here).
     grid : ScheduleGrid
-        The schedule's nodes.
+        The schedule's nodes and refinement.
+    corners : sequence of tuple, optional
+        Uncertainty corners whose plants join every node's initial design points (e.g. the corners
+        that bound the single gain set: they tend to bound the nodes too).
     progress : bool
         Print one line per round.
 
@@ -131,11 +151,11 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
     """
     t0 = time.perf_counter()
     options, grid = options or RefineOptions(), grid or ScheduleGrid()
-    sched = _Schedule(problem, grid, base)
+    sched = _Schedule(problem, grid, base, corners)
     sched.tune(list(sched.design))
     corners = problem.corners()
     rounds: list[RoundRecord] = []
-    for k in range(options.max_rounds):
+    for k in range(grid.max_rounds):
         t_round = time.perf_counter()
         gs = sched.schedule()
         at = gains_function(gs)
@@ -147,7 +167,7 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
             res.append(search_envelope(problem, at, corners, n_sample=options.corner_sample,
                                        n_starts=options.corner_starts, max_local=options.max_local, seed=seed + 1,
                                        starts=starts))
-        added = worst_violations(problem, res, options.tolerance, options.add_per_round)
+        added = worst_violations(problem, res, options.tolerance, grid.add_per_round)
         worst_c = res[1].value if corners else -math.inf
         rounds.append(RoundRecord(k + 1, len(starts), math.nan, math.nan, res[0].value, worst_c, tuple(added),
                                   sum(r.n_evaluations for r in res), time.perf_counter() - t_round))
@@ -157,11 +177,11 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
                   f"({time.perf_counter() - t_round:.1f} s)", flush=True)
         if not added:
             cert = certify(problem, gs, options, rounds=rounds, design=starts)
-            if cert.certified or k == options.max_rounds - 1:
+            if cert.certified or k == grid.max_rounds - 1:
                 break
             added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
         changed = set()
-        for p in added[: options.add_per_round]:
+        for p in added[: grid.add_per_round]:
             for n in sched.cell(p):
                 if p not in sched.design[n]:
                     sched.design[n].append(p)

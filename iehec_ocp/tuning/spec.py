@@ -16,6 +16,18 @@ from pydantic import Field
 
 from iehec_ocp.io.errors import InputFileError
 from iehec_ocp.io.specs import RelativePath, SpecModel, load_spec
+from iehec_ocp.tuning.envelope_spec import (
+    EnvelopeSpec,
+    EnvelopeTable,
+    RefineTable,
+    ScheduleSpec,
+    ScheduleSpecTable,
+    UncertaintySpec,
+    UncertaintyTable,
+    envelope_spec,
+    schedule_spec,
+    uncertainty_spec,
+)
 
 __all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec"]
 
@@ -67,6 +79,12 @@ class TuningSpec:
     cycle_duration: float = 20.0
     max_evaluations: int = 60
     source: Path | None = None
+    # the envelope tuning (issue 14): present when the spec has an [envelope] table
+    envelope: EnvelopeSpec | None = None
+    uncertainty: UncertaintySpec | None = None
+    refine: RefineTable | None = None
+    schedule: ScheduleSpec | None = None
+    compare: tuple[tuple[str, Path], ...] = ()
 
     def grid(self) -> list[GridPoint]:
         """Every combination of the grid axes."""
@@ -98,12 +116,18 @@ class _VerifyTable(SpecModel):
     step: float = Field(0.02, gt=0, lt=0.1)
     step_duration: float = Field(0.6, gt=0)
     cycle_duration: float = Field(20.0, gt=0)
+    compare: dict[str, RelativePath] = Field(default_factory=dict,
+                                             description="label -> gains file verified next to the tuned gains")
 
 
 class _TuningFile(SpecModel):
     tuning: _TuningTable = Field(description="a [tuning] table with name and model")
     grid: _GridTable = _GridTable()
     verify: _VerifyTable = _VerifyTable()
+    envelope: EnvelopeTable | None = None
+    uncertainty: UncertaintyTable | None = None
+    refine: RefineTable | None = None
+    schedule: ScheduleSpecTable | None = None
 
 
 def load_tuning_spec(path: str | Path) -> TuningSpec:
@@ -117,9 +141,15 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
     path = Path(path)
     f = load_spec(path, _TuningFile, TuningSpecError)
     t, g, v = f.tuning, f.grid, f.verify
+    try:
+        env = envelope_spec(f.envelope) if f.envelope is not None else None
+    except ValueError as exc:
+        raise TuningSpecError(str(exc), path=path, key="[envelope]") from None
     return TuningSpec(
         name=t.name, model=t.model, method=t.method, Ms_max=t.Ms_max, phase_margin_deg=t.phase_margin_deg,
         speed=g.speed, cylinders=tuple(g.cylinders), directions=tuple(g.directions), positions=tuple(g.positions),
         masses=tuple(g.masses), hand_gains=t.hand_gains, output=t.output, step=v.step,
         step_duration=v.step_duration, cycle_duration=v.cycle_duration, max_evaluations=t.max_evaluations,
-        source=path)
+        source=path, envelope=env, uncertainty=uncertainty_spec(f.uncertainty) if f.uncertainty else None,
+        refine=f.refine, schedule=schedule_spec(f.schedule) if f.schedule else None,
+        compare=tuple(v.compare.items()))
