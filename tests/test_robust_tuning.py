@@ -176,3 +176,30 @@ def test_certificate_of_fixed_gains_on_the_small_envelope(small):
     assert "worst Ms" in text and "tilt+" in text and "evaluations" in text
     d = cert.as_dict()
     assert d["certified"] and d["nominal"]["point"]["cylinder"] == "tilt"
+
+
+def test_cli_reports_an_infeasible_envelope_with_the_limit(tmp_path):
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    spec = tmp_path / "env.toml"
+    spec.write_text(f"""
+[tuning]
+name = "env"
+model = "{ROOT}/models/iehec_mass.toml"
+[grid]
+cylinders = ["lift"]
+directions = [1, -1]
+[envelope]
+speed_max = 0.1
+positions = [0.05, 0.95]
+masses = [50.0, 500.0]
+""")
+    proc = subprocess.run([sys.executable, "-m", "iehec_ocp.apps.cli", "tune", str(spec), "--no-verify", "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "TrimError" not in proc.stderr
+    assert str(spec) in proc.stderr and "[envelope] speed_max" in proc.stderr
+    assert "lift lifting at 0.1 m/s" in proc.stderr and "v <= 0.0677 m/s, boost flow limit" in proc.stderr

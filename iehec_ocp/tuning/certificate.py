@@ -101,6 +101,12 @@ class Certificate:
         The worst found per cylinder and direction, nominal parameters.
     failures : list of EnvelopePoint
         Points of the nominal search without a physical steady state.
+    unstable : list of (EnvelopePoint, float)
+        Points of the nominal search whose steady state is unstable, with the largest pole real
+        part [1/s].  Like the points without a steady state they are outside what a PI loop can
+        be certified on (the circuit has no stable operating point there: the critical load
+        region of the PO check valves, a boom mode with negative damping); both are excluded from
+        the worst ``Ms`` and listed.
     """
 
     gains: PIGains | GainSchedule
@@ -118,11 +124,18 @@ class Certificate:
     backoff: float = 1.0
     cases: list[WorstSummary] = field(default_factory=list)
     failures: list[EnvelopePoint] = field(default_factory=list)
+    unstable: list[tuple[EnvelopePoint, float]] = field(default_factory=list)
 
     @property
     def certified(self) -> bool:
-        """Whether the nominal and every corner's worst found are within their bound + tolerance."""
+        """Whether the nominal and every corner's worst found are within their bound + tolerance (on the
+        points with a stable steady state; :attr:`excluded` counts the others)."""
         return self.nominal.ok(self.tolerance) and all(c.ok(self.tolerance) for c in self.corners)
+
+    @property
+    def excluded(self) -> int:
+        """Points of the nominal search without a stable steady state (no steady state, or an unstable one)."""
+        return len(self.failures) + len(self.unstable)
 
     @property
     def worst_corner(self) -> WorstSummary | None:
@@ -144,6 +157,8 @@ class Certificate:
     def table(self) -> str:
         """The certificate as text."""
         verdict = "CERTIFIED" if self.certified else "NOT CERTIFIED"
+        if self.excluded:
+            verdict += f" where the steady state is stable; {self.excluded} points without one excluded"
         lines = [f"certificate ({verdict}, tolerance {self.tolerance:g}): {self._gains_text()}",
                  self.envelope.describe()]
         if self.uncertainty is not None:
@@ -156,6 +171,11 @@ class Certificate:
         if self.failures:
             lines.append(f"  no steady state at {len(self.failures)} points, e.g. "
                          + "; ".join(p.label for p in self.failures[:3]))
+        if self.unstable:
+            worst = sorted(self.unstable, key=lambda u: -u[1])
+            lines.append(f"  open-loop unstable at {len(self.unstable)} points (excluded from the worst Ms; no PI "
+                         "loop can be certified there), e.g. "
+                         + "; ".join(f"{p.label} ({g:.3g} 1/s)" for p, g in worst[:3]))
         if self.corners:
             w = self.worst_corner
             ok = sum(c.ok(self.tolerance) for c in self.corners)
@@ -170,9 +190,10 @@ class Certificate:
                      f"{self.n_trims} trims + linearisations, {self.seconds:.1f} s"
                      + (f"; gains backed off x{self.backoff:.4f} into the bound" if self.backoff != 1.0 else ""))
         for r in self.rounds:
-            lines.append(f"  round {r.round}: {r.n_design} design points, Kp = {r.kp:.4g}, Ki = {r.ki:.4g}; worst "
-                         f"nominal {r.worst_nominal:.4f}, corners {r.worst_corner:.4f}; added "
-                         + (", ".join(p.label for p in r.added) if r.added else "none"))
+            gains = f", Kp = {r.kp:.4g}, Ki = {r.ki:.4g}" if math.isfinite(r.kp) else ""
+            lines.append(f"  round {r.round}: {r.n_design} design points{gains}; worst nominal {r.worst_nominal:.4f}, "
+                         f"corners {r.worst_corner:.4f}; {len(r.added)} added"
+                         + (f" (worst: {r.added[0].label})" if r.added else ""))
         return "\n".join(lines)
 
     def as_dict(self) -> dict[str, Any]:
@@ -186,10 +207,11 @@ class Certificate:
                 d["point"] = s.point.as_dict()
             return d
 
-        return {"certified": self.certified, "tolerance": self.tolerance, "Ms_max": self.Ms_max,
-                "Ms_max_uncertain": self.Ms_max_uncertain, "nominal": summary(self.nominal),
+        return {"certified": self.certified, "excluded": self.excluded, "tolerance": self.tolerance,
+                "Ms_max": self.Ms_max, "Ms_max_uncertain": self.Ms_max_uncertain, "nominal": summary(self.nominal),
                 "corners": [summary(c) for c in self.corners], "rounds": len(self.rounds),
                 "evaluations": self.n_evaluations, "trims": self.n_trims, "seconds": self.seconds,
                 "backoff": self.backoff, "cases": [summary(c) for c in self.cases],
                 "no_steady_state": [p.as_dict() for p in self.failures],
+                "open_loop_unstable": [{**p.as_dict(), "growth_rate": g} for p, g in self.unstable],
                 "design": [p.as_dict() for p in self.design]}

@@ -41,8 +41,8 @@ from iehec_ocp.analysis.trim import OperatingPoint, TrimError, trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import CylinderRole, iehec_topology
 
-__all__ = ["EnvelopeError", "InfeasiblePointError", "FeedLimit", "feed_limits", "EnvelopePoint", "Envelope",
-           "make_envelope", "envelope_plant", "payload_parameter"]
+__all__ = ["EnvelopeError", "InfeasiblePointError", "UnstablePlantError", "FeedLimit", "feed_limits",
+           "EnvelopePoint", "Envelope", "make_envelope", "envelope_plant", "payload_parameter"]
 
 Case = tuple[str, int]
 
@@ -53,6 +53,13 @@ class EnvelopeError(ValueError):
 
 class InfeasiblePointError(ValueError):
     """No physical steady state at an envelope point (trim failed, or pressures below vapour pressure)."""
+
+
+class UnstablePlantError(InfeasiblePointError):
+    """The steady state at an envelope point is itself unstable: no PI loop can be certified there.
+
+    The message starts with ``open-loop unstable`` and gives the largest pole real part.
+    """
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from iehec_ocp.tuning.envelope import EnvelopeError, make_envelope
 from iehec_ocp.tuning.envelope_spec import refine_options
 from iehec_ocp.tuning.envelope_verify import verify_envelope
 from iehec_ocp.tuning.pi_design import PIDesign
-from iehec_ocp.tuning.robust import EnvelopeProblem, tune_envelope
+from iehec_ocp.tuning.robust import EnvelopeProblem, certify, tune_envelope
 from iehec_ocp.tuning.run import TuningResult, run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError
@@ -82,7 +82,11 @@ def _verification(spec: TuningSpec, result: TuningResult, problem: EnvelopeProbl
         points.append(cert.worst_corner.point)
         params[cert.worst_corner.point] = problem.uncertainty.overrides(cert.worst_corner.corner)
     ver = verify_envelope(problem.system, sets, points, params, step=spec.step, step_duration=spec.step_duration,
-                          cycle_duration=spec.cycle_duration, progress=progress)
+                          cycle_duration=spec.cycle_duration, envelope=problem.envelope, progress=progress)
+    options = dataclasses.replace(refine_options(spec.refine, spec.envelope.grid), final_factor=1)
+    for label, g in sets.items():  # the same worst-case search for the gains not tuned here
+        if label not in ("envelope", "schedule"):
+            ver.certificates[label] = certify(problem, g, options)
     result.verification = ver
     result.steps = ver.steps["envelope"]
     c_t, c_h = ver.cycles["envelope"], ver.cycles["hand"]
@@ -120,9 +124,10 @@ def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool
                                                                   if c.value > c.bound - 0.02}
         sched, sched_cert = tune_schedule(problem, gains, options, spec.schedule.grid, corners=sorted(binding),
                                           progress=progress)
-    plants = [problem.response(p).plant for p in cert.design]
+    points = problem.usable(cert.design)
+    plants = [problem.response(p).plant for p in points]
     metrics = [loop_metrics(G, gains) for G in plants]
-    result = TuningResult(spec, PIDesign(gains, design.method, None, tuple(metrics), design.info), list(cert.design),
+    result = TuningResult(spec, PIDesign(gains, design.method, None, tuple(metrics), design.info), points,
                           plants, [], metrics, {}, certificate=cert, gain_schedule=sched,
                           schedule_certificate=sched_cert)
     if verify:

@@ -112,6 +112,7 @@ class RefineTable(SpecModel):
     add_per_round: int = Field(4, ge=1)
     final_factor: int = Field(2, ge=1)
     strict: bool = True
+    backoff_margin: float = Field(0.002, ge=0, lt=0.1)
     seed: int = 0
 
 
@@ -143,7 +144,7 @@ def refine_options(t: RefineTable | None, grid: tuple[int, ...]) -> RefineOption
     return RefineOptions(tolerance=t.tolerance, max_rounds=t.max_rounds, grid=grid, n_sample=t.n_sample,
                          n_starts=t.n_starts, corner_sample=t.corner_sample, corner_starts=t.corner_starts,
                          max_local=t.max_local, add_per_round=t.add_per_round, final_factor=t.final_factor,
-                         strict=t.strict, seed=t.seed)
+                         strict=t.strict, backoff_margin=t.backoff_margin, seed=t.seed)
 
 
 def schedule_spec(t: ScheduleSpecTable) -> ScheduleSpec:

@@ -5,8 +5,11 @@ For every gain set (fixed gains or a schedule):
 * velocity-reference steps at the worst points of the certificate (each cylinder and direction at
   nominal parameters, and the worst uncertainty corner with its parameters): the closed loop starts
   at the trimmed operating point (integrator set so that the speed reference is continuous) and
-  the reference steps by ``step`` in the pumping sense; overshoot, 2 % settling time and IAE of the
-  nonlinear response, and the same of the linear prediction ``G (F + C) / (1 + G C)``;
+  the speed steps by ``step`` towards the inside of the envelope (up from its lower half, down
+  from its upper half: a step beyond the feed limit only measures the saturation), for at most the
+  time the piston needs to reach 80 % of the way to the end of its stroke (a worst point near an end
+  moves towards it); overshoot, 2 % settling time and IAE of the nonlinear response, and the same of
+  the linear prediction ``G (F + C) / (1 + G C)``;
 * the thesis cycle (section 7.1: +-0.1 m/s, valves alternating every 100 ms): velocity-tracking IAE
   and the late/early error ratio (:func:`~iehec_ocp.tuning.run.cycle_iae`);
 * the comparison cycle (section 7.4: each cylinder 0.2 m in 5 s and back under the position loop
@@ -18,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import control
 import numpy as np
@@ -31,7 +35,7 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import comparison_cycle_iehec, thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
-from iehec_ocp.tuning.envelope import EnvelopePoint, envelope_plant
+from iehec_ocp.tuning.envelope import Envelope, EnvelopePoint, envelope_plant
 from iehec_ocp.tuning.run import cycle_iae, step_metrics
 
 __all__ = ["EnvelopeVerification", "envelope_step", "comparison_iae", "verify_envelope"]
@@ -58,18 +62,24 @@ def envelope_step(system: SystemModel, loop: SystemModel, gains: Gains, point: E
     x0[loop.state(name)] = value
     inputs = {f"{v}.U_in": topo.u_max for v in role.valves}
     inputs.update({f"{c.name}.v_ref": 0.0 for c in topo.cylinders})
-    inputs[f"{point.cylinder}.v_ref"] = v0 + role.sign * step
+    # the step in the pumping sense: the speed magnitude changes by +-step
+    dp = point.direction * step
+    x = point.position * role.stroke
+    room = role.stroke - x if role.sign * point.direction > 0 else x  # to the end it moves towards [m]
+    duration = min(duration, max(0.1, 0.8 * room / (point.speed + abs(step))))
+    inputs[f"{point.cylinder}.v_ref"] = v0 + role.sign * dp
     r = Simulator(loop, rtol=1e-6, atol=1e-6).run(Schedule.constant(inputs), duration, x0=x0, params=op.p)
     dv = role.sign * (r[role.velocity] - v0)
     C = g.controller()
     T = control.feedback(G * C, 1) + control.feedback(G, C) * ff
-    _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, step))
+    _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, dp))
     y_lin = np.asarray(y_lin).ravel()
-    os_, st, iae = step_metrics(r.t, dv, step)
-    os_l, st_l, iae_l = step_metrics(r.t, y_lin, step)
-    return {"point": point.label, "t": r.t, "v": dv, "v_linear": y_lin, "overshoot": os_, "settling_time": st,
-            "iae": iae, "overshoot_linear": os_l, "settling_time_linear": st_l, "iae_linear": iae_l,
-            "kp": g.kp, "ki": g.ki}
+    unit = abs(dp)  # metrics of the response normalised to a positive step
+    os_, st, iae = step_metrics(r.t, dv * np.sign(dp), unit)
+    os_l, st_l, iae_l = step_metrics(r.t, y_lin * np.sign(dp), unit)
+    return {"point": point.label, "step": step, "t": r.t, "v": dv, "v_linear": y_lin, "overshoot": os_,
+            "settling_time": st, "iae": iae, "overshoot_linear": os_l, "settling_time_linear": st_l,
+            "iae_linear": iae_l, "kp": g.kp, "ki": g.ki}
 
 
 def comparison_iae(result: SimulationResult) -> tuple[float, float]:
@@ -99,11 +109,15 @@ class EnvelopeVerification:
         Gain-set label -> ``{"thesis_iae", "thesis_growth", "comparison_position_iae",
         "comparison_velocity_iae"}``.
     points : list of EnvelopePoint
+    certificates : dict
+        Gain-set label -> its :class:`~iehec_ocp.tuning.certificate.Certificate` over the envelope
+        (filled by the caller for the gain sets that were not tuned there).
     """
 
     steps: dict[str, list[dict]] = field(default_factory=dict)
     cycles: dict[str, dict[str, float]] = field(default_factory=dict)
     points: list[EnvelopePoint] = field(default_factory=list)
+    certificates: dict[str, Any] = field(default_factory=dict)
 
     def table(self) -> str:
         """Step IAE per point and the cycle numbers, one row per gain set."""
@@ -116,16 +130,31 @@ class EnvelopeVerification:
             lines.append(f"{label:<20}{cells}{c.get('thesis_iae', math.nan):>12.4f}"
                          f"{c.get('thesis_growth', math.nan):>8.2f}{c.get('comparison_position_iae', math.nan):>11.4f}"
                          f"{c.get('comparison_velocity_iae', math.nan):>11.4f}")
+        first = next(iter(self.steps.values()), [])
         for k, p in enumerate(self.points):
-            lines.append(f"  step {k + 1}: {p.label}")
+            dp = first[k]["step"] if k < len(first) else math.nan
+            lines.append(f"  step {k + 1}: {p.label}, speed {dp:+g} m/s (magnitude)")
+        for label, c in self.certificates.items():
+            lines.append(f"  certificate of {label}: worst Ms {c.nominal.value:.4f} nominal at "
+                         f"{c.nominal.point.label if c.nominal.point else '-'}"
+                         + (f", {c.worst_corner.value:.4f} at the corners" if c.corners else ""))
         return "\n".join(lines)
 
 
 def verify_envelope(system: SystemModel, gain_sets: Mapping[str, Gains], points: Sequence[EnvelopePoint],
                     corner_params: Mapping[EnvelopePoint, Mapping[str, float]] | None = None, *, step: float = 0.02,
-                    step_duration: float = 0.6, cycle_duration: float = 20.0,
+                    step_duration: float = 0.6, cycle_duration: float = 20.0, envelope: Envelope | None = None,
                     progress: bool = False) -> EnvelopeVerification:
-    """Steps at ``points`` and the thesis and comparison cycles for every gain set (module docstring)."""
+    """Steps at ``points`` and the thesis and comparison cycles for every gain set (module docstring).
+
+    With ``envelope``, a point in the upper half of its case's speed range steps down (``-step``).
+    """
+    def signed(p: EnvelopePoint) -> float:
+        if envelope is None or p.case not in envelope.speeds:
+            return step
+        lo, hi = envelope.speeds[p.case]
+        return -step if p.speed > 0.5 * (lo + hi) else step
+
     out = EnvelopeVerification(points=list(points))
     topo = iehec_topology(system)
     tol = recommended_tolerance(system)
@@ -135,8 +164,8 @@ def verify_envelope(system: SystemModel, gain_sets: Mapping[str, Gains], points:
         if progress:
             print(f"  verifying {label}: steps at {len(points)} points, thesis and comparison cycles", flush=True)
         loop = close_velocity_loop(system, g)
-        out.steps[label] = [envelope_step(system, loop, g, p, (corner_params or {}).get(p), step, step_duration)
-                            for p in points]
+        out.steps[label] = [envelope_step(system, loop, g, p, (corner_params or {}).get(p), signed(p),
+                                          step_duration) for p in points]
         r = Simulator(loop, rtol=tol, atol=tol).run(thesis.schedule, thesis.duration)
         iae, growth = cycle_iae(r)
         rc = Simulator(close_iehec_position_loop(loop), rtol=tol, atol=tol).run(comparison.schedule,

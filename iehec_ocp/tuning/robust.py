@@ -30,7 +30,13 @@ from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable
 from iehec_ocp.control.gains import PIGains
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.tuning.certificate import Certificate, RoundRecord, WorstSummary
-from iehec_ocp.tuning.envelope import Envelope, EnvelopePoint, InfeasiblePointError, envelope_plant
+from iehec_ocp.tuning.envelope import (
+    Envelope,
+    EnvelopePoint,
+    InfeasiblePointError,
+    UnstablePlantError,
+    envelope_plant,
+)
 from iehec_ocp.tuning.loop_response import LoopResponse
 from iehec_ocp.tuning.migo import tune_migo
 from iehec_ocp.tuning.pi_design import PIDesign
@@ -69,7 +75,10 @@ class RefineOptions:
         local search from the worst point of every case.
     strict : bool
         After convergence, scale the gains down (:func:`back_off`) until the worst ``Ms`` of every
-        point visited is within its bound itself, not bound + tolerance, and certify again.
+        point visited is within its bound less ``backoff_margin`` (not bound + tolerance), and
+        certify again.
+    backoff_margin : float
+        Margin below the bound the back-off aims at (room for points a later search may find).
     seed : int
         Seed of the samples.
     """
@@ -85,6 +94,7 @@ class RefineOptions:
     add_per_round: int = 4
     final_factor: int = 2
     strict: bool = True
+    backoff_margin: float = 0.002
     seed: int = 0
 
 
@@ -154,10 +164,32 @@ class EnvelopeProblem:
             raise hit
         return hit
 
+    def usable(self, points: Iterable[EnvelopePoint]) -> list[EnvelopePoint]:
+        """The points with a stable steady state (trimmed if not yet)."""
+        out = []
+        for p in points:
+            try:
+                if self.response(p).open_loop_stable:
+                    out.append(p)
+            except InfeasiblePointError:
+                pass
+        return out
+
     def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
-        """``Ms`` of the loop at a point with the gains the controller applies there."""
+        """``Ms`` of the loop at a point with the gains the controller applies there.
+
+        Raises
+        ------
+        InfeasiblePointError
+            Where no physical steady state exists; :class:`UnstablePlantError` where the steady
+            state is unstable (a pole in the right half-plane: the middle branch of a fold, or a
+            mechanical mode with negative damping), which no PI loop can be certified on.
+        """
+        r = self.response(point)
+        if not r.open_loop_stable:
+            raise UnstablePlantError(f"open-loop unstable at {point.label}: pole real part {r.growth_rate:.4g} 1/s")
         kp, ki = gains_at(point)
-        return self.response(point).ms(kp, ki)[0]
+        return r.ms(kp, ki)[0]
 
 
 def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
@@ -218,7 +250,10 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
     return Certificate(gains, problem.envelope, problem.uncertainty, problem.Ms_max, problem.Ms_max_uncertain,
                        options.tolerance, _summaries(problem, nominal, [()])[0], result, list(rounds), list(design),
                        problem.n_trims, seconds, cases=_summaries(problem, nominal, [()], by_case=True),
-                       failures=[problem.point(e.case, e.z) for e in nominal.failures])
+                       failures=[problem.point(e.case, e.z) for e in nominal.failures
+                                 if not e.note.startswith("open-loop unstable")],
+                       unstable=[(problem.point(e.case, e.z), problem.response(problem.point(e.case, e.z)).growth_rate)
+                                 for e in nominal.failures if e.note.startswith("open-loop unstable")])
 
 
 def scaled_gains(gains: PIGains | GainSchedule, c: float) -> PIGains | GainSchedule:
@@ -267,7 +302,7 @@ def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Ref
     for k in range(3):
         if not options.strict or all(c.value <= c.bound for c in [cert.nominal, *cert.corners]):
             break
-        gains, c = back_off(problem, gains)
+        gains, c = back_off(problem, gains, options.backoff_margin)
         total *= c
         cert = certify(problem, gains, options, rounds=rounds, design=design, seed=options.seed + 2000 + k)
         cert.backoff = total
@@ -280,14 +315,26 @@ def tune_design(problem: EnvelopeProblem, design: Sequence[EnvelopePoint], previ
 
     MIGO is run on the plants whose ``Ms`` at the ``previous`` gains is within 0.15 of their bound
     (all without previous gains); plants that then exceed their bound join the active set and MIGO
-    runs again, so the result satisfies every design plant's bound.
+    runs again, so the result satisfies every design plant's bound.  Design points without a steady
+    state, or with an unstable one, are skipped (the certificate reports them).
+
+    Raises
+    ------
+    ValueError
+        If no design point has a stable steady state.
     """
-    responses = [problem.response(p) for p in design]
-    unstable = [(p, r.growth_rate) for p, r in zip(design, responses, strict=True) if not r.open_loop_stable]
-    if unstable:
-        p, g = unstable[0]
-        raise ValueError(f"the plant at {p.label} is unstable (pole real part {g:.3g} 1/s): no PI design can be "
-                         "certified there; restrict the envelope")
+    usable = []
+    for p in design:
+        try:
+            r = problem.response(p)
+        except InfeasiblePointError:
+            continue
+        if r.open_loop_stable:
+            usable.append((p, r))
+    if not usable:
+        raise ValueError(f"no stable steady state at any of the {len(design)} design points")
+    design = [p for p, _ in usable]
+    responses = [r for _, r in usable]
     bounds = np.array([problem.bound(p) for p in design])
     active = list(range(len(design)))
     if previous is not None:
@@ -357,7 +404,9 @@ def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None
             if cert.certified or k == options.max_rounds - 1:
                 break
             added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
-            added = added[: options.add_per_round]
+            added = [p for p in added[: options.add_per_round] if p not in design]
+            if not added:  # only unstable steady states left: no tuning fixes those
+                break
         design = design + [p for p in added if p not in design]
     else:
         cert = certify(problem, d.gains, options, rounds=rounds, design=design)

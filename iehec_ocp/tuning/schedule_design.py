@@ -180,6 +180,8 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
             if cert.certified or k == grid.max_rounds - 1:
                 break
             added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
+            if not added:  # only unstable steady states left: no tuning fixes those
+                break
         changed = set()
         for p in added[: grid.add_per_round]:
             for n in sched.cell(p):
