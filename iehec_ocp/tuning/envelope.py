@@ -271,10 +271,11 @@ class Envelope:
     def grid(self, counts: Sequence[int], corner: tuple[float, ...] = ()) -> list[EnvelopePoint]:
         """A full-factorial grid per case, ``counts[k]`` equidistant values of coordinate ``k`` (1: mid-range)."""
         out = []
+        counts = list(counts)[: len(self.names)] + [1] * max(0, len(self.names) - len(counts))  # missing: mid-range
         for case in self.cases:
             lo, hi = self.bounds(case)
             axes = [np.linspace(a, b, n) if n > 1 else np.array([0.5 * (a + b)])
-                    for a, b, n in zip(lo, hi, counts, strict=False)]
+                    for a, b, n in zip(lo, hi, counts, strict=True)]
             out += [self.point(case, z, corner) for z in itertools.product(*axes)]
         return out
 

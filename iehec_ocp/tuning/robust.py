@@ -297,10 +297,13 @@ def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: fl
 def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, cert: Certificate, *,
            rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = ()
            ) -> tuple[PIGains | GainSchedule, Certificate]:
-    """With ``options.strict``: back off and certify again (up to three times) until the worst found is in bounds."""
+    """With ``options.strict``: back off and certify again (up to three times) until the worst found is at least
+    ``options.backoff_margin`` inside every bound (MIGO puts design points exactly on the bound, so a
+    point next to them can be a hair above it)."""
     total = 1.0
     for k in range(3):
-        if not options.strict or all(c.value <= c.bound for c in [cert.nominal, *cert.corners]):
+        inside = all(c.value <= c.bound - options.backoff_margin for c in [cert.nominal, *cert.corners])
+        if not options.strict or inside:
             break
         gains, c = back_off(problem, gains, options.backoff_margin)
         total *= c
