@@ -21,13 +21,11 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     """Tune over the envelope of ``design/tune_velocity_pi.toml`` (a 4-point grid at 0.05 m/s when quick)."""
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(MODELS[0])
-    spec = dataclasses.replace(spec, output=out / "velocity_pi_tuned.toml")  # paths: relative to the spec file
-    if spec.schedule is not None:
-        spec = dataclasses.replace(spec, schedule=dataclasses.replace(spec.schedule, output=out / "schedule.toml"))
     if quick:
-        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=15.0, step_duration=0.4,
+        # cycle_duration: the chapter-7 study's quick cycle, so that its run with the hand gains is shared (memo)
+        spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=10.0, step_duration=0.4,
                                    envelope=None)
-    res = run_spec(spec, progress=False)
+    res = run_spec(spec, progress=False)  # writes into out only (the spec's output files with --write-gains)
     files = res.write(out)
     figs = tuning_figures(res, out)
     d = res.design

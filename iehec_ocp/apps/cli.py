@@ -1,153 +1,77 @@
 """Command-line interface: ``iehec-ocp <command> ...``.
 
-Every user error (bad model file, schedule, option) is printed as one clear
-message on stderr with exit status 2, never as a traceback.
+Every user error (bad model file, schedule, option, a value out of its
+physical range) is printed as one clear message on stderr with exit status 2,
+never as a traceback, and before anything is written; a run that fails after
+its inputs were accepted (the integrator gives up, a piston leaves its stroke)
+is one line with exit status 1 (see :func:`main`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
+from iehec_ocp.apps.fmu.cli import add_fmu_parsers
+from iehec_ocp.apps.simulate_cli import add_simulate_parser, gains_option, number_option, output_folder_option
+from iehec_ocp.io.bundled import DEFAULT_CONVENTIONAL_MODEL, DEFAULT_MODEL, bundled_file
+
 __all__ = ["main", "build_parser"]
-
-DEFAULT_GAINS = "design/thesis_pi.toml"
-
-
-def _build_run(args):
-    """Model, system to integrate, schedule, duration and cycle name of ``simulate``."""
-    from iehec_ocp.control.gains import load_gains
-    from iehec_ocp.control.position import close_iehec_position_loop, close_valve_position_loop
-    from iehec_ocp.control.velocity_pi import close_velocity_loop
-    from iehec_ocp.io.model_file import load_model
-    from iehec_ocp.io.schedule import Schedule
-    from iehec_ocp.model.topology import iehec_topology
-    from iehec_ocp.simulation.cycles import comparison_cycle_conventional, comparison_cycle_iehec, thesis_cycle
-
-    model = load_model(args.model)
-    plant = model.system
-    topology = plant.topology
-    if args.schedule:
-        schedule = Schedule.from_csv(args.schedule)
-        duration = args.duration or float(schedule.times[-1] - schedule.times[0]) or 1.0
-        system = plant
-        if any(n.endswith(".v_ref") for n in schedule.values):
-            system = close_velocity_loop(plant, load_gains(args.gains))
-        return model, system, schedule, duration, None
-    if topology.iehec is not None:
-        loop = close_velocity_loop(plant, load_gains(args.gains))
-        topo = iehec_topology(plant)
-        if args.cycle == "joystick":
-            if topology.load is None or topology.load.kind != "crane":
-                raise ValueError(f"{args.model}: the joystick cycle needs a crane load ([load] type = 'crane')")
-            from iehec_ocp.simulation.joystick_cycles import joystick_simulation
-
-            system, cycle = joystick_simulation(plant, load_gains(args.gains))
-            return model, system, cycle.schedule, args.duration or cycle.duration, cycle
-        if args.cycle == "comparison":
-            cycle, system = comparison_cycle_iehec(topo), close_iehec_position_loop(loop)
-        else:
-            cycle, system = thesis_cycle(topo), loop
-    elif topology.proportional:
-        if args.cycle != "comparison":
-            raise ValueError(f"{args.model}: the {args.cycle} cycle needs an IEHEC circuit; use "
-                             "--cycle comparison or --schedule FILE for a valve-controlled circuit")
-        roles = topology.proportional
-        system = close_valve_position_loop(plant)
-        signs = {r.cylinder: (1 if plant.initial_value(f"{r.cylinder}.x") < 1e-9 else -1) for r in roles}
-        cycle = comparison_cycle_conventional(signs)
-    else:
-        raise ValueError(f"{args.model}: no IEHEC and no 4/3 valve: only --schedule FILE can drive it")
-    return model, system, cycle.schedule, args.duration or cycle.duration, cycle
-
-
-def _cmd_simulate(args) -> int:
-    from iehec_ocp.apps.plotting import thesis_figures
-    from iehec_ocp.simulation.energy import energy_account
-    from iehec_ocp.simulation.simulator import Simulator
-
-    model, system, schedule, duration, cycle = _build_run(args)
-    cycle_name = cycle.name if cycle is not None else Path(args.schedule).stem
-    closed = system is not model.system
-    load = model.system.topology.load
-    crane = load is not None and load.kind == "crane"
-    from iehec_ocp.simulation.simulator import recommended_tolerance
-
-    rtol = args.rtol or recommended_tolerance(model.system)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not args.quiet:
-        print(f"model {model.name} ({args.model}): {system.nx} states, {system.nu} inputs; "
-              f"cycle {cycle_name}, {duration:g} s" + (" with the velocity PI" if closed else ""))
-    sim = Simulator(system, rtol=rtol, atol=rtol, dt_out=args.dt_out, jit=args.jit)
-    t0 = time.perf_counter()
-    result = sim.run(schedule, duration, progress=not args.quiet)
-    wall = time.perf_counter() - t0
-    result.to_csv(out / "results.csv")
-    result.to_npz(out / "results.npz")
-    acc = energy_account(result)
-    acc.to_csv(out / "energy.csv")
-    table = acc.table()
-    (out / "energy.txt").write_text(table + "\n")
-    figs = {}
-    if not args.no_figures and "iehec.P_el" in system.output_index and closed:
-        figs = thesis_figures(result, out / "figures")
-    if not args.no_figures and crane:
-        from iehec_ocp.apps.crane_figures import crane_figures
-        from iehec_ocp.simulation.joystick_cycles import JoystickCycle, path_tracking_error
-
-        joystick = cycle if isinstance(cycle, JoystickCycle) else None
-        figs.update(crane_figures(result, out / "figures", cycle=joystick))
-        if joystick is not None and not args.quiet:
-            print(f"path tracking: {path_tracking_error(result, joystick)}")
-    if not args.quiet:
-        print(f"simulated {duration:g} s in {wall:.2f} s wall ({result.stats['nsteps']} steps)")
-        print(table)
-        print(f"wrote {out}/results.csv, results.npz, energy.csv, energy.txt"
-              + (f" and {2 * len(figs)} figure files in {out}/figures" if figs else ""))
-    return 0
 
 
 def _cmd_compare(args) -> int:
     from iehec_ocp.apps.comparison import run_comparison
-
-    out = Path(args.out)
     from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.io.files import write_atomic
     from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.io.output_folder import OutputFolder
 
+    folder = OutputFolder(args.out, command="compare")
     res = run_comparison(load_model(args.iehec_model).system, load_model(args.conventional_model).system,
                          load_gains(args.gains), progress=not args.quiet)
-    res.to_csv(out / "comparison_energy.csv")
     table = res.table()
-    from iehec_ocp.io.files import write_atomic
-
-    write_atomic(out / "comparison.txt", table + "\n")
-    figs = {} if args.no_figures else res.figures(out / "figures")
+    with folder as tmp:
+        res.to_csv(tmp / "comparison_energy.csv")
+        write_atomic(tmp / "comparison.txt", table + "\n")
+        figs = {} if args.no_figures else res.figures(tmp / "figures")
     if not args.quiet:
         print(table)
-        print(f"wrote {out}/comparison_energy.csv, comparison.txt" + (f" and {2 * len(figs)} figure files"
-                                                                    if figs else ""))
+        print(f"wrote {folder.dest}/comparison_energy.csv, comparison.txt"
+              + (f" and {2 * len(figs)} figure files" if figs else ""))
     return 0
+
+
+def _check_operating_point(args, system) -> None:
+    """``--cylinder`` names a cylinder of the model and ``--position`` lies inside its stroke."""
+    from iehec_ocp.io.errors import did_you_mean
+
+    cylinders = {c.name: c for c in system.topology.at(system.p0).cylinders}
+    if args.cylinder not in cylinders:
+        raise ValueError(f"--cylinder {args.cylinder!r}: not a cylinder of {args.model}"
+                         f"{did_you_mean(args.cylinder, cylinders)}; allowed: {', '.join(cylinders)}")
+    stroke = cylinders[args.cylinder].stroke
+    if not 0.0 <= args.position <= stroke:
+        raise ValueError(f"--position {args.position:g}: outside the stroke of {args.cylinder}; "
+                         f"allowed: [0, {stroke:g}] m")
 
 
 def _cmd_linearize(args) -> int:
     import warnings
 
-    import control
     import numpy as np
 
-    from iehec_ocp.analysis.frequency import loop_metrics
     from iehec_ocp.analysis.linearize import hydraulic_natural_frequency, linearize, reduce, trim
     from iehec_ocp.analysis.loop_states import held_states
-    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
-    from iehec_ocp.apps.plotting import save_figure
-    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.model_file import load_model
+    from iehec_ocp.io.output_folder import OutputFolder
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    folder = OutputFolder(args.out, command="linearize")
     system = load_model(args.model).system
+    _check_operating_point(args, system)
     op = trim(system, cylinder=args.cylinder, speed=args.speed, position=args.position)
     print(op.table())
     inputs = args.input or ["iehec.omega_ref"]
@@ -169,7 +93,20 @@ def _cmd_linearize(args) -> int:
               f"{hf.wn_analytic:.1f} rad/s analytic sqrt(beta (A_A^2/V_A + A_B^2/V_B) / m)")
     except ValueError as exc:  # the analytic formula needs a point mass (not the crane's booms)
         print(f"hydraulic natural frequency: not computed ({exc})")
-    out = Path(args.out)
+    with folder as out:
+        files = _linearize_figures(args, system, G, inputs, outputs, out)
+    print(f"wrote {sum(len(v) for v in files.values())} figure files in {folder.dest}")
+    return 0
+
+
+def _linearize_figures(args, system, G, inputs: list[str], outputs: list[str], out: Path) -> dict:
+    """The Bode figure, and for the speed reference the loop margins with the gains and the Nyquist figure."""
+    from iehec_ocp.analysis.frequency import loop_metrics
+    from iehec_ocp.apps.frequency_figures import bode_figure, nyquist_figure
+    from iehec_ocp.apps.plotting import save_figure
+    from iehec_ocp.control.gains import load_gains
+    from iehec_ocp.model.topology import iehec_topology
+
     files = {}
     siso = G.nstates and len(inputs) == 1 and len(outputs) == 1
     files["bode"] = save_figure(bode_figure({f"{inputs[0]} -> {outputs[0]}": G[0, 0]},
@@ -177,8 +114,6 @@ def _cmd_linearize(args) -> int:
                                 out / "bode")
     if siso and inputs == ["iehec.omega_ref"]:
         g = load_gains(args.gains)
-        from iehec_ocp.model.topology import iehec_topology
-
         sign = iehec_topology(system).cylinder(args.cylinder).sign
         L = sign * G * g.controller()
         m = loop_metrics(sign * G, g)
@@ -186,46 +121,71 @@ def _cmd_linearize(args) -> int:
               f"Ms {m.Ms:.3f}, bandwidth {m.bandwidth:.1f} rad/s, stable {m.stable}")
         files["nyquist"] = save_figure(nyquist_figure(L, Ms_circle=1.4, xlim=(-3, 2), ylim=(-3, 2),
                                                       title="Nyquist of the velocity loop"), out / "nyquist")
-        del control
-    print(f"wrote {sum(len(v) for v in files.values())} figure files in {out}")
-    return 0
+    return files
 
 
 def _cmd_tune(args) -> int:
     import warnings
 
     from iehec_ocp.apps.tuning_figures import tuning_figures
+    from iehec_ocp.io.output_folder import OutputFolder
     from iehec_ocp.tuning.envelope_run import run_spec
     from iehec_ocp.tuning.run import load_tuning_spec
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
+    folder = OutputFolder(args.out, command="tune")
     spec = load_tuning_spec(args.spec)
+    gains_file = _gains_target(args, spec)
     print(f"tuning {spec.name}: " + ("over the operating envelope" if spec.envelope else
                                      f"{len(spec.grid())} grid points") + f", method {spec.method}")
     res = run_spec(spec, verify=not args.no_verify, progress=True)
-    out = Path(args.out)
-    files = res.write(out)
-    figs = tuning_figures(res, out / "figures")
+    with folder as tmp:
+        files = {k: folder.final(v) for k, v in res.write(tmp).items()}
+        figs = tuning_figures(res, tmp / "figures")
     print(res.table())
     print(f"wrote gains {files['gains']}, table {files['csv']} and {2 * len(figs)} figure files")
+    if gains_file is not None:
+        print(f"wrote gains {res.write_gains(gains_file)} (--write-gains)")
+        if res.gain_schedule is not None and spec.schedule.output is not None:
+            print(f"wrote gain schedule {res.write_schedule(spec.schedule.output)} (--write-gains)")
     return 0
+
+
+def _gains_target(args, spec) -> Path | None:
+    """The gains file ``--write-gains`` names (the spec's ``[tuning] output`` without a FILE), or None."""
+    if args.write_gains is None:
+        return None
+    if args.write_gains:
+        return Path(args.write_gains)
+    if spec.output is None:
+        raise ValueError(f"--write-gains: {args.spec} has no [tuning] output (the gains file to update); "
+                         "allowed: --write-gains FILE, or an output key in the spec")
+    return Path(spec.output)
 
 
 def _cmd_report(args) -> int:
     import warnings
 
     from iehec_ocp.apps.report import run_report
+    from iehec_ocp.io.output_folder import OutputFolder
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
-    index, outcomes = run_report(args.out, quick=args.quick, studies_dir=args.studies, only=args.only)
+    folder = OutputFolder(args.out, command="report")
+    t0 = time.perf_counter()
+    with folder as tmp:  # a complete report (failed studies named in it) replaces --out; an interrupted one not
+        index, outcomes = run_report(tmp, quick=args.quick, studies_dir=args.studies, only=args.only)
+        index = folder.final(index)
     failed = [o.name for o in outcomes if o.error]
-    print(f"wrote {index}" + (f"; failed studies: {failed}" if failed else ""))
+    print(f"wrote {index} in {time.perf_counter() - t0:.1f} s wall ({'quick' if args.quick else 'full'} settings)"
+          + (f"; failed studies: {failed}" if failed else ""))
     return 1 if failed else 0
 
 
 def _cmd_sweep(args) -> int:
     from iehec_ocp.apps.sweep.engine import SweepSpec, make_executor, run_sweep
+    from iehec_ocp.io.output_folder import OutputFolder
 
+    folder = OutputFolder(args.out, command="sweep")
     spec = SweepSpec.from_toml(args.spec)
     executor = make_executor(args.scheduler, args.workers) if args.scheduler else None
     try:
@@ -233,16 +193,20 @@ def _cmd_sweep(args) -> int:
     finally:
         if executor is not None:
             executor.shutdown()
-    out = Path(args.out)
-    path = res.to_csv(out / f"{spec.name}.csv")
-    msg = f"wrote {path}"
-    try:
-        msg += f" and {res.to_parquet(out / f'{spec.name}.parquet')}"
-    except ImportError:
-        pass
+    with folder as tmp:  # every row, failed cases with their errors: the run completed
+        path = folder.final(res.to_csv(tmp / f"{spec.name}.csv"))
+        msg = f"wrote {path}"
+        try:
+            msg += f" and {folder.final(res.to_parquet(tmp / f'{spec.name}.parquet'))}"
+        except ImportError:
+            pass
     print(f"{len(res.rows)} cases, {len(res.failed)} failed; {msg}")
     for r in res.failed:
         print(f"  case {r['case_id']} failed: {r['error']}")
+    if res.failed:
+        print(f"iehec-ocp sweep: error: {len(res.failed)} of {len(res.rows)} cases failed (see {path})",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -252,34 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="iehec-ocp",
         description="Model, simulate, tune and optimise IEHEC pump-controlled circuits.")
     sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser(
-        "simulate", help="simulate a model file on a work cycle or a schedule file",
-        description="Simulate MODEL on the thesis cycle (closed velocity loop) or on a "
-                    "schedule file, write results (CSV, NPZ), the energy account and the "
-                    "thesis Fig. 7.1-7.6 analogues.")
-    s.add_argument("model", help="model file (TOML), e.g. models/iehec_mass.toml")
-    g = s.add_mutually_exclusive_group()
-    g.add_argument("--cycle", default="thesis", choices=["thesis", "comparison", "joystick"],
-                   help="built-in work cycle: thesis (20 s, IEHEC), comparison (thesis 7.4, 10 s, both "
-                        "circuits) or joystick (crane: the tip along a straight line and back, section 5.5); "
-                        "default: thesis")
-    g.add_argument("--schedule", metavar="FILE",
-                   help="CSV schedule: column t [s] + one column per input (SI); with "
-                        "<cyl>.v_ref columns the velocity PI is closed around the plant")
-    s.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
-    s.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    s.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE",
-                   help=f"PI gains file (default: {DEFAULT_GAINS})")
-    s.add_argument("--rtol", type=float, default=None,
-                   help="integrator tolerance (relative; absolute on scaled states); default 1e-4, "
-                        "1e-6 for crane models")
-    s.add_argument("--dt-out", type=float, default=1e-3, metavar="S",
-                   help="output sample spacing [s] (default 1 ms)")
-    s.add_argument("--jit", action="store_true",
-                   help="compile the model to C first (about 1.4 s once, then ~2x faster runs)")
-    s.add_argument("--no-figures", action="store_true", help="skip the figures")
-    s.add_argument("--quiet", action="store_true", help="no progress bar or tables")
-    s.set_defaults(func=_cmd_simulate)
+    add_simulate_parser(sub)
 
     c = sub.add_parser(
         "compare", help="IEHEC vs conventional valve-controlled circuit on the comparison cycle",
@@ -287,10 +224,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "and back), print and save the energy per phase with its breakdown, the ratio, the "
                     "physical bound, the reached targets, and the Fig. 7.7-7.12 analogues.")
     c.add_argument("--cycle", default="comparison", choices=["comparison"], help="work cycle")
-    c.add_argument("--iehec-model", default="models/iehec_mass.toml", metavar="FILE")
-    c.add_argument("--conventional-model", default="models/conventional_mass.toml", metavar="FILE")
-    c.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
-    c.add_argument("--out", default="out/compare", metavar="DIR")
+    c.add_argument("--iehec-model", default=str(bundled_file(DEFAULT_MODEL)), metavar="FILE",
+                   help=f"IEHEC model file (default: the bundled {DEFAULT_MODEL})")
+    c.add_argument("--conventional-model", default=str(bundled_file(DEFAULT_CONVENTIONAL_MODEL)), metavar="FILE",
+                   help=f"valve-controlled model file (default: the bundled {DEFAULT_CONVENTIONAL_MODEL})")
+    gains_option(c)
+    c.add_argument("--out", default="out/compare", type=output_folder_option, metavar="DIR",
+                   help="output folder, replaced whole when the run completes (default: out/compare)")
     c.add_argument("--no-figures", action="store_true")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_cmd_compare)
@@ -303,31 +243,44 @@ def build_parser() -> argparse.ArgumentParser:
                     "PI gains, and write Bode and Nyquist figures.")
     lz.add_argument("model", help="model file")
     lz.add_argument("--cylinder", default="lift")
-    lz.add_argument("--speed", type=float, default=0.05, help="piston speed [m/s] (+ extends)")
-    lz.add_argument("--position", type=float, default=0.25, help="piston position [m]")
+    lz.add_argument("--speed", type=number_option("a finite number of m/s", None), default=0.05,
+                    help="piston speed [m/s] (+ extends)")
+    lz.add_argument("--position", type=number_option("a number of metres >= 0 (inside the stroke)", 0.0, closed=True),
+                    default=0.25, help="piston position [m]")
     lz.add_argument("--input", action="append", help="input name (default iehec.omega_ref); repeatable")
     lz.add_argument("--output", action="append", help="output or state name (default <cyl>.v); repeatable")
     lz.add_argument("--full", action="store_true", help="keep every state (no quasi-static positions)")
-    lz.add_argument("--reduce", type=int, metavar="N", help="balanced truncation to N states")
-    lz.add_argument("--gains", default=DEFAULT_GAINS, metavar="FILE")
-    lz.add_argument("--out", default="out/linearize", metavar="DIR")
+    lz.add_argument("--reduce", type=number_option("an integer >= 1", 1, closed=True, integer=True), metavar="N",
+                    help="balanced truncation to N states")
+    gains_option(lz, "PI gains file of the loop margins")
+    lz.add_argument("--out", default="out/linearize", type=output_folder_option, metavar="DIR",
+                    help="output folder of the figures, replaced whole when the run completes (default: out/linearize)")
     lz.set_defaults(func=_cmd_linearize)
 
     tu = sub.add_parser(
         "tune", help="tune the velocity PI over an operating grid (spec file under design/)",
         description="Trim and linearise at every grid point, tune (MIGO / phase margin / SIMC / "
-                    "cycle IAE), verify on the nonlinear model, write gains, tables and figures.")
+                    "cycle IAE), verify on the nonlinear model, write gains, tables and figures. With an "
+                    "[envelope] table: tune over the operating envelope and the uncertainty box by adaptive "
+                    "refinement, write the certificate (and a gain schedule with [schedule]).")
     tu.add_argument("spec", help="tuning spec, e.g. design/tune_velocity_pi.toml")
-    tu.add_argument("--out", default="out/tune", metavar="DIR")
+    tu.add_argument("--out", default="out/tune", type=output_folder_option, metavar="DIR",
+                    help="output folder (gains <name>_gains.toml, tables, figures), replaced whole when the run "
+                         "completes (default: out/tune)")
+    tu.add_argument("--write-gains", nargs="?", const="", metavar="FILE",
+                    help="also write the tuned gains to FILE, or without FILE to the spec's [tuning] output "
+                         "(relative to the spec, e.g. design/velocity_pi_tuned.toml), and a tuned gain schedule "
+                         "to the spec's [schedule] output; without this option no file outside --out is written")
     tu.add_argument("--no-verify", action="store_true", help="skip the nonlinear verification")
     tu.set_defaults(func=_cmd_tune)
 
     rp = sub.add_parser("report", help="run every study and write a self-contained report",
                         description="Run every study under studies/ (progress per study) and write PNG/PDF "
                                     "figures, CSV tables and index.html into DIR.")
-    rp.add_argument("--out", default="report", metavar="DIR")
+    rp.add_argument("--out", default="report", type=output_folder_option, metavar="DIR",
+                    help="report folder, replaced whole when the report is complete (default: report)")
     rp.add_argument("--quick", action="store_true", help="coarse settings (a few minutes)")
-    rp.add_argument("--studies", metavar="DIR", help="folder of the study files (default: studies/)")
+    rp.add_argument("--studies", metavar="DIR", help="folder of the study files (default: the bundled studies/)")
     rp.add_argument("--only", action="append", metavar="STUDY", help="run only this study; repeatable")
     rp.set_defaults(func=_cmd_report)
 
@@ -337,29 +290,77 @@ def build_parser() -> argparse.ArgumentParser:
                                     "'iehec-ocp[dask]'); one row per case, failed cases with their error.")
     sw.add_argument("spec", help="sweep spec, e.g. studies/sweep_payload.toml")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="'local' or a dask scheduler address tcp://host:port")
-    sw.add_argument("--workers", type=int, help="number of local worker processes")
-    sw.add_argument("--out", default="out/sweep", metavar="DIR")
+    sw.add_argument("--workers", type=number_option("an integer >= 1", 1, closed=True, integer=True),
+                    help="number of local worker processes")
+    sw.add_argument("--out", default="out/sweep", type=output_folder_option, metavar="DIR",
+                    help="output folder, replaced whole when every case has run (default: out/sweep)")
     sw.set_defaults(func=_cmd_sweep)
 
     from iehec_ocp.apps.optimize_cli import add_optimize_parser
 
     add_optimize_parser(sub)
+    add_fmu_parsers(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``iehec-ocp`` console script."""
+    """Entry point of the ``iehec-ocp`` console script.
+
+    Exit status: 0 done; 2 a bad input (file, option, value out of range: nothing was run);
+    1 the inputs were accepted but the run failed (the integrator gave up, or a piston left its
+    stroke: the model left its valid range) or, for ``sweep`` and ``report``, some cases failed;
+    130 interrupted (Ctrl-C).  Every error is one line on stderr; a
+    :class:`~iehec_ocp.io.validation.RangeWarning` too.  A command's output folder is replaced
+    only when its run completed (:mod:`iehec_ocp.io.output_folder`): after exit status 2, 130 or
+    a failed run, ``--out`` is as it was.
+    """
+    args = build_parser().parse_args(argv)  # before the imports below: --help needs neither numpy nor casadi
+    if args.command == "simulate" and "numpy" not in sys.modules:
+        # a simulation does no dense linear algebra in NumPy; starting OpenBLAS's thread pool at the
+        # import costs about 50 ms of a 0.3 s command (an explicit setting of the user's wins)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import warnings
+
+    from iehec_ocp.io.interrupts import watch_interrupts
+    from iehec_ocp.io.validation import RangeWarning
+
+    prefix = f"iehec-ocp {args.command}"
+
+    def one_line(message, category, *rest, **kw):
+        print(f"{prefix}: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings(), watch_interrupts() as watch:
+        warnings.simplefilter("always", RangeWarning)
+        warnings.showwarning = one_line
+        try:
+            return args.func(args)
+        except BaseException as exc:  # noqa: BLE001 - sorted into one line and an exit status, or re-raised
+            status = _exit_status(exc, interrupted=watch.triggered)
+            if status is None:
+                raise
+            code, message = status
+            print(f"{prefix}: {message}", file=sys.stderr)
+            return code
+
+
+def _exit_status(exc: BaseException, *, interrupted: bool) -> tuple[int, str] | None:
+    """``(exit status, message)`` of an exception that ended a command, or None for a bug (a traceback).
+
+    A Ctrl-C is 130, also when CasADi turned it into a failed integration or solve (``interrupted``).
+    """
     from iehec_ocp.io.errors import InputFileError
     from iehec_ocp.simulation.simulator import SimulationError
 
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (InputFileError, SimulationError, ValueError, KeyError, FileNotFoundError,
-            ImportError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"iehec-ocp {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+    if isinstance(exc, KeyboardInterrupt) or (interrupted and isinstance(exc, Exception)):
+        at = getattr(exc, "at", None)
+        return 130, "interrupted" + (f" at t = {at:.6g} s" if at is not None else "") + "; nothing written"
+    if isinstance(exc, SimulationError):
+        return 1, f"error: {exc}"
+    if isinstance(exc, InputFileError | ValueError | KeyError | FileNotFoundError | ImportError):
+        return 2, f"error: {exc.args[0] if isinstance(exc, KeyError) and exc.args else exc}"
+    if isinstance(exc, OSError):  # writing failed: a full disk, a permission taken away during the run
+        return 1, f"error: {exc}"
+    return None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tomllib
 import uuid
 from collections.abc import Callable, Iterator
@@ -102,8 +103,9 @@ def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dic
     path : path-like
         The file.
     error : callable
-        Builds the exception from a message (``"cannot read the file (...)"`` or
-        ``"not valid TOML: ..."``); the caller adds the file name in its own error format.
+        Builds the exception from a message (``"cannot read the file (...)"``, ``"not a text
+        file: ..."`` or ``"not valid TOML: ..."``); the caller adds the file name in its own
+        error format.
 
     Returns
     -------
@@ -111,10 +113,22 @@ def read_toml(path: str | os.PathLike, error: Callable[[str], Exception]) -> dic
         The parsed document.
     """
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_bytes().decode("utf-8-sig")
     except OSError as exc:
         raise error(f"cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"not a text file: byte {exc.start} is not UTF-8 (a TOML file is UTF-8 text)") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"not valid TOML: {exc}") from None
+        raise error(f"not valid TOML: {exc}{_quote_line(text, str(exc))}") from None
+
+
+def _quote_line(text: str, message: str) -> str:
+    """``": line 18 reads 'rho = 880.0'"`` for a TOML error message naming a line, else ``""``."""
+    m = re.search(r"at line (\d+)", message)
+    lines = text.splitlines()
+    if m is None or not 1 <= int(m.group(1)) <= len(lines):
+        return ""
+    line = lines[int(m.group(1)) - 1].strip()
+    return f"; the line reads {line[:80]!r}" if line else ""

@@ -11,6 +11,8 @@ NumPy arrays (they use ``casadi`` operators only).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 __all__ = [
@@ -18,6 +20,8 @@ __all__ = [
     "softplus",
     "smooth_ramp",
     "smooth_clamp01",
+    "smooth_opening",
+    "FULL_OPENING_EPS",
     "smooth_sign",
     "smooth_abs",
     "smooth_saturate",
@@ -87,6 +91,49 @@ def smooth_clamp01(z, eps=0.02):
     open).  ``eps`` is the smoothing width in units of the full opening span.
     """
     return softplus(z, eps) - softplus(z - 1.0, eps)
+
+
+#: Smoothing width of the clamp at full opening in :func:`smooth_opening`, in
+#: units of the opening span.
+FULL_OPENING_EPS = 1e-5
+
+#: Distance of that clamp's corner beyond full opening, in units of its width:
+#: ``exp(-30)`` leaves the opening at full signal exact in double precision.
+_FULL_OPENING_SHIFT = 30.0
+#: Width of the closing corner of :func:`smooth_opening` without a dead band, in units of the signal span
+#: (1e-4: 1 mV of a 10 V valve; the opening is within 0.5 % of the signal above 10 mV).
+CLOSED_CORNER = 1e-4
+
+
+def smooth_opening(z, eps=0.0, eps_full=FULL_OPENING_EPS):
+    """Opening fraction of a valve for a normalised signal ``z`` (0 closed, 1 fully open), never negative.
+
+    ``low(z) - softplus(z - 1 - 30 eps_full, eps_full)`` with ``low(z) =
+    softplus(z, eps)`` (a rounded closing corner of width ``eps``) or, for
+    ``eps = 0``, ``z^2 sqrt(1 + w^2) / sqrt(z^2 + w^2)`` with ``w =``
+    :data:`CLOSED_CORNER`: exact at ``|z| = 1`` and ``0``, within ``w^2 / (2 z^2)``
+    of ``|z|`` between (0.5 % at 0.1 % signal), so a closed valve does not leak,
+    and C-infinity.  A negative
+    signal opens a solenoid valve as a positive one does (the magnet's force
+    grows with the square of the coil current, whatever its sign).  The clamp
+    at full opening lies 30 widths beyond ``z = 1``, so the opening is ``z``
+    to ``exp(-30)`` up to full signal and at most ``1 + 30 eps_full`` beyond
+    it: a signal past full opening opens the valve no further.  Never
+    negative, so a valve's ``Q dp`` loss is non-negative for any signal.
+
+    Parameters
+    ----------
+    z : casadi expression or float
+        Signal over the signal at full opening (``U / u_max``, or past a dead band).
+    eps : float
+        Width of the closing corner, in units of the opening span (0: exact).
+    eps_full : float
+        Width of the clamp at full opening (``<= eps`` when ``eps > 0``, so
+        that the opening increases up to full signal).
+    """
+    w2 = CLOSED_CORNER**2
+    low = softplus(z, eps) if eps > 0 else z**2 * math.sqrt(1.0 + w2) / ca.sqrt(z**2 + w2)
+    return low - softplus(z - 1.0 - _FULL_OPENING_SHIFT * eps_full, eps_full)
 
 
 def smooth_sign(z, eps):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.control.gains import PIGains, load_gains
@@ -29,7 +30,7 @@ from iehec_ocp.tuning.pi_design import PIDesign
 from iehec_ocp.tuning.robust import EnvelopeProblem, certify, tune_envelope
 from iehec_ocp.tuning.run import TuningResult, run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
-from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError
+from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError, check_spec_model
 from iehec_ocp.tuning.uncertainty import make_uncertainty
 
 __all__ = ["run_spec", "envelope_problem", "run_envelope_tuning"]
@@ -104,7 +105,11 @@ def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool
         ``points`` / ``plants`` / ``metrics`` the final design grid with python-control's loop metrics;
         ``certificate``, ``gain_schedule``, ``schedule_certificate``, ``verification``.
     """
+    if not Path(spec.model).is_file():
+        raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),
+                              allowed="a model file, relative to the spec file")
     system = load_model(spec.model).system
+    check_spec_model(dataclasses.replace(spec, masses=spec.envelope.masses), system, "[envelope] masses")
     problem = envelope_problem(spec, system)
     if progress:
         print(problem.envelope.describe(), flush=True)

@@ -38,13 +38,20 @@ from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
-from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 from iehec_ocp.tuning.certificate import Certificate
 from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
 from iehec_ocp.tuning.phase_margin import tune_phase_margin
 from iehec_ocp.tuning.pi_design import PIDesign
 from iehec_ocp.tuning.simc import tune_simc
-from iehec_ocp.tuning.spec import METHODS, GridPoint, TuningSpec, load_tuning_spec
+from iehec_ocp.tuning.spec import (
+    METHODS,
+    GridPoint,
+    TuningSpec,
+    TuningSpecError,
+    check_spec_model,
+    load_tuning_spec,
+)
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
            "verify_steps", "cycle_iae", "step_metrics", "METHODS"]
@@ -148,7 +155,19 @@ class TuningResult:
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
-        """Write the gains file (``[pi]`` table), the per-point CSV and the table."""
+        """Write the gains file (``<name>_gains.toml``, a ``[pi]`` table), the per-point CSV and the table.
+
+        Everything goes into ``out_dir``; the spec's ``[tuning] output`` is written only by
+        :meth:`write_gains` (``iehec-ocp tune --write-gains``), so that a run never overwrites a
+        tracked gains file unless told to.
+
+        Returns
+        -------
+        dict
+            ``{"csv": ..., "table": ..., "gains": ...}``: the paths written; an envelope tuning adds
+            ``"certificate"`` and, with a schedule, ``"schedule"`` and ``"schedule_certificate"``
+            (the spec's ``[schedule] output`` is written only by :meth:`write_schedule`).
+        """
         out_dir = Path(out_dir)
         rows = self.rows()
         buf = io.StringIO()
@@ -157,7 +176,14 @@ class TuningResult:
         w.writeheader()
         w.writerows(rows)
         files = {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
-                 "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n")}
+                 "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n"),
+                 "gains": self.write_gains(out_dir / f"{self.spec.name}_gains.toml")}
+        if self.certificate is not None:
+            files.update(self._write_envelope(out_dir))
+        return files
+
+    def write_gains(self, path: str | Path) -> Path:
+        """Write the tuned gains (a gains file: ``[pi]`` table with a header naming the run) to ``path``, whole."""
         base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
         g = self.gains(base)
         doc = {"pi": {"kp": g.kp, "ki": g.ki, "feedforward": g.feedforward, "tracking_time": g.tracking_time}}
@@ -170,27 +196,40 @@ class TuningResult:
                       f"({self.design.method}); certificate: worst Ms {c.nominal.value:.4f} nominal (bound "
                       f"{c.Ms_max:g})" + (f", {c.worst_corner.value:.4f} at the uncertainty corners (bound "
                                           f"{c.Ms_max_uncertain:g})" if c.corners else "") + "\n")
-            files.update(self._write_envelope(out_dir, g))
-        target = self.spec.output or out_dir / f"{self.spec.name}_gains.toml"
-        files["gains"] = write_atomic(target, header + tomli_w.dumps(doc))
-        return files
+        return write_atomic(path, header + tomli_w.dumps(doc))
 
-    def _write_envelope(self, out_dir: Path, gains: PIGains) -> dict[str, Path]:
-        """The certificates (TOML) and the schedule file of an envelope tuning."""
+    def write_schedule(self, path: str | Path) -> Path | None:
+        """Write the gain schedule of an envelope tuning (a schedule file) to ``path``, whole.
+
+        Parameters
+        ----------
+        path : str or Path
+            The schedule file to write.
+
+        Returns
+        -------
+        Path or None
+            ``path``, or None when the run tuned no schedule.
+        """
+        if self.gain_schedule is None:
+            return None
+        base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
+        sched = dataclasses.replace(self.gain_schedule, base=self.gains(base))
+        c = self.schedule_certificate
+        corners = f", {c.worst_corner.value:.4f} at the uncertainty corners" if c.corners else ""
+        head = (f"# gain schedule tuned by `iehec-ocp tune {self.spec.source}`; certificate between the "
+                f"nodes: worst Ms {c.nominal.value:.4f} nominal{corners}\n")
+        return write_atomic(Path(path), head + tomli_w.dumps(sched.to_toml()))
+
+    def _write_envelope(self, out_dir: Path) -> dict[str, Path]:
+        """The certificates (TOML) and the schedule file of an envelope tuning, into ``out_dir``."""
         files = {"certificate": write_atomic(out_dir / f"{self.spec.name}_certificate.toml",
                                              tomli_w.dumps(_toml_safe(self.certificate.as_dict())))}
         if self.gain_schedule is not None:
-            sched = dataclasses.replace(self.gain_schedule, base=gains)
-            c = self.schedule_certificate
-            corners = f", {c.worst_corner.value:.4f} at the uncertainty corners" if c.corners else ""
-            head = (f"# gain schedule tuned by `iehec-ocp tune {self.spec.source}`; certificate between the "
-                    f"nodes: worst Ms {c.nominal.value:.4f} nominal{corners}\n")
-            target = self.spec.schedule.output or out_dir / f"{self.spec.name}_schedule.toml"
-            files["schedule"] = write_atomic(target, head + tomli_w.dumps(sched.to_toml()))
+            files["schedule"] = self.write_schedule(out_dir / f"{self.spec.name}_schedule.toml")
             files["schedule_certificate"] = write_atomic(out_dir / f"{self.spec.name}_schedule_certificate.toml",
-                                                         tomli_w.dumps(_toml_safe(c.as_dict())))
+                                                         tomli_w.dumps(_toml_safe(self.schedule_certificate.as_dict())))
         return files
-
 
 
 def _toml_safe(obj):
@@ -252,10 +291,8 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
         if ms > Ms_max:
             return 1e3 * (1 + ms - Ms_max)
         gains = PIGains(kp, ki, base.feedforward, base.tracking_time)
-        tol = recommended_tolerance(system)
         try:
-            r = Simulator(close_velocity_loop(system, gains), rtol=tol, atol=tol).run(
-                cyc.schedule, cyc.duration)
+            r = Simulator(close_velocity_loop(system, gains)).run(cyc.schedule, cyc.duration)
         except Exception:  # noqa: BLE001 - a failed simulation is an infeasible point
             return 1e3
         J = cycle_iae(r)[0]
@@ -364,7 +401,11 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     if spec.envelope is not None:
         raise ValueError(f"{spec.source}: an [envelope] spec is run by iehec_ocp.tuning.envelope_run.run_spec "
                          "(or `iehec-ocp tune`)")
+    if not Path(spec.model).is_file():
+        raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),
+                              allowed="a model file, relative to the spec file")
     system = load_model(spec.model).system
+    check_spec_model(spec, system)
     points = spec.grid()
     plants, ops = [], []
     for k, pt in enumerate(points, start=1):
@@ -395,9 +436,7 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
         for label, g in (("tuned", gains), ("hand", hand)):
             if progress:
                 print(f"  thesis cycle with the {label} gains", flush=True)
-            tol = recommended_tolerance(system)
-            r = Simulator(close_velocity_loop(system, g), rtol=tol, atol=tol).run(
-                cyc.schedule, cyc.duration)
+            r = Simulator(close_velocity_loop(system, g)).run(cyc.schedule, cyc.duration)
             runs[label] = cycle_iae(r)
         result.cycle = {"iae_tuned": runs["tuned"][0], "iae_hand": runs["hand"][0],
                         "growth_tuned": runs["tuned"][1], "growth_hand": runs["hand"][1]}

@@ -3,6 +3,8 @@ and its constraints, and the verification settings.
 
 The paths of a spec (``model``, ``hand_gains``, ``output``) are relative to the spec file, like
 those of a problem file; its layout is validated by :func:`iehec_ocp.io.specs.load_spec`.
+``output`` is the gains file that ``iehec-ocp tune --write-gains`` updates; without that flag the
+gains are written only into the run's ``--out`` folder.
 """
 
 from __future__ import annotations
@@ -14,8 +16,10 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from iehec_ocp.io.errors import InputFileError
+from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import RelativePath, SpecModel, load_spec
+from iehec_ocp.io.validation import check_parameters
+from iehec_ocp.model.system import SystemModel
 from iehec_ocp.tuning.envelope_spec import (
     EnvelopeSpec,
     EnvelopeTable,
@@ -29,7 +33,7 @@ from iehec_ocp.tuning.envelope_spec import (
     uncertainty_spec,
 )
 
-__all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec"]
+__all__ = ["METHODS", "TuningSpecError", "GridPoint", "TuningSpec", "load_tuning_spec", "check_spec_model"]
 
 #: Tuning methods of a spec file.
 METHODS = ("migo", "phase_margin", "simc", "cycle_iae")
@@ -99,7 +103,7 @@ class _TuningTable(SpecModel):
     Ms_max: float = Field(1.4, gt=1)
     phase_margin_deg: float = Field(60.0, gt=0, lt=90)
     hand_gains: RelativePath | None = None
-    output: RelativePath | None = None
+    output: RelativePath | None = Field(None, description="the gains file that tune --write-gains writes")
     max_evaluations: int = Field(60, ge=1)
 
 
@@ -153,3 +157,39 @@ def load_tuning_spec(path: str | Path) -> TuningSpec:
         source=path, envelope=env, uncertainty=uncertainty_spec(f.uncertainty) if f.uncertainty else None,
         refine=f.refine, schedule=schedule_spec(f.schedule) if f.schedule else None,
         compare=tuple(v.compare.items()))
+
+
+def check_spec_model(spec: TuningSpec, system: SystemModel, masses_key: str = "[grid] masses") -> None:
+    """Check the grid against the model before any trim: its cylinders exist, its masses are in the valid range.
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        The spec (its ``cylinders`` and ``masses``).
+    system : SystemModel
+        The spec's model.
+    masses_key : str
+        The key the masses came from, for the message (``[envelope] masses`` for an envelope's range).
+
+    Raises
+    ------
+    TuningSpecError
+        Naming the spec file, ``[grid] cylinders #k`` or ``[grid] masses #k``, the value and what is
+        allowed (the model's cylinders; a load the model is valid for, see
+        :func:`~iehec_ocp.io.validation.check_parameters`).
+    """
+    topo = system.topology
+    names = [c.name for c in topo.cylinders] if topo is not None else []
+    for i, c in enumerate(spec.cylinders):
+        if c not in names:
+            raise TuningSpecError(f"not a cylinder of {spec.model}{did_you_mean(c, names)}", path=spec.source,
+                                  key=f"[grid] cylinders #{i + 1}", value=c, allowed=", ".join(names))
+    slots = {c.name: c.slot for c in topo.cylinders}
+    payloads = {topo.load.slot(slots[c]).payload for c in spec.cylinders} if topo.load is not None else set()
+    payloads = sorted(n for n in payloads if n in system.param_index)
+    for i, m in enumerate(spec.masses):
+        errors = [f for f in check_parameters(system, system.params_with({n: m for n in payloads}))
+                  if f.severity == "error"]
+        if errors:
+            raise TuningSpecError(errors[0].reason, path=spec.source, key=f"{masses_key} #{i + 1}", value=m,
+                                  allowed=errors[0].allowed)
