@@ -18,8 +18,10 @@ import pytest
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable, load_schedule
 from iehec_ocp.control.gains import PIGains
-from iehec_ocp.tuning.envelope import Envelope, EnvelopeError, feed_limits, make_envelope
-from iehec_ocp.tuning.robust import EnvelopeProblem, RefineOptions, certify, tune_envelope
+from iehec_ocp.tuning.envelope import Envelope, EnvelopeError, EnvelopePoint, envelope_plant, feed_limits, make_envelope
+from iehec_ocp.tuning.robust import EnvelopeProblem, RefineOptions, certify, gains_function, tune_envelope
+from iehec_ocp.tuning.schedule_design import ScheduleGrid, tune_schedule
+from iehec_ocp.tuning.uncertainty import make_uncertainty
 from iehec_ocp.tuning.worst_case import search_worst
 
 # --------------------------------------------------------------------------- synthetic family
@@ -90,6 +92,71 @@ def test_refinement_converges_on_the_synthetic_family():
     assert ms_numpy(Z_STAR, grid_only.kp, grid_only.ki) > 1.45
 
 
+def test_schedule_is_certified_between_its_nodes_on_a_synthetic_family():
+    """Damping falls with the load and the plant gain rises with the speed: the schedule's gains follow
+    both, and its interpolated gains keep Ms within the bound at random points between the nodes."""
+    def zeta_of(p):
+        return 0.07 + 0.3 * (1.0 - p.mass) + 0.02 * p.position
+
+    def gain_of(p):
+        return K * (1.0 + 4.0 * p.speed)
+
+    def den(p):
+        return np.polymul([TAU, 1.0], [1 / WH**2, 2 * zeta_of(p) / WH, 1.0])
+
+    def ms_point(p, kp, ki):
+        s = 1j * np.logspace(-1, 4, 40001)
+        if np.any(np.roots(np.polyadd(np.polymul([1.0, 0.0], den(p)), np.polymul([kp, ki], [gain_of(p)]))).real >= 0):
+            return math.inf
+        return float(np.max(1 / np.abs(1 + gain_of(p) / np.polyval(den(p), s) * (kp + ki / s))))
+
+    env = Envelope({("syn", 1): (0.02, 0.1), ("syn", -1): (0.02, 0.1)}, (0.0, 1.0), (0.0, 1.0))
+    prob = EnvelopeProblem(None, env, plant=lambda p, params: control.tf([gain_of(p)], den(p)))
+    opts = RefineOptions(grid=(2, 2, 2), n_sample=12, n_starts=2, max_local=40, max_rounds=4, seed=2)
+    gs, cert = tune_schedule(prob, PIGains(0.0, 1.0), opts, ScheduleGrid(n_speed=2, n_load=2, n_position=2,
+                                                                         max_rounds=6))
+    assert cert.certified and cert.nominal.value <= 1.4 + opts.tolerance, cert.table()
+    ki = gs.tables["syn"].ki  # rows: signed speeds (-0.1, -0.02, 0.02, 0.1), columns: loads (0, 1)
+    assert np.all(ki[:, 0] > 1.5 * ki[:, 1])  # light load, better damped: more integral gain
+    assert ki[1, 0] > ki[0, 0] and ki[2, 0] > ki[3, 0]  # higher speed, higher plant gain: less
+    at = gains_function(gs)
+    rng = np.random.default_rng(3)
+    for case in env.cases:
+        lo, hi = env.bounds(case)
+        for z in lo + rng.random((8, 3)) * (hi - lo):
+            p = env.point(case, z)
+            assert ms_point(p, *at(p)) <= 1.4 + opts.tolerance, p.label
+
+
+# --------------------------------------------------------------------------- uncertainty box
+def test_uncertainty_box_scales_the_circuit_parameters(plant):
+    box = make_uncertainty(plant, {"beta_e": (0.5, 1.5), "volumes": (0.5, 1.5), "valve_tau": (0.7, 1.3),
+                                   "shaft_tau": (0.7, 1.3), "friction": (0.5, 2.0)})
+    groups = {g.name: g.parameters for g in box.groups}
+    assert groups["beta_e"] == ("fluid.beta_e",) and groups["shaft_tau"] == ("iehec.tau",)
+    assert {"line1.volume", "line2.volume", "lift_A.volume", "tilt_B.volume"} <= set(groups["volumes"])
+    assert len(groups["valve_tau"]) == 8 and all(n.endswith(".tau") for n in groups["valve_tau"])
+    assert {"lift.coulomb_friction", "tilt.damping"} <= set(groups["friction"])
+    corners = box.corners()
+    assert len(corners) == 32 and (0.5, 0.5, 0.7, 0.7, 0.5) in corners and (1.5, 1.5, 1.3, 1.3, 2.0) in corners
+    soft = box.overrides((0.5, 1.0, 1.0, 1.0, 1.0))
+    assert soft["fluid.beta_e"] == pytest.approx(0.5 * box.nominal["fluid.beta_e"])
+    assert soft["line1.volume"] == pytest.approx(box.nominal["line1.volume"])
+
+    def hydraulic_mode(params):
+        G, _ = envelope_plant(plant, EnvelopePoint("tilt", 1, 0.1, 0.5, 500.0), params)
+        ev = np.linalg.eigvals(G.A)
+        ev = ev[ev.imag > 1.0]
+        return abs(ev[np.argmin(-ev.real / abs(ev))])  # the least damped oscillatory mode [rad/s]
+
+    w0 = hydraulic_mode({})
+    # the oil spring: omega_h ~ sqrt(beta_e) (Eq. 2.5, 3.5-3.7), so half the bulk modulus gives about
+    # 1/sqrt(2) of the frequency (less exactly: the valves and the shaft share the mode)
+    assert 0.65 < hydraulic_mode(soft) / w0 < 0.8
+    # smaller hose volumes stiffen the spring a little (the chambers' own volumes dominate)
+    assert 1.0 < hydraulic_mode(box.overrides((1.0, 0.5, 1.0, 1.0, 1.0))) / w0 < 1.2
+
+
 # --------------------------------------------------------------------------- feed limits
 def test_feed_limits_from_continuity(plant):
     lim = {(f.cylinder, f.direction): f for f in feed_limits(plant)}
@@ -137,8 +204,14 @@ def test_certified_gains_meet_the_bound_at_random_points(small):
         p = prob.envelope.point(("tilt", 1), z)
         assert p not in cert.design
         G = prob.response(p).plant
-        m = loop_metrics(G, design.gains)  # python-control: margins, poles, refined Ms
+        m = loop_metrics(G, design.gains)  # the package's loop metrics: margins, poles, refined Ms
         assert m.stable and m.Ms <= 1.4 + opts.tolerance, p.label
+        # independently, with python-control alone: S = 1 / (1 + C G) stable, max |S| on a dense grid
+        C = control.tf([design.gains.kp, design.gains.ki], [1.0, 0.0])
+        S = control.feedback(1, control.ss(C) * control.ss(G))
+        assert np.all(np.real(control.poles(S)) < 0), p.label
+        ms = float(np.max(np.abs(S.frequency_response(np.logspace(-1, 4.5, 6000)).fresp)))
+        assert ms == pytest.approx(m.Ms, abs=5e-3) and ms <= 1.4 + opts.tolerance, p.label
 
 
 def test_schedule_interpolates_and_closes_the_loop(plant, tmp_path):

@@ -107,6 +107,9 @@ class Certificate:
         be certified on (the circuit has no stable operating point there: the critical load
         region of the PO check valves, a boom mode with negative damping); both are excluded from
         the worst ``Ms`` and listed.
+    n_solver_messages : int
+        Solver warnings captured during the trims (KINSOL's, when Newton failed and it was tried next;
+        the trim's own result decides, so they are counted, not printed).
     """
 
     gains: PIGains | GainSchedule
@@ -125,6 +128,7 @@ class Certificate:
     cases: list[WorstSummary] = field(default_factory=list)
     failures: list[EnvelopePoint] = field(default_factory=list)
     unstable: list[tuple[EnvelopePoint, float]] = field(default_factory=list)
+    n_solver_messages: int = 0
 
     @property
     def certified(self) -> bool:
@@ -187,7 +191,8 @@ class Certificate:
                 lines.append(f"  {c.value:.4f} at {c.point.label if c.point else '-'} "
                              f"[{self.uncertainty.describe_corner(c.corner)}]")
         lines.append(f"refinement: {len(self.rounds)} rounds, final design grid {len(self.design)} points, "
-                     f"{self.n_trims} trims + linearisations, {self.seconds:.1f} s"
+                     f"{self.n_trims} trims + linearisations ({self.n_solver_messages} solver warnings captured), "
+                     f"{self.seconds:.1f} s"
                      + (f"; gains backed off x{self.backoff:.4f} into the bound" if self.backoff != 1.0 else ""))
         for r in self.rounds:
             gains = f", Kp = {r.kp:.4g}, Ki = {r.ki:.4g}" if math.isfinite(r.kp) else ""
@@ -210,7 +215,8 @@ class Certificate:
         return {"certified": self.certified, "excluded": self.excluded, "tolerance": self.tolerance,
                 "Ms_max": self.Ms_max, "Ms_max_uncertain": self.Ms_max_uncertain, "nominal": summary(self.nominal),
                 "corners": [summary(c) for c in self.corners], "rounds": len(self.rounds),
-                "evaluations": self.n_evaluations, "trims": self.n_trims, "seconds": self.seconds,
+                "evaluations": self.n_evaluations, "trims": self.n_trims,
+                "solver_warnings": self.n_solver_messages, "seconds": self.seconds,
                 "backoff": self.backoff, "cases": [summary(c) for c in self.cases],
                 "no_steady_state": [p.as_dict() for p in self.failures],
                 "open_loop_unstable": [{**p.as_dict(), "growth_rate": g} for p, g in self.unstable],

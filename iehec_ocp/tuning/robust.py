@@ -17,7 +17,9 @@ every round re-evaluates the earlier rounds' points at the cost of a frequency r
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -128,6 +130,7 @@ class EnvelopeProblem:
         self.points_per_decade = int(points_per_decade)
         self.cache: dict[EnvelopePoint, LoopResponse | InfeasiblePointError] = {}
         self.n_trims = 0
+        self.solver_messages: list[str] = []  # CasADi's solver warnings during the trims (KINSOL fallbacks)
 
     def corners(self) -> list[tuple[float, ...]]:
         """The uncertainty corners (none without an uncertainty box)."""
@@ -155,10 +158,13 @@ class EnvelopeProblem:
         if hit is None:
             params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
             self.n_trims += 1
+            chatter = io.StringIO()
             try:
-                hit = LoopResponse(self.plant(point, params), self.points_per_decade)
+                with contextlib.redirect_stderr(chatter):  # solver chatter: counted in the certificate
+                    hit = LoopResponse(self.plant(point, params), self.points_per_decade)
             except InfeasiblePointError as exc:
                 hit = exc
+            self.solver_messages += [m for m in chatter.getvalue().split("CasADi - ") if m.strip()]
             self.cache[point] = hit
         if isinstance(hit, InfeasiblePointError):
             raise hit
@@ -250,6 +256,7 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
     return Certificate(gains, problem.envelope, problem.uncertainty, problem.Ms_max, problem.Ms_max_uncertain,
                        options.tolerance, _summaries(problem, nominal, [()])[0], result, list(rounds), list(design),
                        problem.n_trims, seconds, cases=_summaries(problem, nominal, [()], by_case=True),
+                       n_solver_messages=len(problem.solver_messages),
                        failures=[problem.point(e.case, e.z) for e in nominal.failures
                                  if not e.note.startswith("open-loop unstable")],
                        unstable=[(problem.point(e.case, e.z), problem.response(problem.point(e.case, e.z)).growth_rate)
