@@ -2,6 +2,9 @@
 
 ``python benchmarks/bench_tuning.py [--spec design/tune_velocity_pi.toml] [--no-tune] [--seed 7]``
 
+0. the baseline: the grid tuning of the same spec without its ``[envelope]`` (MIGO on the
+   ``[grid]`` points at one speed, as ``iehec-ocp tune`` did before issue 14), timed, and its gains
+   certified over the envelope like the others;
 1. tunes over the envelope of the spec (``iehec-ocp tune`` without the nonlinear verification and
    without writing files): tuning time and certificate of the single gain set and of the schedule;
 2. certifies the *committed* gains file (the spec's ``output``, ``design/velocity_pi_tuned.toml``)
@@ -25,27 +28,47 @@ from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.control.gain_schedule import load_schedule
 from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
-from iehec_ocp.tuning.envelope_run import envelope_problem
+from iehec_ocp.tuning.envelope_run import binding_corners, envelope_problem
 from iehec_ocp.tuning.envelope_spec import refine_options
 from iehec_ocp.tuning.robust import certify, gains_function, tune_envelope
+from iehec_ocp.tuning.run import run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import load_tuning_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def tune(spec) -> None:
-    """Step 1: the tuning itself, timed."""
+def baseline(spec) -> float:
+    """Step 0: the grid tuning (no envelope, no verification), timed; its certificate over the envelope."""
+    t0 = time.perf_counter()
+    res = run_tuning(dataclasses.replace(spec, envelope=None), verify=False, progress=False)
+    t_grid = time.perf_counter() - t0
+    g = res.design.gains
+    print(f"== baseline: grid MIGO on {len(res.points)} points at {spec.speed} m/s: Kp = {g.kp:.4g}, Ki = {g.ki:.4g}, "
+          f"worst Ms on its grid {max(m.Ms for m in res.metrics):.4f}; tuning time {t_grid:.1f} s")
+    problem = envelope_problem(spec, load_model(spec.model).system)
+    cert = certify(problem, g, refine_options(spec.refine, spec.envelope.grid))
+    print("   the baseline gains over the envelope:")
+    print(cert.table())
+    return t_grid
+
+
+def tune(spec, t_baseline: float, schedule: bool) -> None:
+    """Step 1: the tuning itself, timed, against the baseline's time."""
     problem = envelope_problem(spec, load_model(spec.model).system)
     options = refine_options(spec.refine, spec.envelope.grid)
     t0 = time.perf_counter()
     design, cert = tune_envelope(problem, options, progress=True)
     t_gains = time.perf_counter() - t0
     print(cert.table())
-    print(f"== tuning time, single gain set: {t_gains:.1f} s ({cert.n_trims} trims)")
+    print(f"== tuning time, single gain set: {t_gains:.1f} s ({cert.n_trims} trims); baseline grid tuning "
+          f"{t_baseline:.1f} s; ratio {t_gains / t_baseline:.1f}x")
+    if not schedule:
+        return
     if spec.schedule is not None:
         t0 = time.perf_counter()
-        sched, sc = tune_schedule(problem, design.gains, options, spec.schedule.grid, progress=True)
+        _, sc = tune_schedule(problem, design.gains, options, spec.schedule.grid, corners=binding_corners(cert),
+                              progress=True)
         print(sc.table())
         print(f"== tuning time, schedule: {time.perf_counter() - t0:.1f} s")
 
@@ -94,10 +117,11 @@ def main() -> int:
     ap.add_argument("--spec", default=str(ROOT / "design" / "tune_velocity_pi.toml"))
     ap.add_argument("--no-tune", action="store_true", help="only certify the committed files")
     ap.add_argument("--seed", type=int, default=7, help="seed of the independent search")
+    ap.add_argument("--no-schedule", action="store_true", help="do not re-tune the schedule (about 6x the gains)")
     args = ap.parse_args()
     spec = load_tuning_spec(args.spec)
     if not args.no_tune:
-        tune(spec)
+        tune(spec, baseline(spec), schedule=not args.no_schedule)
     return 0 if check_committed(spec, args.seed) else 1
 
 

@@ -164,7 +164,22 @@ class GainSchedule:
         return self.base.tracking_time
 
     def gains(self, cylinder: str, speed: float, load: float) -> PIGains:
-        """The interpolated gains of one cylinder at a signed speed [m/s] and load [kg]."""
+        """The interpolated gains of one cylinder at a signed speed [m/s] and load [kg].
+
+        Parameters
+        ----------
+        cylinder : str
+            The cylinder (the base gains without a table for it).
+        speed : float
+            Signed speed in the pumping sense [m/s] (> 0 lifting).
+        load : float
+            Load mass [kg].
+
+        Returns
+        -------
+        PIGains
+            The base gains with the interpolated ``kp`` and ``ki``.
+        """
         table = self.tables.get(cylinder)
         if table is None:
             return self.base
@@ -173,7 +188,22 @@ class GainSchedule:
                        source=f"{self.source or 'schedule'} at {cylinder} {speed:+.3f} m/s, {load:g} kg")
 
     def expressions(self, cylinder: str, speed: ca.SX, load: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """``(kp, ki)`` of one cylinder as CasADi expressions of the scheduling variables."""
+        """``(kp, ki)`` of one cylinder as CasADi expressions of the scheduling variables.
+
+        Parameters
+        ----------
+        cylinder : str
+            The cylinder.
+        speed : casadi.SX
+            Signed speed in the pumping sense [m/s].
+        load : casadi.SX
+            Load mass [kg].
+
+        Returns
+        -------
+        tuple of casadi.SX
+            ``(kp, ki)``, bilinear in the nodes and clamped at the table's ends.
+        """
         table = self.tables.get(cylinder)
         if table is None:
             return ca.SX(self.base.kp), ca.SX(self.base.ki)
@@ -207,6 +237,16 @@ class _ScheduleFile(SpecModel):
 
 def load_schedule(path: str | Path) -> GainSchedule:
     """Read a schedule file (a gains file with ``[schedule.<cylinder>]`` tables).
+
+    Parameters
+    ----------
+    path : str or Path
+        The schedule file.
+
+    Returns
+    -------
+    GainSchedule
+        The tables and the file's ``[pi]`` gains (for cylinders without a table).
 
     Raises
     ------

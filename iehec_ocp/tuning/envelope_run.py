@@ -23,6 +23,7 @@ from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.model.system import SystemModel
+from iehec_ocp.tuning.certificate import Certificate
 from iehec_ocp.tuning.envelope import EnvelopeError, make_envelope
 from iehec_ocp.tuning.envelope_spec import refine_options
 from iehec_ocp.tuning.envelope_verify import verify_envelope
@@ -33,11 +34,26 @@ from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError, check_spec_model
 from iehec_ocp.tuning.uncertainty import make_uncertainty
 
-__all__ = ["run_spec", "envelope_problem", "run_envelope_tuning"]
+__all__ = ["run_spec", "envelope_problem", "run_envelope_tuning", "binding_corners"]
 
 
 def run_spec(spec: TuningSpec, *, verify: bool = True, progress: bool = True) -> TuningResult:
-    """Run a tuning spec: over the envelope with an ``[envelope]`` table, else over its grid."""
+    """Run a tuning spec: over the envelope with an ``[envelope]`` table, else over its grid.
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        The tuning spec.
+    verify : bool
+        Verify the gains on the nonlinear model.
+    progress : bool
+        Print progress lines.
+
+    Returns
+    -------
+    TuningResult
+        Gains, plants and metrics; with an envelope the certificates, schedule and verification.
+    """
     if spec.envelope is not None:
         return run_envelope_tuning(spec, verify=verify, progress=progress)
     return run_tuning(spec, verify=verify, progress=progress)
@@ -45,6 +61,18 @@ def run_spec(spec: TuningSpec, *, verify: bool = True, progress: bool = True) ->
 
 def envelope_problem(spec: TuningSpec, system: SystemModel) -> EnvelopeProblem:
     """The envelope, uncertainty and bounds of a spec on its model.
+
+    Parameters
+    ----------
+    spec : TuningSpec
+        A spec with an ``[envelope]`` table.
+    system : SystemModel
+        Its model.
+
+    Returns
+    -------
+    EnvelopeProblem
+        The problem (no plants evaluated yet).
 
     Raises
     ------
@@ -67,6 +95,23 @@ def envelope_problem(spec: TuningSpec, system: SystemModel) -> EnvelopeProblem:
             raise TuningSpecError(str(exc), path=spec.source, key="[uncertainty] factors") from None
     return EnvelopeProblem(system, env, unc, spec.Ms_max,
                            spec.uncertainty.Ms_max if spec.uncertainty is not None else spec.Ms_max)
+
+
+def binding_corners(cert: Certificate) -> list[tuple[float, ...]]:
+    """The uncertainty corners that bound a single gain set: in its design grid, or within 0.02 of the bound.
+
+    Parameters
+    ----------
+    cert : Certificate
+        The single gain set's certificate.
+
+    Returns
+    -------
+    list of tuple
+        The corners' factor tuples, sorted (the schedule's nodes start with their plants).
+    """
+    return sorted({p.corner for p in cert.design if p.corner} | {c.corner for c in cert.corners
+                                                                 if c.value > c.bound - 0.02})
 
 
 def _verification(spec: TuningSpec, result: TuningResult, problem: EnvelopeProblem, hand: PIGains,
@@ -98,6 +143,15 @@ def _verification(spec: TuningSpec, result: TuningResult, problem: EnvelopeProbl
 def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) -> TuningResult:
     """Tune over the envelope, certify, optionally schedule, and verify (module docstring).
 
+    Parameters
+    ----------
+    spec : TuningSpec
+        A spec with an ``[envelope]`` table.
+    verify : bool
+        Verify the gains on the nonlinear model.
+    progress : bool
+        Print progress lines.
+
     Returns
     -------
     TuningResult
@@ -125,9 +179,7 @@ def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool
     if spec.schedule is not None:
         if progress:
             print(f"  gain schedule: {spec.schedule.grid}", flush=True)
-        binding = {p.corner for p in cert.design if p.corner} | {c.corner for c in cert.corners
-                                                                  if c.value > c.bound - 0.02}
-        sched, sched_cert = tune_schedule(problem, gains, options, spec.schedule.grid, corners=sorted(binding),
+        sched, sched_cert = tune_schedule(problem, gains, options, spec.schedule.grid, corners=binding_corners(cert),
                                           progress=progress)
     points = problem.usable(cert.design)
     plants = [problem.response(p).plant for p in points]

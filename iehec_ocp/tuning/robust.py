@@ -199,7 +199,18 @@ class EnvelopeProblem:
 
 
 def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
-    """``gains_at(point)`` of fixed gains or of a schedule (interpolated at signed speed and load)."""
+    """``gains_at(point)`` of fixed gains or of a schedule (interpolated at signed speed and load).
+
+    Parameters
+    ----------
+    gains : PIGains or GainSchedule
+        Fixed gains, or a schedule on signed speed and load.
+
+    Returns
+    -------
+    callable
+        ``gains_at(point) -> (kp, ki)``.
+    """
     if isinstance(gains, GainSchedule):
         def at(point: EnvelopePoint) -> tuple[float, float]:
             g = gains.gains(point.cylinder, point.signed_speed, point.mass)
@@ -211,7 +222,34 @@ def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
 def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequence[tuple[float, ...]], *,
                     n_sample: int, n_starts: int, max_local: int, seed: int, per_case: bool = False,
                     starts: Iterable[EnvelopePoint] = ()) -> WorstCase:
-    """Worst ``Ms`` over the envelope at the given corners (``()`` for the nominal model)."""
+    """Worst ``Ms`` over the envelope at the given corners (``()`` for the nominal model).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and cached plants.
+    gains_at : callable
+        ``gains_at(point) -> (kp, ki)`` (:func:`gains_function`).
+    corners : sequence of tuple
+        Uncertainty corners to search at (``()``: nominal parameters).
+    n_sample : int
+        Latin-hypercube sample size per case.
+    n_starts : int
+        Local maximisations started from the worst points found.
+    max_local : int
+        Evaluations of each local (Nelder-Mead) maximisation.
+    seed : int
+        Seed of the sample.
+    per_case : bool
+        Also start a local maximisation from the worst point of every case.
+    starts : iterable of EnvelopePoint
+        Points evaluated first (the design grid, earlier rounds' points).
+
+    Returns
+    -------
+    WorstCase
+        The worst ``Ms`` found, where, and every evaluation.
+    """
     env = problem.envelope
     cases = [(c, d, corner) for corner in corners for (c, d) in env.cases]
     wanted = set(corners)
@@ -241,7 +279,30 @@ def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tu
 def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, *,
             rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = (), seconds: float = 0.0,
             seed: int | None = None) -> Certificate:
-    """The certificate of fixed gains or a schedule: every cached point and a fresh search (module docstring)."""
+    """The certificate of fixed gains or a schedule: every cached point and a fresh search (module docstring).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and cached plants.
+    gains : PIGains or GainSchedule
+        The gains to certify.
+    options : RefineOptions
+        Search sizes (the fresh sample is ``final_factor`` times the refinement's).
+    rounds : sequence of RoundRecord
+        The refinement rounds that led to the gains (for the record).
+    design : sequence of EnvelopePoint
+        The final design grid (for the record).
+    seconds : float
+        Wall time of the tuning (for the record).
+    seed : int, optional
+        Seed of the fresh search (default: the options' seed + 1000).
+
+    Returns
+    -------
+    Certificate
+        Worst ``Ms`` nominal and per corner, where, evaluations, excluded points.
+    """
     gains_at = gains_function(gains)
     seed = options.seed + 1000 if seed is None else seed
     visited = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse)]
@@ -376,6 +437,15 @@ def worst_violations(problem: EnvelopeProblem, results: Iterable[WorstCase], tol
 def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None, *,
                   progress: bool = False) -> tuple[PIDesign, Certificate]:
     """One PI gain set that keeps ``Ms`` within its bounds over the envelope (module docstring).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty, bounds and cached plants.
+    options : RefineOptions, optional
+        Initial grid, search sizes, tolerance, rounds, back-off.
+    progress : bool
+        Print one line per round.
 
     Returns
     -------

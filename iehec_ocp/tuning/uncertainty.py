@@ -42,6 +42,18 @@ _FRICTION = ("damping", "coulomb_friction", "static_friction", "viscous_friction
 def group_parameters(system: SystemModel, group: str) -> tuple[str, ...]:
     """The parameter names of a named group (or the one parameter ``group`` names).
 
+    Parameters
+    ----------
+    system : SystemModel
+        The circuit model (its topology names the components).
+    group : str
+        One of :data:`GROUPS`, or a parameter name with a dot.
+
+    Returns
+    -------
+    tuple of str
+        The parameter names.
+
     Raises
     ------
     ValueError
@@ -128,6 +140,18 @@ class UncertaintyBox:
 
 def make_uncertainty(system: SystemModel, factors: Mapping[str, tuple[float, float]]) -> UncertaintyBox:
     """The uncertainty box of a model: group (or parameter) name -> factor range ``(low, high)``.
+
+    Parameters
+    ----------
+    system : SystemModel
+        The circuit model.
+    factors : mapping
+        Group (:data:`GROUPS`) or parameter name -> factor range ``(low, high)``.
+
+    Returns
+    -------
+    UncertaintyBox
+        The groups, their parameters and nominal values.
 
     Raises
     ------
