@@ -240,6 +240,28 @@ def test_schedule_interpolates_and_closes_the_loop(plant, tmp_path):
     assert "pi.lift.integral_action" in loop.state_index and "pi.lift.kp" in loop.output_index
 
 
+def test_nonlinear_steps_follow_the_linear_prediction_with_fixed_gains_and_a_schedule(plant):
+    """The verification's velocity step on the nonlinear closed loop, at an envelope point: with fixed
+    gains and with a schedule implemented in the loop, each matches the linear prediction of its own
+    gains at the point (so the loop applies the interpolated gains) and the two differ."""
+    from iehec_ocp.control.velocity_pi import close_velocity_loop
+    from iehec_ocp.tuning.envelope_verify import envelope_step
+
+    point = EnvelopePoint("tilt", 1, 0.08, 0.5, 500.0)
+    fixed = PIGains(163.0, 7531.0)
+    table = ScheduleTable((-0.1, 0.02, 0.15), (50.0, 500.0), np.array([[150.0, 150.0], [150.0, 150.0], [100.0, 60.0]]),
+                          np.array([[5e3, 5e3], [5e3, 5e3], [4e3, 2e3]]))
+    sched = GainSchedule({"tilt": table}, fixed)
+    steps = {}
+    for label, gains in (("fixed", fixed), ("schedule", sched)):
+        steps[label] = r = envelope_step(plant, close_velocity_loop(plant, gains), gains, point, None, 0.02, 0.3)
+        assert r["overshoot"] == pytest.approx(r["overshoot_linear"], abs=0.02), label
+        assert r["iae"] == pytest.approx(r["iae_linear"], rel=0.1), label
+    w = (0.08 - 0.02) / (0.15 - 0.02)  # bilinear weight on the signed speed, load at the upper node
+    assert steps["schedule"]["kp"] == pytest.approx(150.0 + w * (60.0 - 150.0))
+    assert steps["fixed"]["overshoot"] - steps["schedule"]["overshoot"] > 0.05
+
+
 def test_certificate_of_fixed_gains_on_the_small_envelope(small):
     prob, opts, (design, cert) = small
     hand = PIGains(1000.0, 10000.0)
