@@ -157,6 +157,20 @@ def test_uncertainty_box_scales_the_circuit_parameters(plant):
     assert 1.0 < hydraulic_mode(box.overrides((1.0, 0.5, 1.0, 1.0, 1.0))) / w0 < 1.2
 
 
+def test_back_off_skips_points_whose_steady_state_is_unstable():
+    """An open-loop unstable plant in the cache (no PI bound applies there) does not stop the back-off."""
+    from iehec_ocp.tuning.robust import back_off
+
+    env = Envelope({("syn", 1): (0.0, 1.0)}, (0.0, 1.0), (0.0, 1.0))
+    unstable = control.tf([K], np.polymul([TAU, 1.0], [1 / WH**2, -0.1 / WH, 1.0]))
+    prob = EnvelopeProblem(None, env, plant=lambda p, params: unstable if p.mass > 0.9 else family(
+        np.array([p.speed, p.position, p.mass])))
+    for z in ([0.63, 0.27, 0.81], [0.5, 0.5, 0.95], [0.1, 0.9, 0.2]):
+        prob.response(env.point(("syn", 1), np.array(z)))
+    gains, c = back_off(prob, PIGains(0.0, 3e4), margin=0.002)
+    assert 0.0 < c < 1.0 and ms_numpy(Z_STAR, gains.kp, gains.ki) <= 1.4 - 0.002 + 1e-3
+
+
 # --------------------------------------------------------------------------- feed limits
 def test_feed_limits_from_continuity(plant):
     lim = {(f.cylinder, f.direction): f for f in feed_limits(plant)}

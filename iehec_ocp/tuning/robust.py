@@ -343,7 +343,8 @@ def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: fl
     -------
     gains, c
     """
-    pts = [p for p, r in problem.cache.items() if not isinstance(r, InfeasiblePointError)]
+    # the visited points with a stable steady state (an unstable one has no Ms to bound: excluded, as in certify)
+    pts = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse) and r.open_loop_stable]
 
     def worst(g, points) -> float:
         at = gains_function(g)
