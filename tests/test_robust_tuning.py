@@ -312,3 +312,53 @@ masses = [50.0, 500.0]
     assert "Traceback" not in proc.stderr and "TrimError" not in proc.stderr
     assert str(spec) in proc.stderr and "[envelope] speed_max" in proc.stderr
     assert "lift lifting at 0.1 m/s" in proc.stderr and "v <= 0.0677 m/s, boost flow limit" in proc.stderr
+
+
+def test_cli_envelope_tune_writes_into_out_and_the_spec_outputs_only_when_told(tmp_path, capsys):
+    """A tiny envelope spec with a schedule: the certificate, schedule and schedule certificate go into
+    --out; the spec's [tuning] output and [schedule] output only with --write-gains."""
+    from iehec_ocp.apps.cli import main
+    from iehec_ocp.control.gains import load_gains
+
+    from .conftest import ROOT
+
+    spec = tmp_path / "env.toml"
+    spec.write_text(f"""
+[tuning]
+name = "env"
+model = "{ROOT}/models/iehec_mass.toml"
+output = "gains.toml"
+[grid]
+cylinders = ["tilt"]
+directions = [1]
+[envelope]
+speed_min = 0.05
+speed_max = 0.1
+positions = [0.3, 0.7]
+masses = [100.0, 400.0]
+grid = [1, 1, 2]
+[refine]
+n_sample = 2
+n_starts = 1
+max_local = 4
+max_rounds = 1
+final_factor = 1
+[schedule]
+speeds = 1
+loads = 1
+positions = 1
+max_rounds = 1
+output = "schedule.toml"
+""")
+    out = tmp_path / "o"
+    assert main(["tune", str(spec), "--no-verify", "--out", str(out)]) == 0
+    for name in ("env_gains.toml", "env_certificate.toml", "env_schedule.toml", "env_schedule_certificate.toml"):
+        assert (out / name).stat().st_size > 0, name
+    assert not (tmp_path / "gains.toml").exists() and not (tmp_path / "schedule.toml").exists()
+    assert "worst Ms" in (out / "env_gains.toml").read_text().splitlines()[0]
+    capsys.readouterr()
+    assert main(["tune", str(spec), "--no-verify", "--write-gains", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "(--write-gains)" in text and "wrote gain schedule" in text
+    assert load_gains(tmp_path / "gains.toml").ki == pytest.approx(load_gains(out / "env_gains.toml").ki)
+    assert load_schedule(tmp_path / "schedule.toml").tables["tilt"].ki.shape == (1, 1)
