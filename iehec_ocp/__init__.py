@@ -69,7 +69,7 @@ _API = {
     "run_spec": "tuning.envelope_run",
     "feed_limits": "tuning.envelope",
     "make_envelope": "tuning.envelope",
-    "EnvelopeProblem": "tuning.robust",
+    "EnvelopeProblem": "tuning.envelope_problem",
     "tune_envelope": "tuning.robust",
     "certify": "tuning.robust",
     "tune_schedule": "tuning.schedule_design",

@@ -11,213 +11,35 @@ and re-tunes, until the worst found is within ``Ms_max + tolerance`` everywhere.
 certification re-evaluates every point any round visited and adds a fresh sample and local searches
 from the worst point of every case; its result is the :class:`~iehec_ocp.tuning.certificate.Certificate`.
 
-:class:`EnvelopeProblem` keeps the plants (one trim and linearisation per point, cached), so that
-every round re-evaluates the earlier rounds' points at the cost of a frequency response only.
+:class:`~iehec_ocp.tuning.envelope_problem.EnvelopeProblem` keeps the plants (one trim and
+linearisation per point, cached), so that every round re-evaluates the earlier rounds' points at
+the cost of a frequency response only.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
 
-import control
 import numpy as np
 
 from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable
 from iehec_ocp.control.gains import PIGains
-from iehec_ocp.model.system import SystemModel
 from iehec_ocp.tuning.certificate import Certificate, RoundRecord, WorstSummary
 from iehec_ocp.tuning.envelope import (
-    Envelope,
     EnvelopePoint,
     InfeasiblePointError,
-    UnstablePlantError,
-    envelope_plant,
 )
+from iehec_ocp.tuning.envelope_problem import EnvelopeProblem, GainsAt, RefineOptions, gains_function
 from iehec_ocp.tuning.loop_response import LoopResponse
 from iehec_ocp.tuning.migo import tune_migo
 from iehec_ocp.tuning.pi_design import PIDesign
-from iehec_ocp.tuning.uncertainty import UncertaintyBox
 from iehec_ocp.tuning.worst_case import WorstCase, search_worst
 
 __all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "certify",
            "tune_envelope", "tune_design", "worst_violations", "scaled_gains", "back_off", "finish"]
-
-#: ``gains_at(point) -> (kp, ki)``: the gains a controller applies at an envelope point.
-GainsAt = Callable[[EnvelopePoint], tuple[float, float]]
-
-
-@dataclass(frozen=True)
-class RefineOptions:
-    """Settings of the adaptive refinement and the certification.
-
-    Attributes
-    ----------
-    tolerance : float
-        Accepted excess of the worst ``Ms`` found over its bound (0.01).
-    max_rounds : int
-        Largest number of tune-and-search rounds.
-    grid : tuple of int
-        Points per envelope coordinate of the initial design grid (speed, stroke, load, held stroke).
-    n_sample, n_starts : int
-        Latin-hypercube points per case and local searches, nominal model.
-    corner_sample, corner_starts : int
-        The same per (case, uncertainty corner), and local searches over all corners.
-    max_local : int
-        Evaluations per local search.
-    add_per_round : int
-        Largest number of points added to the design grid per round (the worst of distinct cases).
-    final_factor : int
-        The final certification samples ``final_factor`` times as many fresh points and starts a
-        local search from the worst point of every case.
-    strict : bool
-        After convergence, scale the gains down (:func:`back_off`) until the worst ``Ms`` of every
-        point visited is within its bound less ``backoff_margin`` (not bound + tolerance), and
-        certify again.
-    backoff_margin : float
-        Margin below the bound the back-off aims at (room for points a later search may find).
-    seed : int
-        Seed of the samples.
-    """
-
-    tolerance: float = 0.01
-    max_rounds: int = 8
-    grid: tuple[int, ...] = (3, 3, 2, 2)
-    n_sample: int = 24
-    n_starts: int = 4
-    corner_sample: int = 4
-    corner_starts: int = 6
-    max_local: int = 40
-    add_per_round: int = 4
-    final_factor: int = 2
-    strict: bool = True
-    backoff_margin: float = 0.002
-    seed: int = 0
-
-
-class EnvelopeProblem:
-    """The model, its envelope and uncertainty, the ``Ms`` bounds, and the cached plants.
-
-    Parameters
-    ----------
-    system : SystemModel
-        Open-loop IEHEC circuit.
-    envelope : Envelope
-    uncertainty : UncertaintyBox, optional
-    Ms_max : float
-        Bound at nominal parameters.
-    Ms_max_uncertain : float
-        Bound at the corners of the uncertainty box.
-    points_per_decade : int
-        Frequency-grid density of the plants' responses.
-    plant : callable, optional
-        ``plant(point, params) -> control.LTI``, the loop plant at a point with parameter overrides;
-        default :func:`~iehec_ocp.tuning.envelope.envelope_plant` of ``system`` (a synthetic family
-        of plants in tests).  It raises :class:`InfeasiblePointError` where no steady state exists.
-    """
-
-    def __init__(self, system: SystemModel | None, envelope: Envelope, uncertainty: UncertaintyBox | None = None,
-                 Ms_max: float = 1.4, Ms_max_uncertain: float = 1.5, points_per_decade: int = 120,
-                 plant: Callable[[EnvelopePoint, dict], control.LTI] | None = None) -> None:
-        self.system, self.envelope, self.uncertainty = system, envelope, uncertainty
-        self.plant = plant or (lambda point, params: envelope_plant(system, point, params)[0])
-        self.Ms_max, self.Ms_max_uncertain = float(Ms_max), float(Ms_max_uncertain)
-        self.points_per_decade = int(points_per_decade)
-        self.cache: dict[EnvelopePoint, LoopResponse | InfeasiblePointError] = {}
-        self.n_trims = 0
-        self.solver_messages: list[str] = []  # CasADi's solver warnings during the trims (KINSOL fallbacks)
-
-    def corners(self) -> list[tuple[float, ...]]:
-        """The uncertainty corners (none without an uncertainty box)."""
-        return self.uncertainty.corners() if self.uncertainty is not None else []
-
-    def bound(self, point: EnvelopePoint) -> float:
-        """The ``Ms`` bound at a point: ``Ms_max`` nominal, ``Ms_max_uncertain`` at a corner."""
-        return self.Ms_max_uncertain if point.corner else self.Ms_max
-
-    def point(self, case: tuple, z: Sequence[float]) -> EnvelopePoint:
-        """The point of a search case ``(cylinder, direction, corner)`` at coordinates ``z``."""
-        p = self.envelope.point(case[:2], z, case[2])
-        return EnvelopePoint(p.cylinder, p.direction, *(round(float(v), 10) for v in (p.speed, p.position, p.mass)),
-                             None if p.held_position is None else round(p.held_position, 10), p.corner)
-
-    def response(self, point: EnvelopePoint) -> LoopResponse:
-        """The plant's frequency response at a point (trimmed and linearised once, then cached).
-
-        Raises
-        ------
-        InfeasiblePointError
-            Where no physical steady state exists.
-        """
-        hit = self.cache.get(point)
-        if hit is None:
-            params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
-            self.n_trims += 1
-            chatter = io.StringIO()
-            try:
-                with contextlib.redirect_stderr(chatter):  # solver chatter: counted in the certificate
-                    hit = LoopResponse(self.plant(point, params), self.points_per_decade)
-            except InfeasiblePointError as exc:
-                hit = exc
-            self.solver_messages += [m for m in chatter.getvalue().split("CasADi - ") if m.strip()]
-            self.cache[point] = hit
-        if isinstance(hit, InfeasiblePointError):
-            raise hit
-        return hit
-
-    def usable(self, points: Iterable[EnvelopePoint]) -> list[EnvelopePoint]:
-        """The points with a stable steady state (trimmed if not yet)."""
-        out = []
-        for p in points:
-            try:
-                if self.response(p).open_loop_stable:
-                    out.append(p)
-            except InfeasiblePointError:
-                pass
-        return out
-
-    def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
-        """``Ms`` of the loop at a point with the gains the controller applies there.
-
-        Raises
-        ------
-        InfeasiblePointError
-            Where no physical steady state exists; :class:`UnstablePlantError` where the steady
-            state is unstable (a pole in the right half-plane: the middle branch of a fold, or a
-            mechanical mode with negative damping), which no PI loop can be certified on.
-        """
-        r = self.response(point)
-        if not r.open_loop_stable:
-            raise UnstablePlantError(f"open-loop unstable at {point.label}: pole real part {r.growth_rate:.4g} 1/s")
-        kp, ki = gains_at(point)
-        return r.ms(kp, ki)[0]
-
-
-def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
-    """``gains_at(point)`` of fixed gains or of a schedule (interpolated at signed speed and load).
-
-    Parameters
-    ----------
-    gains : PIGains or GainSchedule
-        Fixed gains, or a schedule on signed speed and load.
-
-    Returns
-    -------
-    callable
-        ``gains_at(point) -> (kp, ki)``.
-    """
-    if isinstance(gains, GainSchedule):
-        def at(point: EnvelopePoint) -> tuple[float, float]:
-            g = gains.gains(point.cylinder, point.signed_speed, point.mass)
-            return g.kp, g.ki
-        return at
-    return lambda point: (gains.kp, gains.ki)
-
 
 def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequence[tuple[float, ...]], *,
                     n_sample: int, n_starts: int, max_local: int, seed: int, per_case: bool = False,
@@ -325,7 +147,20 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
 
 
 def scaled_gains(gains: PIGains | GainSchedule, c: float) -> PIGains | GainSchedule:
-    """The gains (every node of a schedule) times ``c``, feed-forward and tracking time unchanged."""
+    """The gains (every node of a schedule) times ``c``, feed-forward and tracking time unchanged.
+
+    Parameters
+    ----------
+    gains : PIGains or GainSchedule
+        The gains.
+    c : float
+        Factor on ``kp`` and ``ki``.
+
+    Returns
+    -------
+    PIGains or GainSchedule
+        The scaled gains.
+    """
     if isinstance(gains, GainSchedule):
         tables = {n: ScheduleTable(t.speeds, t.loads, c * t.kp, c * t.ki) for n, t in gains.tables.items()}
         return GainSchedule(tables, gains.base, gains.source, gains.info)
@@ -422,7 +257,24 @@ def tune_design(problem: EnvelopeProblem, design: Sequence[EnvelopePoint], previ
 
 
 def worst_violations(problem: EnvelopeProblem, results: Iterable[WorstCase], tol: float, n: int) -> list[EnvelopePoint]:
-    """The worst points beyond their bound + ``tol``, one per search case, largest excess first, at most ``n``."""
+    """The worst points beyond their bound + ``tol``, one per search case, largest excess first, at most ``n``.
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The problem (its bounds).
+    results : iterable of WorstCase
+        Searches whose evaluations are scanned.
+    tol : float
+        Accepted excess over the bound.
+    n : int
+        Largest number of points returned.
+
+    Returns
+    -------
+    list of EnvelopePoint
+        The points to add to the design grid.
+    """
     cand = {}
     for res in results:
         for e in res.evaluations:

@@ -68,7 +68,22 @@ class ScheduleGrid:
 
 def schedule_axes(problem: EnvelopeProblem, cylinder: str, grid: ScheduleGrid) -> tuple[tuple[float, ...],
                                                                                         tuple[float, ...]]:
-    """Signed speed nodes (lowering ``< 0``, lifting ``> 0``, increasing) and load nodes of one cylinder."""
+    """Signed speed nodes (lowering ``< 0``, lifting ``> 0``, increasing) and load nodes of one cylinder.
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The problem (its envelope's speed and load ranges).
+    cylinder : str
+        The cylinder.
+    grid : ScheduleGrid
+        Node counts.
+
+    Returns
+    -------
+    tuple of tuple of float
+        ``(speeds, loads)``: signed speeds [m/s] and loads [kg], increasing.
+    """
     env = problem.envelope
     speeds: list[float] = []
     for d in (-1, 1):

@@ -1,0 +1,241 @@
+"""The envelope tuning problem: the model, envelope, uncertainty, ``Ms`` bounds and the cached plants.
+
+:class:`EnvelopeProblem` keeps the plants (one trim and linearisation per point, cached), so that
+every refinement round (:mod:`iehec_ocp.tuning.robust`) re-evaluates the earlier rounds' points at
+the cost of a frequency response only; :class:`RefineOptions` are the refinement's settings.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import control
+
+from iehec_ocp.control.gain_schedule import GainSchedule
+from iehec_ocp.control.gains import PIGains
+from iehec_ocp.model.system import SystemModel
+from iehec_ocp.tuning.envelope import (
+    Envelope,
+    EnvelopePoint,
+    InfeasiblePointError,
+    UnstablePlantError,
+    envelope_plant,
+)
+from iehec_ocp.tuning.loop_response import LoopResponse
+from iehec_ocp.tuning.uncertainty import UncertaintyBox
+
+__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function"]
+
+#: ``gains_at(point) -> (kp, ki)``: the gains a controller applies at an envelope point.
+GainsAt = Callable[[EnvelopePoint], tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Settings of the adaptive refinement and the certification.
+
+    Attributes
+    ----------
+    tolerance : float
+        Accepted excess of the worst ``Ms`` found over its bound (0.01).
+    max_rounds : int
+        Largest number of tune-and-search rounds.
+    grid : tuple of int
+        Points per envelope coordinate of the initial design grid (speed, stroke, load, held stroke).
+    n_sample, n_starts : int
+        Latin-hypercube points per case and local searches, nominal model.
+    corner_sample, corner_starts : int
+        The same per (case, uncertainty corner), and local searches over all corners.
+    max_local : int
+        Evaluations per local search.
+    add_per_round : int
+        Largest number of points added to the design grid per round (the worst of distinct cases).
+    final_factor : int
+        The final certification samples ``final_factor`` times as many fresh points and starts a
+        local search from the worst point of every case.
+    strict : bool
+        After convergence, scale the gains down (:func:`back_off`) until the worst ``Ms`` of every
+        point visited is within its bound less ``backoff_margin`` (not bound + tolerance), and
+        certify again.
+    backoff_margin : float
+        Margin below the bound the back-off aims at (room for points a later search may find).
+    seed : int
+        Seed of the samples.
+    """
+
+    tolerance: float = 0.01
+    max_rounds: int = 8
+    grid: tuple[int, ...] = (3, 3, 2, 2)
+    n_sample: int = 24
+    n_starts: int = 4
+    corner_sample: int = 4
+    corner_starts: int = 6
+    max_local: int = 40
+    add_per_round: int = 4
+    final_factor: int = 2
+    strict: bool = True
+    backoff_margin: float = 0.002
+    seed: int = 0
+
+
+class EnvelopeProblem:
+    """The model, its envelope and uncertainty, the ``Ms`` bounds, and the cached plants.
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC circuit.
+    envelope : Envelope
+    uncertainty : UncertaintyBox, optional
+    Ms_max : float
+        Bound at nominal parameters.
+    Ms_max_uncertain : float
+        Bound at the corners of the uncertainty box.
+    points_per_decade : int
+        Frequency-grid density of the plants' responses.
+    plant : callable, optional
+        ``plant(point, params) -> control.LTI``, the loop plant at a point with parameter overrides;
+        default :func:`~iehec_ocp.tuning.envelope.envelope_plant` of ``system`` (a synthetic family
+        of plants in tests).  It raises :class:`InfeasiblePointError` where no steady state exists.
+    """
+
+    def __init__(self, system: SystemModel | None, envelope: Envelope, uncertainty: UncertaintyBox | None = None,
+                 Ms_max: float = 1.4, Ms_max_uncertain: float = 1.5, points_per_decade: int = 120,
+                 plant: Callable[[EnvelopePoint, dict], control.LTI] | None = None) -> None:
+        self.system, self.envelope, self.uncertainty = system, envelope, uncertainty
+        self.plant = plant or (lambda point, params: envelope_plant(system, point, params)[0])
+        self.Ms_max, self.Ms_max_uncertain = float(Ms_max), float(Ms_max_uncertain)
+        self.points_per_decade = int(points_per_decade)
+        self.cache: dict[EnvelopePoint, LoopResponse | InfeasiblePointError] = {}
+        self.n_trims = 0
+        self.solver_messages: list[str] = []  # CasADi's solver warnings during the trims (KINSOL fallbacks)
+
+    def corners(self) -> list[tuple[float, ...]]:
+        """The uncertainty corners (none without an uncertainty box).
+
+        Returns
+        -------
+        list of tuple
+            One factor tuple per corner.
+        """
+        return self.uncertainty.corners() if self.uncertainty is not None else []
+
+    def bound(self, point: EnvelopePoint) -> float:
+        """The ``Ms`` bound at a point: ``Ms_max`` nominal, ``Ms_max_uncertain`` at a corner.
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            The point (its ``corner`` is empty at nominal parameters).
+
+        Returns
+        -------
+        float
+            The bound.
+        """
+        return self.Ms_max_uncertain if point.corner else self.Ms_max
+
+    def point(self, case: tuple, z: Sequence[float]) -> EnvelopePoint:
+        """The point of a search case ``(cylinder, direction, corner)`` at coordinates ``z``.
+
+        Parameters
+        ----------
+        case : tuple
+            ``(cylinder, direction, corner)``.
+        z : sequence of float
+            Coordinates in the case's box (speed, stroke, load[, held stroke]).
+
+        Returns
+        -------
+        EnvelopePoint
+            The point, its coordinates rounded to 1e-10 (cache keys).
+        """
+        p = self.envelope.point(case[:2], z, case[2])
+        return EnvelopePoint(p.cylinder, p.direction, *(round(float(v), 10) for v in (p.speed, p.position, p.mass)),
+                             None if p.held_position is None else round(p.held_position, 10), p.corner)
+
+    def response(self, point: EnvelopePoint) -> LoopResponse:
+        """The plant's frequency response at a point (trimmed and linearised once, then cached).
+
+        Raises
+        ------
+        InfeasiblePointError
+            Where no physical steady state exists.
+        """
+        hit = self.cache.get(point)
+        if hit is None:
+            params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
+            self.n_trims += 1
+            chatter = io.StringIO()
+            try:
+                with contextlib.redirect_stderr(chatter):  # solver chatter: counted in the certificate
+                    hit = LoopResponse(self.plant(point, params), self.points_per_decade)
+            except InfeasiblePointError as exc:
+                hit = exc
+            self.solver_messages += [m for m in chatter.getvalue().split("CasADi - ") if m.strip()]
+            self.cache[point] = hit
+        if isinstance(hit, InfeasiblePointError):
+            raise hit
+        return hit
+
+    def usable(self, points: Iterable[EnvelopePoint]) -> list[EnvelopePoint]:
+        """The points with a stable steady state (trimmed if not yet).
+
+        Parameters
+        ----------
+        points : iterable of EnvelopePoint
+            Candidate points.
+
+        Returns
+        -------
+        list of EnvelopePoint
+            Those with a physical, open-loop stable steady state.
+        """
+        out = []
+        for p in points:
+            try:
+                if self.response(p).open_loop_stable:
+                    out.append(p)
+            except InfeasiblePointError:
+                pass
+        return out
+
+    def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
+        """``Ms`` of the loop at a point with the gains the controller applies there.
+
+        Raises
+        ------
+        InfeasiblePointError
+            Where no physical steady state exists; :class:`UnstablePlantError` where the steady
+            state is unstable (a pole in the right half-plane: the middle branch of a fold, or a
+            mechanical mode with negative damping), which no PI loop can be certified on.
+        """
+        r = self.response(point)
+        if not r.open_loop_stable:
+            raise UnstablePlantError(f"open-loop unstable at {point.label}: pole real part {r.growth_rate:.4g} 1/s")
+        kp, ki = gains_at(point)
+        return r.ms(kp, ki)[0]
+
+
+def gains_function(gains: PIGains | GainSchedule) -> GainsAt:
+    """``gains_at(point)`` of fixed gains or of a schedule (interpolated at signed speed and load).
+
+    Parameters
+    ----------
+    gains : PIGains or GainSchedule
+        Fixed gains, or a schedule on signed speed and load.
+
+    Returns
+    -------
+    callable
+        ``gains_at(point) -> (kp, ki)``.
+    """
+    if isinstance(gains, GainSchedule):
+        def at(point: EnvelopePoint) -> tuple[float, float]:
+            g = gains.gains(point.cylinder, point.signed_speed, point.mass)
+            return g.kp, g.ki
+        return at
+    return lambda point: (gains.kp, gains.ki)
