@@ -129,14 +129,16 @@ def _cmd_tune(args) -> int:
 
     from iehec_ocp.apps.tuning_figures import tuning_figures
     from iehec_ocp.io.output_folder import OutputFolder
-    from iehec_ocp.tuning.run import load_tuning_spec, run_tuning
+    from iehec_ocp.tuning.envelope_run import run_spec
+    from iehec_ocp.tuning.run import load_tuning_spec
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     folder = OutputFolder(args.out, command="tune")
     spec = load_tuning_spec(args.spec)
     gains_file = _gains_target(args, spec)
-    print(f"tuning {spec.name}: {len(spec.grid())} grid points, method {spec.method}")
-    res = run_tuning(spec, verify=not args.no_verify, progress=True)
+    print(f"tuning {spec.name}: " + ("over the operating envelope" if spec.envelope else
+                                     f"{len(spec.grid())} grid points") + f", method {spec.method}")
+    res = run_spec(spec, verify=not args.no_verify, progress=True)
     with folder as tmp:
         files = {k: folder.final(v) for k, v in res.write(tmp).items()}
         figs = tuning_figures(res, tmp / "figures")
@@ -144,6 +146,8 @@ def _cmd_tune(args) -> int:
     print(f"wrote gains {files['gains']}, table {files['csv']} and {2 * len(figs)} figure files")
     if gains_file is not None:
         print(f"wrote gains {res.write_gains(gains_file)} (--write-gains)")
+        if res.gain_schedule is not None and spec.schedule.output is not None:
+            print(f"wrote gain schedule {res.write_schedule(spec.schedule.output)} (--write-gains)")
     return 0
 
 
@@ -262,15 +266,17 @@ def build_parser() -> argparse.ArgumentParser:
     tu = sub.add_parser(
         "tune", help="tune the velocity PI over an operating grid (spec file under design/)",
         description="Trim and linearise at every grid point, tune (MIGO / phase margin / SIMC / "
-                    "cycle IAE), verify on the nonlinear model, write gains, tables and figures.")
+                    "cycle IAE), verify on the nonlinear model, write gains, tables and figures. With an "
+                    "[envelope] table: tune over the operating envelope and the uncertainty box by adaptive "
+                    "refinement, write the certificate (and a gain schedule with [schedule]).")
     tu.add_argument("spec", help="tuning spec, e.g. design/tune_velocity_pi.toml")
     tu.add_argument("--out", default="out/tune", type=output_folder_option, metavar="DIR",
                     help="output folder (gains <name>_gains.toml, tables, figures), replaced whole when the run "
                          "completes (default: out/tune)")
     tu.add_argument("--write-gains", nargs="?", const="", metavar="FILE",
                     help="also write the tuned gains to FILE, or without FILE to the spec's [tuning] output "
-                         "(relative to the spec, e.g. design/velocity_pi_tuned.toml); without this option no "
-                         "file outside --out is written")
+                         "(relative to the spec, e.g. design/velocity_pi_tuned.toml), and a tuned gain schedule "
+                         "to the spec's [schedule] output; without this option no file outside --out is written")
     tu.add_argument("--no-verify", action="store_true", help="skip the nonlinear verification")
     tu.set_defaults(func=_cmd_tune)
 

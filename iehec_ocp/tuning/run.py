@@ -18,6 +18,7 @@ import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import control
 import numpy as np
@@ -28,6 +29,7 @@ from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.analysis.linearize import linearize
 from iehec_ocp.analysis.loop_states import held_states
 from iehec_ocp.analysis.trim import OperatingPoint, trim
+from iehec_ocp.control.gain_schedule import GainSchedule
 from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.files import write_atomic
@@ -37,6 +39,7 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
+from iehec_ocp.tuning.certificate import Certificate
 from iehec_ocp.tuning.migo import tune_migo, tune_migo_schedule
 from iehec_ocp.tuning.phase_margin import tune_phase_margin
 from iehec_ocp.tuning.pi_design import PIDesign
@@ -51,7 +54,7 @@ from iehec_ocp.tuning.spec import (
 )
 
 __all__ = ["TuningSpec", "GridPoint", "TuningResult", "load_tuning_spec", "velocity_plant", "run_tuning",
-           "verify_steps", "cycle_iae", "METHODS"]
+           "verify_steps", "cycle_iae", "step_metrics", "METHODS"]
 
 def _load_params(system: SystemModel, point: GridPoint) -> dict[str, float]:
     """The grid's load mass as a parameter: the slot's payload (mass on the cylinder, the crane's payload)."""
@@ -131,6 +134,11 @@ class TuningResult:
     schedule: dict[GridPoint, PIDesign] = field(default_factory=dict)
     steps: list[dict] = field(default_factory=list)
     cycle: dict = field(default_factory=dict)
+    # envelope tuning (issue 14): the certificate, the gain schedule and its certificate, the verification
+    certificate: Certificate | None = None
+    gain_schedule: GainSchedule | None = None
+    schedule_certificate: Certificate | None = None
+    verification: Any = None  # an envelope_verify.EnvelopeVerification (that module builds on this one)
 
     def gains(self, base: PIGains | None = None) -> PIGains:
         """The tuned gains as the controller's :class:`~iehec_ocp.control.velocity_pi.PIGains`.
@@ -164,6 +172,7 @@ class TuningResult:
             osc = poles[np.abs(poles.imag) > 1e-6]
             wn = float(np.abs(osc).min()) if osc.size else float("nan")
             row = {"point": pt.label, "cylinder": pt.cylinder, "direction": pt.direction,
+                   "speed": getattr(pt, "speed", self.spec.speed),
                    "position": pt.position, "mass": pt.mass, "gain_margin_db": m.gain_margin_db,
                    "phase_margin_deg": m.phase_margin_deg, "Ms": m.Ms, "bandwidth_rad_s": m.bandwidth,
                    "stable": m.stable, "resonance_rad_s": wn}
@@ -199,6 +208,11 @@ class TuningResult:
             c = self.cycle
             lines.append(f"thesis cycle: IAE tuned {c['iae_tuned']:.4g} m vs hand gains {c['iae_hand']:.4g} m; "
                          f"late/early error ratio {c['growth_tuned']:.2f} (tuned), {c['growth_hand']:.2f} (hand)")
+        for title, cert in (("fixed gains", self.certificate), ("gain schedule", self.schedule_certificate)):
+            if cert is not None:
+                lines += ["", f"== {title} ==", cert.table()]
+        if self.verification is not None:
+            lines += ["", self.verification.table()]
         return "\n".join(lines)
 
     def write(self, out_dir: str | Path) -> dict[str, Path]:
@@ -216,17 +230,23 @@ class TuningResult:
         Returns
         -------
         dict
-            ``{"csv": ..., "table": ..., "gains": ...}``: the paths written.
+            ``{"csv": ..., "table": ..., "gains": ...}``: the paths written; an envelope tuning adds
+            ``"certificate"`` and, with a schedule, ``"schedule"`` and ``"schedule_certificate"``
+            (the spec's ``[schedule] output`` is written only by :meth:`write_schedule`).
         """
         out_dir = Path(out_dir)
         rows = self.rows()
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n", restval="")
+        names = list(dict.fromkeys(k for r in rows for k in r))  # rows with and without step results
+        w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n", restval="")
         w.writeheader()
         w.writerows(rows)
-        return {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
-                "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n"),
-                "gains": self.write_gains(out_dir / f"{self.spec.name}_gains.toml")}
+        files = {"csv": write_atomic(out_dir / f"{self.spec.name}_points.csv", buf.getvalue()),
+                 "table": write_atomic(out_dir / f"{self.spec.name}.txt", self.table() + "\n"),
+                 "gains": self.write_gains(out_dir / f"{self.spec.name}_gains.toml")}
+        if self.certificate is not None:
+            files.update(self._write_envelope(out_dir))
+        return files
 
     def write_gains(self, path: str | Path) -> Path:
         """Write the tuned gains (a gains file: ``[pi]`` table with a header naming the run) to ``path``, whole.
@@ -247,7 +267,57 @@ class TuningResult:
         header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` ({self.design.method}, "
                   f"Ms_max = {self.spec.Ms_max}); worst Ms over the grid = "
                   f"{max(m.Ms for m in self.metrics):.3f}\n")
+        if self.certificate is not None:
+            c = self.certificate
+            header = (f"# PI gains tuned by `iehec-ocp tune {self.spec.source}` over the operating envelope "
+                      f"({self.design.method}); certificate: worst Ms {c.nominal.value:.4f} nominal (bound "
+                      f"{c.Ms_max:g})" + (f", {c.worst_corner.value:.4f} at the uncertainty corners (bound "
+                                          f"{c.Ms_max_uncertain:g})" if c.corners else "") + "\n")
         return write_atomic(path, header + tomli_w.dumps(doc))
+
+    def write_schedule(self, path: str | Path) -> Path | None:
+        """Write the gain schedule of an envelope tuning (a schedule file) to ``path``, whole.
+
+        Parameters
+        ----------
+        path : str or Path
+            The schedule file to write.
+
+        Returns
+        -------
+        Path or None
+            ``path``, or None when the run tuned no schedule.
+        """
+        if self.gain_schedule is None:
+            return None
+        base = load_gains(self.spec.hand_gains) if self.spec.hand_gains else PIGains(0.0, 0.0)
+        sched = dataclasses.replace(self.gain_schedule, base=self.gains(base))
+        c = self.schedule_certificate
+        corners = f", {c.worst_corner.value:.4f} at the uncertainty corners" if c.corners else ""
+        head = (f"# gain schedule tuned by `iehec-ocp tune {self.spec.source}`; certificate between the "
+                f"nodes: worst Ms {c.nominal.value:.4f} nominal{corners}\n")
+        return write_atomic(Path(path), head + tomli_w.dumps(sched.to_toml()))
+
+    def _write_envelope(self, out_dir: Path) -> dict[str, Path]:
+        """The certificates (TOML) and the schedule file of an envelope tuning, into ``out_dir``."""
+        files = {"certificate": write_atomic(out_dir / f"{self.spec.name}_certificate.toml",
+                                             tomli_w.dumps(_toml_safe(self.certificate.as_dict())))}
+        if self.gain_schedule is not None:
+            files["schedule"] = self.write_schedule(out_dir / f"{self.spec.name}_schedule.toml")
+            files["schedule_certificate"] = write_atomic(out_dir / f"{self.spec.name}_schedule_certificate.toml",
+                                                         tomli_w.dumps(_toml_safe(self.schedule_certificate.as_dict())))
+        return files
+
+
+def _toml_safe(obj):
+    """``obj`` with tuples as lists and non-finite floats as strings (TOML has neither)."""
+    if isinstance(obj, dict):
+        return {k: _toml_safe(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list | tuple):
+        return [_toml_safe(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    return obj
 
 
 def _tune(spec: TuningSpec, plants: list[control.StateSpace], system: SystemModel,
@@ -348,7 +418,7 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
                           "cycle_duration_s": duration, "start": (start.gains.kp, start.gains.ki)})
 
 
-def _step_metrics(t, y, final) -> tuple[float, float, float]:
+def step_metrics(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
     """Overshoot (fraction), 2 % settling time [s], IAE of ``final - y`` [m]."""
     overshoot = max(0.0, (np.max(y) - final) / final)
     outside = np.abs(y - final) > 0.02 * abs(final)
@@ -411,8 +481,8 @@ def verify_steps(system: SystemModel, result_points, plants, ops, design: PIDesi
         dv = role.sign * (r[role.velocity] - v0)
         T = control.feedback(G * C, 1) + control.feedback(G, C) * ff
         _, y_lin = control.forced_response(T, r.t, np.full_like(r.t, step))
-        os_, st, iae = _step_metrics(r.t, dv, step)
-        os_l, st_l, iae_l = _step_metrics(r.t, np.asarray(y_lin).ravel(), step)
+        os_, st, iae = step_metrics(r.t, dv, step)
+        os_l, st_l, iae_l = step_metrics(r.t, np.asarray(y_lin).ravel(), step)
         out.append({"point": pt.label, "t": r.t, "v": dv, "v_linear": np.asarray(y_lin).ravel(),
                     "overshoot": os_, "settling_time": st, "iae": iae, "overshoot_linear": os_l,
                     "settling_time_linear": st_l, "iae_linear": iae_l})
@@ -472,6 +542,9 @@ def run_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool = True) 
     TuningResult
         Gains, per-point plants and metrics, the gain schedule and the verification.
     """
+    if spec.envelope is not None:
+        raise ValueError(f"{spec.source}: an [envelope] spec is run by iehec_ocp.tuning.envelope_run.run_spec "
+                         "(or `iehec-ocp tune`)")
     if not Path(spec.model).is_file():
         raise TuningSpecError("no such file", path=spec.source, key="[tuning] model", value=str(spec.model),
                               allowed="a model file, relative to the spec file")
