@@ -18,13 +18,30 @@ MODELS = [str(ROOT / "design" / "tune_velocity_pi.toml")]
 
 
 def run(out: Path, quick: bool) -> list[Artifact]:
-    """Tune over the envelope of ``design/tune_velocity_pi.toml`` (a 4-point grid at 0.05 m/s when quick)."""
+    """Tune over the envelope of ``design/tune_velocity_pi.toml`` (a 4-point grid at 0.05 m/s when quick).
+
+    Parameters
+    ----------
+    out : Path
+        The study's output folder.
+    quick : bool
+        The small grid instead of the envelope.
+
+    Returns
+    -------
+    list of Artifact
+        The figures and the per-point table.
+    """
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     spec = load_tuning_spec(MODELS[0])
     if quick:
         # cycle_duration: the chapter-7 study's quick cycle, so that its run with the hand gains is shared (memo)
         spec = dataclasses.replace(spec, positions=(0.5,), masses=(500.0,), cycle_duration=10.0, step_duration=0.4,
                                    envelope=None)
+    else:
+        # the single gain set over the envelope (about 5 min on 2 cores); the gain schedule's tuning takes
+        # about 30 min and is left to `iehec-ocp tune design/tune_velocity_pi.toml`
+        spec = dataclasses.replace(spec, schedule=None)
     res = run_spec(spec, progress=False)  # writes into out only (the spec's output files with --write-gains)
     files = res.write(out)
     figs = tuning_figures(res, out)
