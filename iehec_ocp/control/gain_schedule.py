@@ -119,7 +119,25 @@ class ScheduleTable:
             object.__setattr__(self, name, v)
 
     def at(self, speed: Any, load: Any) -> tuple[Any, Any]:
-        """``(kp, ki)`` interpolated at a signed speed and a load (floats or CasADi expressions)."""
+        """``(kp, ki)`` interpolated at a signed speed and a load (floats or CasADi expressions).
+
+        Bilinear in the table's nodes (:func:`interpolation_weights` on each axis), clamped to the
+        grid's edges.
+
+        Parameters
+        ----------
+        speed : float or casadi.SX
+            Signed piston speed in the pumping sense [m/s] (``> 0`` lifts the load).
+        load : float or casadi.SX
+            Load mass [kg].
+
+        Returns
+        -------
+        kp : float or casadi.SX
+            Proportional gain [(rad/s)/(m/s)].
+        ki : float or casadi.SX
+            Integral gain [(rad/s)/m].
+        """
         ws = interpolation_weights(speed, self.speeds)
         wl = interpolation_weights(load, self.loads)
         kp = sum(ws[i] * wl[j] * float(self.kp[i, j]) for i in range(len(ws)) for j in range(len(wl)))
@@ -140,6 +158,8 @@ class GainSchedule:
         tracking time of every loop.
     source : str
         Where the schedule comes from.
+    info : Mapping[str, Any]
+        Free-form notes on how the schedule was made (read-only; not compared or hashed).
     """
 
     tables: Mapping[str, ScheduleTable]
@@ -210,7 +230,15 @@ class GainSchedule:
         return table.at(speed, load)
 
     def to_toml(self) -> dict:
-        """The schedule file's content (``[pi]`` and ``[schedule.<cylinder>]`` tables)."""
+        """The schedule file's content (``[pi]`` and ``[schedule.<cylinder>]`` tables).
+
+        Returns
+        -------
+        dict
+            ``{"pi": {kp, ki, feedforward, tracking_time}, "schedule": {cylinder: {speeds, loads, kp,
+            ki}}}`` as plain floats and lists (the ``kp``/``ki`` tables one row per speed), ready for
+            a TOML writer; :func:`load_schedule` reads it back.
+        """
         b = self.base
         doc: dict = {"pi": {"kp": b.kp, "ki": b.ki, "feedforward": b.feedforward, "tracking_time": b.tracking_time},
                      "schedule": {}}

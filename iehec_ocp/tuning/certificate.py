@@ -53,13 +53,45 @@ class WorstSummary:
     growth_rate: float = -math.inf
 
     def ok(self, tolerance: float) -> bool:
-        """Whether the worst found is within ``bound + tolerance``."""
+        """Whether the worst found is within ``bound + tolerance``.
+
+        Parameters
+        ----------
+        tolerance : float
+            Accepted excess of the worst ``Ms`` found over the bound [-].
+
+        Returns
+        -------
+        bool
+            ``value <= bound + tolerance`` (``False`` for an unstable loop, ``value = inf``).
+        """
         return self.value <= self.bound + tolerance
 
 
 @dataclass(frozen=True)
 class RoundRecord:
-    """One refinement round: the gains tuned, the worst found with them, the points added."""
+    """One refinement round: the gains tuned, the worst found with them, the points added.
+
+    Attributes
+    ----------
+    round : int
+        Round number, from 1.
+    n_design : int
+        Design points the round's gains were tuned on.
+    kp, ki : float
+        The round's gains [(rad/s)/(m/s)], [(rad/s)/m] (``nan`` for a gain schedule's round).
+    worst_nominal : float
+        Worst ``Ms`` the round's search found at nominal parameters.
+    worst_corner : float
+        Worst ``Ms`` found at the uncertainty corners (``-inf`` without an uncertainty box).
+    added : tuple of EnvelopePoint
+        Points added to the design grid after the round, worst excess first (empty: none beyond
+        bound + tolerance).
+    n_evaluations : int
+        Distinct points the round's searches evaluated.
+    seconds : float
+        Wall time of the round [s].
+    """
 
     round: int
     n_design: int
@@ -79,16 +111,21 @@ class Certificate:
     Attributes
     ----------
     gains : PIGains or GainSchedule
+        The certified gain set or schedule.
     envelope : Envelope
+        The operating envelope searched.
     uncertainty : UncertaintyBox or None
+        The uncertainty box whose corners were searched (``None``: nominal model only).
     Ms_max, Ms_max_uncertain : float
         The bounds (nominal; at the uncertainty corners).
     tolerance : float
         Accepted excess of the worst found over the bound.
     nominal : WorstSummary
+        The worst found at nominal parameters.
     corners : list of WorstSummary
         One per corner of the uncertainty box.
     rounds : list of RoundRecord
+        The refinement rounds that led to the gains.
     design : list of EnvelopePoint
         The final design grid (the plants the gains were tuned on).
     n_trims : int
@@ -132,8 +169,10 @@ class Certificate:
 
     @property
     def certified(self) -> bool:
-        """Whether the nominal and every corner's worst found are within their bound + tolerance (on the
-        points with a stable steady state; :attr:`excluded` counts the others)."""
+        """Whether the nominal and every corner's worst found are within their bound + tolerance.
+
+        Only the points with a stable steady state count; :attr:`excluded` counts the others.
+        """
         return self.nominal.ok(self.tolerance) and all(c.ok(self.tolerance) for c in self.corners)
 
     @property
@@ -159,7 +198,15 @@ class Certificate:
         return f"gain schedule, {n} nodes on (speed, load) for {', '.join(g.tables)}"
 
     def table(self) -> str:
-        """The certificate as text."""
+        """The certificate as text.
+
+        Returns
+        -------
+        str
+            Multi-line report: the verdict and gains, the envelope and uncertainty box, the worst
+            ``Ms`` nominal (per case) and at the corners (the five worst), the excluded points, and
+            one line per refinement round.
+        """
         verdict = "CERTIFIED" if self.certified else "NOT CERTIFIED"
         if self.excluded:
             verdict += f" where the steady state is stable; {self.excluded} points without one excluded"
@@ -202,7 +249,16 @@ class Certificate:
         return "\n".join(lines)
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain values for a TOML/JSON file."""
+        """Plain values for a TOML/JSON file.
+
+        Returns
+        -------
+        dict of str to Any
+            The verdict, bounds, tolerance, the nominal, per-corner and per-case summaries (worst
+            ``Ms``, ``"inf"`` for an unstable loop, evaluations, failures, the point), the counts
+            (rounds, evaluations, trims, solver warnings), wall time [s], back-off factor, the
+            excluded points and the final design grid (:meth:`EnvelopePoint.as_dict` each).
+        """
         def summary(s: WorstSummary) -> dict:
             d = {"bound": s.bound, "worst_Ms": s.value if math.isfinite(s.value) else "inf",
                  "evaluations": s.n_evaluations, "failures": s.n_failures}

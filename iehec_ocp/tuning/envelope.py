@@ -69,6 +69,7 @@ class FeedLimit:
     Attributes
     ----------
     cylinder : str
+        Cylinder name.
     direction : int
         +1 lifts the load (positive pumping), -1 lowers it.
     extends : bool
@@ -102,7 +103,14 @@ class FeedLimit:
         return "boost flow" if self.boost <= self.pump else "pump speed"
 
     def describe(self) -> str:
-        """One line: the limit, what binds and the physics behind it."""
+        """One line: the limit, what binds and the physics behind it.
+
+        Returns
+        -------
+        str
+            ``<cylinder> <lifting|lowering> (<extends|retracts>): v <= <limit> m/s, <binding> limit,
+            <the inequality and its equations>; pump limit <pump> m/s``.
+        """
         sense = "lifting" if self.direction > 0 else "lowering"
         motion = "extends" if self.extends else "retracts"
         if self.binding == "boost flow":
@@ -201,7 +209,14 @@ class EnvelopePoint:
         return s
 
     def as_dict(self) -> dict:
-        """Plain values (for tables and files)."""
+        """Plain values (for tables and files).
+
+        Returns
+        -------
+        dict
+            ``cylinder``, ``direction``, ``speed`` [m/s], ``position``, ``mass`` [kg], and
+            ``held_position`` and ``corner`` (a list of factors) when set.
+        """
         d = {"cylinder": self.cylinder, "direction": self.direction, "speed": self.speed,
              "position": self.position, "mass": self.mass}
         if self.held_position is not None:
@@ -246,7 +261,21 @@ class Envelope:
         return ("speed", "position", "mass") + (("held_position",) if self.held_positions is not None else ())
 
     def bounds(self, case: Case) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds of the continuous coordinates of one case."""
+        """Lower and upper bounds of the continuous coordinates of one case.
+
+        Parameters
+        ----------
+        case : tuple of (str, int)
+            ``(cylinder, direction)``, one of :attr:`cases`.
+
+        Returns
+        -------
+        lo : numpy.ndarray
+            Lower bounds of the coordinates :attr:`names` (speed [m/s], stroke fraction, load [kg][,
+            held stroke fraction]), shape ``(len(names),)``.
+        hi : numpy.ndarray
+            Upper bounds, the same shape.
+        """
         rng = [self.speeds[case], self.positions, self.masses]
         if self.held_positions is not None:
             rng.append(self.held_positions)
@@ -254,7 +283,23 @@ class Envelope:
         return lo, hi
 
     def point(self, case: Case, z: Sequence[float], corner: tuple[float, ...] = ()) -> EnvelopePoint:
-        """The point of one case at coordinates ``z`` (clipped into the box)."""
+        """The point of one case at coordinates ``z`` (clipped into the box).
+
+        Parameters
+        ----------
+        case : tuple of (str, int)
+            ``(cylinder, direction)``.
+        z : sequence of float
+            Coordinates in the order of :attr:`names`: speed [m/s], stroke fraction, load [kg][, held
+            stroke fraction].
+        corner : tuple of float, optional
+            Factors on the uncertain parameter groups (empty: nominal parameters).
+
+        Returns
+        -------
+        EnvelopePoint
+            The point, ``z`` clipped to :meth:`bounds`.
+        """
         lo, hi = self.bounds(case)
         z = np.clip(np.asarray(z, float), lo, hi)
         held = float(z[3]) if self.held_positions is not None else None
@@ -262,14 +307,40 @@ class Envelope:
 
     @staticmethod
     def coordinates(point: EnvelopePoint) -> np.ndarray:
-        """The continuous coordinates of a point."""
+        """The continuous coordinates of a point.
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            The point.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``[speed, position, mass(, held_position)]`` ([m/s], stroke fraction, [kg], stroke
+            fraction), the inverse of :meth:`point`.
+        """
         z = [point.speed, point.position, point.mass]
         if point.held_position is not None:
             z.append(point.held_position)
         return np.array(z, float)
 
     def grid(self, counts: Sequence[int], corner: tuple[float, ...] = ()) -> list[EnvelopePoint]:
-        """A full-factorial grid per case, ``counts[k]`` equidistant values of coordinate ``k`` (1: mid-range)."""
+        """A full-factorial grid per case, ``counts[k]`` equidistant values of coordinate ``k`` (1: mid-range).
+
+        Parameters
+        ----------
+        counts : sequence of int
+            Values per coordinate, in the order of :attr:`names`, each range's ends included; extra
+            entries are ignored, missing ones count as 1 (the mid-range value).
+        corner : tuple of float, optional
+            Factors on the uncertain parameter groups of every point (empty: nominal parameters).
+
+        Returns
+        -------
+        list of EnvelopePoint
+            The grid points, case by case (in the order of :attr:`cases`), ``prod(counts)`` per case.
+        """
         out = []
         counts = list(counts)[: len(self.names)] + [1] * max(0, len(self.names) - len(counts))  # missing: mid-range
         for case in self.cases:
@@ -280,7 +351,14 @@ class Envelope:
         return out
 
     def describe(self) -> str:
-        """The envelope and its limits, one line per case."""
+        """The envelope and its limits, one line per case.
+
+        Returns
+        -------
+        str
+            A header with the stroke, load (and held-stroke) ranges, then one line per case with its
+            speed range [m/s] and its :meth:`FeedLimit.describe`.
+        """
         lines = [f"envelope: stroke {self.positions[0]:g}-{self.positions[1]:g}, load {self.masses[0]:g}-"
                  f"{self.masses[1]:g} kg" + (f", held stroke {self.held_positions[0]:g}-{self.held_positions[1]:g}"
                                              if self.held_positions is not None else "")]
@@ -317,6 +395,12 @@ def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: 
     params : mapping, optional
         Parameter overrides at which the limits are evaluated.
 
+    Returns
+    -------
+    Envelope
+        The box, one speed range ``(speed_min, v_max)`` [m/s] per case of ``cylinders x directions``,
+        with the feed limits it was checked against.
+
     Raises
     ------
     EnvelopeError
@@ -345,7 +429,25 @@ def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: 
 
 
 def payload_parameter(system: SystemModel, cylinder: str) -> str:
-    """The parameter name of the load mass on a cylinder (its load slot's payload)."""
+    """The parameter name of the load mass on a cylinder (its load slot's payload).
+
+    Parameters
+    ----------
+    system : SystemModel
+        An IEHEC circuit with a load that declares payload parameters.
+    cylinder : str
+        Cylinder name.
+
+    Returns
+    -------
+    str
+        The parameter name (its value is the load mass [kg]).
+
+    Raises
+    ------
+    ValueError
+        If the cylinder's load slot declares no payload parameter.
+    """
     role = iehec_topology(system, symbolic=True).cylinder(cylinder)
     load = system.topology.load
     name = load.slot(role.slot).payload if load is not None else None
@@ -411,6 +513,25 @@ def envelope_plant(system: SystemModel, point: EnvelopePoint,
     The machine rests on a stable branch, so when the first trim is unstable, or fails there, the
     trim is restarted from chamber pressures near the charge pressure and the first stable
     steady state is taken (the unstable one if no start finds another).
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC circuit.
+    point : EnvelopePoint
+        Where: active cylinder, direction, speed [m/s], stroke fraction, load [kg] (set on the
+        cylinder's payload parameter) and held stroke fraction.
+    params : mapping, optional
+        Parameter overrides (e.g. :meth:`UncertaintyBox.overrides` of the point's corner).
+
+    Returns
+    -------
+    G : control.StateSpace
+        The SISO loop plant, shaft-speed reference [rad/s] -> piston velocity in the pumping sense
+        [m/s], the held cylinders' states removed; open-loop unstable if no stable steady state was
+        found.
+    op : OperatingPoint
+        The trimmed operating point it was linearised at.
 
     Raises
     ------

@@ -86,10 +86,13 @@ class EnvelopeProblem:
 
     Parameters
     ----------
-    system : SystemModel
-        Open-loop IEHEC circuit.
+    system : SystemModel or None
+        Open-loop IEHEC circuit (``None`` only with a ``plant`` that does not need it).
     envelope : Envelope
+        The operating envelope: cases and coordinate ranges of the points.
     uncertainty : UncertaintyBox, optional
+        The uncertain parameter groups; its corners are searched next to the nominal model
+        (``None``: nominal model only).
     Ms_max : float
         Bound at nominal parameters.
     Ms_max_uncertain : float
@@ -160,6 +163,20 @@ class EnvelopeProblem:
     def response(self, point: EnvelopePoint) -> LoopResponse:
         """The plant's frequency response at a point (trimmed and linearised once, then cached).
 
+        Solver warnings printed during the trim are captured into :attr:`solver_messages`; an
+        infeasible point is cached too (its error is raised again on every call).
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            The point; its ``corner`` selects the uncertainty overrides.
+
+        Returns
+        -------
+        LoopResponse
+            Frequency response of the loop plant (shaft-speed reference [rad/s] -> piston velocity
+            [m/s]) on the problem's grid, with its poles.
+
         Raises
         ------
         InfeasiblePointError
@@ -205,6 +222,18 @@ class EnvelopeProblem:
 
     def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
         """``Ms`` of the loop at a point with the gains the controller applies there.
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            The point.
+        gains_at : callable
+            ``gains_at(point) -> (kp, ki)`` (:func:`gains_function`), [(rad/s)/(m/s)], [(rad/s)/m].
+
+        Returns
+        -------
+        float
+            Maximum sensitivity ``max_w |1 / (1 + G C)|`` [-] (``inf`` if the closed loop is unstable).
 
         Raises
         ------

@@ -53,7 +53,28 @@ _Range = Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_
 
 @dataclass(frozen=True)
 class EnvelopeSpec:
-    """The ``[envelope]`` table (see the module docstring)."""
+    """The ``[envelope]`` table (see the module docstring).
+
+    Attributes
+    ----------
+    speed_min : float
+        Lowest speed of every case [m/s] (above the Stribeck region of the seal friction).
+    speed_max : float or "limit"
+        Highest speed [m/s], or ``"limit"``: each cylinder and direction up to its feed limit.
+    feed_margin : float
+        With ``"limit"``: fraction of the feed limit kept free (the PI's headroom).
+    speed_cap : float
+        The machine's speed limit [m/s] (thesis: 0.15 m/s); caps the ranges of ``"limit"``.
+    positions : tuple of float
+        Stroke-fraction range ``[low, high]`` of the active cylinder, in [0, 1].
+    masses : tuple of float
+        Load range ``[low, high]`` [kg].
+    held_positions : tuple of float or None
+        Stroke-fraction range of the held cylinder (loads that couple the cylinders: the crane);
+        ``None``: the held cylinders stay at their initial state.
+    grid : tuple of int
+        Points per coordinate of the initial design grid (speed, stroke, load[, held stroke]).
+    """
 
     speed_min: float = 0.02
     speed_max: float | str = "limit"
@@ -67,7 +88,16 @@ class EnvelopeSpec:
 
 @dataclass(frozen=True)
 class UncertaintySpec:
-    """The ``[uncertainty]`` table: the bound at the corners and the factor ranges."""
+    """The ``[uncertainty]`` table: the bound at the corners and the factor ranges.
+
+    Attributes
+    ----------
+    Ms_max : float
+        ``Ms`` bound at every corner of the uncertainty box [-], > 1.
+    factors : dict of str to (float, float)
+        Group (:data:`~iehec_ocp.tuning.uncertainty.GROUPS`) or parameter name -> factor range
+        ``(low, high)`` (default :data:`DEFAULT_FACTORS`).
+    """
 
     Ms_max: float = 1.5
     factors: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_FACTORS))
@@ -75,13 +105,46 @@ class UncertaintySpec:
 
 @dataclass(frozen=True)
 class ScheduleSpec:
-    """The ``[schedule]`` table: nodes and the schedule file."""
+    """The ``[schedule]`` table: nodes and the schedule file.
+
+    Attributes
+    ----------
+    grid : ScheduleGrid
+        The schedule's nodes per axis and its refinement settings.
+    output : pathlib.Path or None
+        The schedule file ``iehec-ocp tune --write-gains`` writes (resolved against the spec file's
+        folder); ``None``: the schedule goes only into the run's output folder.
+    """
 
     grid: ScheduleGrid = ScheduleGrid()
     output: Path | None = None
 
 
 class EnvelopeTable(SpecModel):
+    """Layout of the ``[envelope]`` table of a tuning spec (validated; :func:`envelope_spec` converts it).
+
+    Attributes
+    ----------
+    speed_min : float
+        Lowest speed of every case [m/s] (above the Stribeck region of the seal friction).
+    speed_max : float or "limit"
+        Highest speed [m/s], or ``"limit"``: each cylinder and direction up to its feed limit.
+    feed_margin : float
+        With ``"limit"``: fraction of the feed limit kept free (the PI's headroom).
+    speed_cap : float
+        The machine's speed limit [m/s] (thesis: 0.15 m/s); caps the ranges of ``"limit"``.
+    positions : list of float
+        Stroke-fraction range ``[low, high]`` of the active cylinder, in [0, 1].
+    masses : list of float
+        Load range ``[low, high]`` [kg].
+    held_positions : list of float or None
+        Stroke-fraction range of the held cylinder (loads that couple the cylinders: the crane);
+        ``None``: the held cylinders stay at their initial state.
+    grid : list of int
+        Points per coordinate of the initial design grid (speed, stroke, load[, held stroke]), 3 or 4
+        values in 1-9.
+    """
+
     speed_min: float = Field(0.02, gt=0, le=0.15, description="lowest speed [m/s]")
     speed_max: Annotated[float, Field(gt=0, le=0.15)] | Literal["limit"] = Field(
         "limit", description='highest speed [m/s] <= 0.15, or "limit" (each case up to its feed limit)')
@@ -96,12 +159,52 @@ class EnvelopeTable(SpecModel):
 
 
 class UncertaintyTable(SpecModel):
+    """Layout of the ``[uncertainty]`` table (:func:`uncertainty_spec` converts it).
+
+    Attributes
+    ----------
+    Ms_max : float
+        ``Ms`` bound at every corner of the uncertainty box [-], > 1.
+    factors : dict of str to list of float
+        Group (:data:`~iehec_ocp.tuning.uncertainty.GROUPS`) or parameter name -> factor range
+        ``(low, high)`` (default :data:`DEFAULT_FACTORS`).
+    """
+
     Ms_max: float = Field(1.5, gt=1, description="Ms bound at the corners of the uncertainty box")
     factors: dict[str, _Range] = Field(default_factory=lambda: {k: list(v) for k, v in DEFAULT_FACTORS.items()},
                                        description="group or parameter -> [low, high] factor")
 
 
 class RefineTable(SpecModel):
+    """Layout of the ``[refine]`` table: the refinement and certification settings.
+
+    :func:`refine_options` turns it into :class:`~iehec_ocp.tuning.envelope_problem.RefineOptions`,
+    whose docstring describes each setting in full.
+
+    Attributes
+    ----------
+    tolerance : float
+        Accepted excess of the worst ``Ms`` found over its bound [-], in [0, 0.5).
+    max_rounds : int
+        Largest number of tune-and-search rounds (1-50).
+    n_sample, n_starts : int
+        Latin-hypercube points per case and local searches, nominal model.
+    corner_sample, corner_starts : int
+        The same per (case, uncertainty corner), and local searches over all corners.
+    max_local : int
+        Evaluations per local search.
+    add_per_round : int
+        Largest number of points added to the design grid per round.
+    final_factor : int
+        Multiplier of the sample sizes in the final certification.
+    strict : bool
+        Back the gains off into the bounds after convergence and certify again.
+    backoff_margin : float
+        Margin below the bound the back-off aims at [-], in [0, 0.1).
+    seed : int
+        Seed of the samples.
+    """
+
     tolerance: float = Field(0.01, ge=0, lt=0.5)
     max_rounds: int = Field(8, ge=1, le=50)
     n_sample: int = Field(24, ge=0)
@@ -117,6 +220,24 @@ class RefineTable(SpecModel):
 
 
 class ScheduleSpecTable(SpecModel):
+    """Layout of the ``[schedule]`` table (:func:`schedule_spec` converts it).
+
+    Attributes
+    ----------
+    speeds : int
+        Schedule nodes per direction on the signed-speed axis (1-9).
+    loads : int
+        Schedule nodes on the load axis (1-9).
+    positions : int
+        Strokes of each node's initial design points (1-9).
+    add_per_round : int
+        Points added per refinement round.
+    max_rounds : int
+        Largest number of refinement rounds (1-100).
+    output : pathlib.Path or None
+        The schedule file ``iehec-ocp tune --write-gains`` writes, relative to the spec file.
+    """
+
     speeds: int = Field(3, ge=1, le=9, description="schedule nodes per direction")
     loads: int = Field(2, ge=1, le=9)
     positions: int = Field(3, ge=1, le=9, description="strokes of each node's design points")
@@ -126,7 +247,23 @@ class ScheduleSpecTable(SpecModel):
 
 
 def envelope_spec(t: EnvelopeTable) -> EnvelopeSpec:
-    """The validated table as an :class:`EnvelopeSpec`."""
+    """The validated table as an :class:`EnvelopeSpec`.
+
+    Parameters
+    ----------
+    t : EnvelopeTable
+        The ``[envelope]`` table.
+
+    Returns
+    -------
+    EnvelopeSpec
+        The same values, lists as tuples.
+
+    Raises
+    ------
+    ValueError
+        If ``positions`` or ``masses`` is not an increasing range ``[low, high]``.
+    """
     if t.positions[0] >= t.positions[1] or t.masses[0] >= t.masses[1]:
         raise ValueError("[envelope] positions and masses must be increasing ranges [low, high]")
     return EnvelopeSpec(t.speed_min, t.speed_max, t.feed_margin, t.speed_cap, tuple(t.positions), tuple(t.masses),
@@ -134,12 +271,36 @@ def envelope_spec(t: EnvelopeTable) -> EnvelopeSpec:
 
 
 def uncertainty_spec(t: UncertaintyTable) -> UncertaintySpec:
-    """The validated table as an :class:`UncertaintySpec`."""
+    """The validated table as an :class:`UncertaintySpec`.
+
+    Parameters
+    ----------
+    t : UncertaintyTable
+        The ``[uncertainty]`` table.
+
+    Returns
+    -------
+    UncertaintySpec
+        The bound and the factor ranges as ``(low, high)`` tuples.
+    """
     return UncertaintySpec(t.Ms_max, {k: (float(v[0]), float(v[1])) for k, v in t.factors.items()})
 
 
 def refine_options(t: RefineTable | None, grid: tuple[int, ...]) -> RefineOptions:
-    """:class:`RefineOptions` of the ``[refine]`` table (defaults without one) and the initial grid."""
+    """:class:`RefineOptions` of the ``[refine]`` table (defaults without one) and the initial grid.
+
+    Parameters
+    ----------
+    t : RefineTable or None
+        The ``[refine]`` table (``None``: every default).
+    grid : tuple of int
+        Points per coordinate of the initial design grid (the ``[envelope]`` table's ``grid``).
+
+    Returns
+    -------
+    RefineOptions
+        The refinement and certification settings.
+    """
     t = t or RefineTable()
     return RefineOptions(tolerance=t.tolerance, max_rounds=t.max_rounds, grid=grid, n_sample=t.n_sample,
                          n_starts=t.n_starts, corner_sample=t.corner_sample, corner_starts=t.corner_starts,
@@ -148,5 +309,16 @@ def refine_options(t: RefineTable | None, grid: tuple[int, ...]) -> RefineOption
 
 
 def schedule_spec(t: ScheduleSpecTable) -> ScheduleSpec:
-    """The validated table as a :class:`ScheduleSpec`."""
+    """The validated table as a :class:`ScheduleSpec`.
+
+    Parameters
+    ----------
+    t : ScheduleSpecTable
+        The ``[schedule]`` table.
+
+    Returns
+    -------
+    ScheduleSpec
+        Its nodes and refinement as a :class:`ScheduleGrid`, and the output file.
+    """
     return ScheduleSpec(ScheduleGrid(t.speeds, t.loads, t.positions, t.add_per_round, t.max_rounds), t.output)

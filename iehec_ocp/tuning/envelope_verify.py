@@ -49,7 +49,34 @@ def _at(gains: Gains, point: EnvelopePoint) -> PIGains:
 
 def envelope_step(system: SystemModel, loop: SystemModel, gains: Gains, point: EnvelopePoint,
                   params: Mapping[str, float] | None, step: float, duration: float) -> dict:
-    """Velocity-reference step of the closed loop ``loop`` at an envelope point (module docstring)."""
+    """Velocity-reference step of the closed loop ``loop`` at an envelope point (module docstring).
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC circuit (trimmed and linearised at the point).
+    loop : SystemModel
+        The closed loop of ``system`` with ``gains`` (:func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`).
+    gains : PIGains or GainSchedule
+        The gains of ``loop`` (a schedule is evaluated at the point for the linear prediction).
+    point : EnvelopePoint
+        Where the step starts.
+    params : mapping or None
+        Parameter overrides (the uncertainty corner's values), ``None``: nominal.
+    step : float
+        Change of the speed magnitude [m/s] (``> 0`` faster, ``< 0`` slower).
+    duration : float
+        Longest simulated time [s]; shortened so that the piston covers at most 80 % of the way to
+        the stroke end it moves towards (at least 0.1 s).
+
+    Returns
+    -------
+    dict
+        ``point`` (label), ``step`` [m/s], ``t`` [s], ``v`` and ``v_linear`` (velocity change in the
+        pumping sense [m/s], nonlinear and linear prediction, arrays on ``t``), ``overshoot``
+        (fraction), ``settling_time`` (2 % band) [s] and ``iae`` [m] of the response normalised to a
+        positive step, the same with suffix ``_linear``, and the gains ``kp``, ``ki`` applied there.
+    """
     G, op = envelope_plant(system, point, params)
     topo = iehec_topology(system, op.p)
     role = topo.cylinder(point.cylinder)
@@ -86,6 +113,20 @@ def comparison_iae(result: SimulationResult) -> tuple[float, float]:
     """IAE of the position error [m s] and of the velocity tracking [m] of a comparison-cycle run.
 
     The velocity error of each cylinder is weighted by its valve commands (as :func:`cycle_iae`).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run of the comparison cycle under the position loop
+        (:func:`~iehec_ocp.control.position.close_iehec_position_loop`; its ``ref.<cylinder>.error``
+        and ``ref.<cylinder>.v_ref`` outputs).
+
+    Returns
+    -------
+    position_iae : float
+        Time integral of the summed absolute position errors [m s].
+    velocity_iae : float
+        Time integral of the valve-weighted absolute velocity-tracking errors [m].
     """
     s = result.system
     topo = iehec_topology(s)
@@ -120,7 +161,15 @@ class EnvelopeVerification:
     certificates: dict[str, Any] = field(default_factory=dict)
 
     def table(self) -> str:
-        """Step IAE per point and the cycle numbers, one row per gain set."""
+        """Step IAE per point and the cycle numbers, one row per gain set.
+
+        Returns
+        -------
+        str
+            A header, one row per gain set (step IAE [m] / overshoot [%] per point, thesis-cycle IAE
+            and growth ratio, comparison-cycle position and velocity IAE), one line per step point,
+            and the worst ``Ms`` of every certificate.
+        """
         lines = ["nonlinear verification (steps at the certificate's worst points; thesis and comparison cycles)"]
         head = "".join(f"{'step ' + str(k + 1) + ' IAE/OS':>18}" for k in range(len(self.points)))
         lines.append(f"{'gains':<20}{head}{'thesis IAE':>12}{'growth':>8}{'comp. pos':>11}{'comp. vel':>11}")
@@ -148,6 +197,32 @@ def verify_envelope(system: SystemModel, gain_sets: Mapping[str, Gains], points:
     """Steps at ``points`` and the thesis and comparison cycles for every gain set (module docstring).
 
     With ``envelope``, a point in the upper half of its case's speed range steps down (``-step``).
+
+    Parameters
+    ----------
+    system : SystemModel
+        Open-loop IEHEC circuit.
+    gain_sets : mapping of str to PIGains or GainSchedule
+        Label -> gain set; each is closed around ``system`` and verified.
+    points : sequence of EnvelopePoint
+        Where the steps start (e.g. the certificate's worst points).
+    corner_params : mapping, optional
+        Point -> its parameter overrides (the points of uncertainty corners); other points nominal.
+    step : float
+        Change of the speed magnitude of every step [m/s].
+    step_duration : float
+        Longest simulated time of each step [s] (:func:`envelope_step`).
+    cycle_duration : float
+        Length of the thesis cycle [s].
+    envelope : Envelope, optional
+        The envelope the points come from (sets the step direction; without it every step is ``+step``).
+    progress : bool
+        Print one line per gain set.
+
+    Returns
+    -------
+    EnvelopeVerification
+        The steps and cycle numbers per gain set label (``certificates`` left empty).
     """
     def signed(p: EnvelopePoint) -> float:
         if envelope is None or p.case not in envelope.speeds:

@@ -57,7 +57,18 @@ class LoopResponse:
         return self.growth_rate < 0.0
 
     def response(self, omega: np.ndarray) -> np.ndarray:
-        """``G(j w)`` at the angular frequencies ``omega`` [rad/s]."""
+        """``G(j w)`` at the angular frequencies ``omega`` [rad/s].
+
+        Parameters
+        ----------
+        omega : array_like
+            Angular frequencies [rad/s], scalar or 1-D.
+
+        Returns
+        -------
+        numpy.ndarray
+            Complex ``G(j w)``, shape ``(len(omega),)`` (``(1,)`` for a scalar).
+        """
         w = np.atleast_1d(np.asarray(omega, dtype=float))
         n = self.A.shape[0]
         if n == 0:
@@ -67,7 +78,21 @@ class LoopResponse:
         return (self.C @ x)[:, 0, 0] + self.D[0, 0]
 
     def stable(self, kp: float, ki: float) -> bool:
-        """Whether the unity-feedback loop with ``kp + ki/s`` is asymptotically stable (closed-loop poles)."""
+        """Whether the unity-feedback loop with ``kp + ki/s`` is asymptotically stable (closed-loop poles).
+
+        Parameters
+        ----------
+        kp : float
+            Proportional gain (plant input per output unit; [(rad/s)/(m/s)] for the velocity loop).
+        ki : float
+            Integral gain (the same per second; [(rad/s)/m] for the velocity loop).
+
+        Returns
+        -------
+        bool
+            ``True`` if every closed-loop pole has a negative real part (``False`` for an ill-posed
+            loop, ``1 + kp D = 0``).
+        """
         A, B, C, D = self.A, self.B, self.C, self.D
         den = 1.0 + kp * float(D[0, 0])
         if den == 0.0:
@@ -82,6 +107,21 @@ class LoopResponse:
         """Maximum sensitivity of the loop with ``kp + ki/s`` and its frequency [rad/s].
 
         ``inf`` (at frequency ``nan``) when the closed loop is not asymptotically stable.
+
+        Parameters
+        ----------
+        kp : float
+            Proportional gain (plant input per output unit; [(rad/s)/(m/s)] for the velocity loop).
+        ki : float
+            Integral gain (the same per second; [(rad/s)/m] for the velocity loop).
+
+        Returns
+        -------
+        Ms : float
+            ``max_w |1 / (1 + G (kp + ki / (j w)))|`` [-], the grid's maximum with the largest local
+            maxima refined.
+        omega : float
+            Frequency of the maximum [rad/s].
         """
         if not self.stable(kp, ki):
             return math.inf, math.nan

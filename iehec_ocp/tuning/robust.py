@@ -174,9 +174,22 @@ def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: fl
     Only the points within 0.05 of their bound at ``c = 1`` are evaluated (lowering both gains
     moves the loop away from -1 at the frequencies that set these peaks); ``c`` by bisection.
 
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The problem (its cached points with a stable steady state are the ones checked).
+    gains : PIGains or GainSchedule
+        The gains to back off.
+    margin : float
+        Margin below each point's bound to reach [-].
+
     Returns
     -------
-    gains, c
+    gains : PIGains or GainSchedule
+        The scaled gains (``gains`` itself if no scaling is needed).
+    c : float
+        The factor on ``kp`` and ``ki``, in (0, 1] (1: none); the halving stops near 1e-3, so a
+        bound no scaling meets returns that smallest factor.
     """
     # the visited points with a stable steady state (an unstable one has no Ms to bound: excluded, as in certify)
     pts = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse) and r.open_loop_stable]
@@ -201,9 +214,34 @@ def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: fl
 def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, cert: Certificate, *,
            rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = ()
            ) -> tuple[PIGains | GainSchedule, Certificate]:
-    """With ``options.strict``: back off and certify again (up to three times) until the worst found is at least
-    ``options.backoff_margin`` inside every bound (MIGO puts design points exactly on the bound, so a
-    point next to them can be a hair above it)."""
+    """With ``options.strict``: back off and certify again until the worst found is inside every bound.
+
+    Up to three times, the gains are backed off (:func:`back_off`) and certified again until the
+    worst found is at least ``options.backoff_margin`` inside every bound (MIGO puts design points
+    exactly on the bound, so a point next to them can be a hair above it).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and cached plants.
+    gains : PIGains or GainSchedule
+        The converged gains.
+    options : RefineOptions
+        ``strict``, ``backoff_margin``, ``seed`` and the search sizes of the new certificates.
+    cert : Certificate
+        The certificate of ``gains``.
+    rounds : sequence of RoundRecord
+        The refinement rounds (recorded in a new certificate).
+    design : sequence of EnvelopePoint
+        The final design grid (recorded in a new certificate).
+
+    Returns
+    -------
+    gains : PIGains or GainSchedule
+        The backed-off gains (``gains`` unchanged when not strict or already inside).
+    cert : Certificate
+        Their certificate, ``backoff`` the total factor applied.
+    """
     total = 1.0
     for k in range(3):
         inside = all(c.value <= c.bound - options.backoff_margin for c in [cert.nominal, *cert.corners])
@@ -224,6 +262,21 @@ def tune_design(problem: EnvelopeProblem, design: Sequence[EnvelopePoint], previ
     (all without previous gains); plants that then exceed their bound join the active set and MIGO
     runs again, so the result satisfies every design plant's bound.  Design points without a steady
     state, or with an unstable one, are skipped (the certificate reports them).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The problem (cached plants and bounds).
+    design : sequence of EnvelopePoint
+        The design points (nominal or at an uncertainty corner, each with its bound).
+    previous : PIGains, optional
+        The previous round's gains, to select the initial active set.
+
+    Returns
+    -------
+    PIDesign
+        The MIGO gains (``method="MIGO (envelope)"``), their loop metrics on the final active set's
+        plants, and in ``info`` the size of that set (``"active"``).
 
     Raises
     ------

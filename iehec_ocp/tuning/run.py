@@ -123,6 +123,15 @@ class TuningResult:
         Nonlinear step verification at each point (:func:`verify_steps`).
     cycle : dict
         Thesis-cycle verification: IAE and growth ratio of the tuned and the hand gains.
+    certificate : Certificate or None
+        Envelope tuning: the certificate of the tuned gains over the envelope.
+    gain_schedule : GainSchedule or None
+        Envelope tuning with a ``[schedule]`` table: the tuned gain schedule.
+    schedule_certificate : Certificate or None
+        The certificate of the gain schedule.
+    verification : EnvelopeVerification or None
+        Envelope tuning: the nonlinear verification of the gain sets
+        (:class:`~iehec_ocp.tuning.envelope_verify.EnvelopeVerification`).
     """
 
     spec: TuningSpec
@@ -419,7 +428,26 @@ def tune_cycle_iae(system: SystemModel, plants: list[control.StateSpace], *, Ms_
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, final: float) -> tuple[float, float, float]:
-    """Overshoot (fraction), 2 % settling time [s], IAE of ``final - y`` [m]."""
+    """Overshoot (fraction), 2 % settling time [s], IAE of ``final - y`` [m].
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time [s], increasing, from the step.
+    y : numpy.ndarray
+        The response on ``t`` (a velocity change [m/s] for the velocity loop), a step towards ``final``.
+    final : float
+        The step's final value (same unit as ``y``), > 0.
+
+    Returns
+    -------
+    overshoot : float
+        ``max(0, (max(y) - final) / final)`` [-].
+    settling_time : float
+        Last time ``y`` is outside ``final +- 2 %`` [s] (0 if never).
+    iae : float
+        Integral of ``|final - y|`` over ``t`` ([m] for a velocity in m/s).
+    """
     overshoot = max(0.0, (np.max(y) - final) / final)
     outside = np.abs(y - final) > 0.02 * abs(final)
     settle = float(t[np.nonzero(outside)[0][-1]]) if outside.any() else 0.0

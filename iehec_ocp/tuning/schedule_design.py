@@ -162,7 +162,12 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
 
     Returns
     -------
-    GainSchedule, Certificate
+    GainSchedule
+        Per cylinder a ``kp``/``ki`` table on the (signed speed, load) nodes, ``base`` for the rest;
+        backed off into the bounds with ``options.strict``.
+    Certificate
+        Its certificate over the envelope (nominal and every uncertainty corner), with the rounds
+        and the final design points of all nodes.
     """
     t0 = time.perf_counter()
     options, grid = options or RefineOptions(), grid or ScheduleGrid()

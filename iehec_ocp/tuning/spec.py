@@ -113,6 +113,17 @@ class TuningSpec:
         Most cycle simulations of the ``cycle_iae`` method.
     source : pathlib.Path or None
         The spec file read, named in messages.
+    envelope : EnvelopeSpec or None
+        The ``[envelope]`` table: tune over the continuous operating envelope instead of the grid
+        (``None``: grid tuning).
+    uncertainty : UncertaintySpec or None
+        The ``[uncertainty]`` table: the factor ranges and the bound at the box's corners.
+    refine : RefineTable or None
+        The ``[refine]`` table: refinement and certification settings (``None``: the defaults).
+    schedule : ScheduleSpec or None
+        The ``[schedule]`` table: also tune a gain schedule on speed and load.
+    compare : tuple of (str, pathlib.Path)
+        ``[verify] compare``: label and gains file of each gain set verified next to the tuned gains.
     """
 
     name: str

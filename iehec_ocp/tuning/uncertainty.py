@@ -84,7 +84,17 @@ def group_parameters(system: SystemModel, group: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class UncertainGroup:
-    """Parameters scaled together by one factor in ``[low, high]``."""
+    """Parameters scaled together by one factor in ``[low, high]``.
+
+    Attributes
+    ----------
+    name : str
+        Group name (one of :data:`GROUPS`) or the parameter's name.
+    parameters : tuple of str
+        The model parameters scaled by the group's factor.
+    low, high : float
+        Factor range on the nominal values [-], ``0 < low <= high``.
+    """
 
     name: str
     parameters: tuple[str, ...]
@@ -99,6 +109,7 @@ class UncertaintyBox:
     Attributes
     ----------
     groups : tuple of UncertainGroup
+        The groups, in the order of a corner's factors.
     nominal : Mapping[str, float]
         Nominal value of every parameter of the groups.
     """
@@ -112,11 +123,34 @@ class UncertaintyBox:
         return tuple(g.name for g in self.groups)
 
     def corners(self) -> list[tuple[float, ...]]:
-        """Every corner of the box (all combinations of the range ends), ``2^n`` factor tuples."""
+        """Every corner of the box (all combinations of the range ends), ``2^n`` factor tuples.
+
+        Returns
+        -------
+        list of tuple of float
+            One factor per group (in the order of :attr:`names`) per corner, ``2^n`` corners for
+            ``n`` groups, the last group's factor varying fastest.
+        """
         return [tuple(c) for c in itertools.product(*[(g.low, g.high) for g in self.groups])]
 
     def overrides(self, factors: Sequence[float]) -> dict[str, float]:
-        """Parameter values at a factor tuple (empty tuple: no overrides, the nominal model)."""
+        """Parameter values at a factor tuple (empty tuple: no overrides, the nominal model).
+
+        Parameters
+        ----------
+        factors : sequence of float
+            One factor per group (e.g. a corner), or empty.
+
+        Returns
+        -------
+        dict of str to float
+            Parameter name -> nominal value times its group's factor (in the parameter's SI unit).
+
+        Raises
+        ------
+        ValueError
+            If the number of factors is neither 0 nor the number of groups.
+        """
         if not len(factors):
             return {}
         if len(factors) != len(self.groups):
@@ -125,13 +159,30 @@ class UncertaintyBox:
                 for n in g.parameters}
 
     def describe_corner(self, factors: Sequence[float]) -> str:
-        """``beta_e x0.5, volumes x1.5, ...`` (``nominal`` for the empty tuple)."""
+        """``beta_e x0.5, volumes x1.5, ...`` (``nominal`` for the empty tuple).
+
+        Parameters
+        ----------
+        factors : sequence of float
+            One factor per group, or empty.
+
+        Returns
+        -------
+        str
+            The group names with their factors, or ``"nominal"``.
+        """
         if not len(factors):
             return "nominal"
         return ", ".join(f"{g.name} x{f:g}" for g, f in zip(self.groups, factors, strict=True))
 
     def describe(self) -> str:
-        """One line per group: range and parameters."""
+        """One line per group: range and parameters.
+
+        Returns
+        -------
+        str
+            A header with the numbers of groups and corners, then one line per group.
+        """
         lines = [f"uncertainty: {len(self.groups)} groups, {2 ** len(self.groups)} corners"]
         for g in self.groups:
             lines.append(f"  {g.name}: x{g.low:g} .. x{g.high:g} on {', '.join(g.parameters)}")

@@ -38,7 +38,19 @@ _BIG = 1e6  # stands for an unstable loop (inf) in the simplex, whose convergenc
 
 @dataclass(frozen=True)
 class Evaluation:
-    """One evaluated point: ``value = f(case, z)`` (``nan`` and a ``note`` when ``f`` failed)."""
+    """One evaluated point: ``value = f(case, z)`` (``nan`` and a ``note`` when ``f`` failed).
+
+    Attributes
+    ----------
+    case : Hashable
+        The discrete case.
+    z : tuple of float
+        The point in the case's box (clipped into it).
+    value : float
+        ``f(case, z)`` (``inf`` allowed; ``nan`` if ``f`` raised one of the ``failures``).
+    note : str
+        The first line of the failure's message (at most 200 characters), empty otherwise.
+    """
 
     case: Hashable
     z: tuple[float, ...]
@@ -86,7 +98,18 @@ class WorstCase:
         return [e for e in self.evaluations if e.failed]
 
     def top(self, n: int) -> list[Evaluation]:
-        """The ``n`` largest successful evaluations."""
+        """The ``n`` largest successful evaluations.
+
+        Parameters
+        ----------
+        n : int
+            How many.
+
+        Returns
+        -------
+        list of Evaluation
+            At most ``n`` evaluations that did not fail, largest value first.
+        """
         ok = [e for e in self.evaluations if not e.failed]
         return sorted(ok, key=lambda e: -e.value)[:n]
 
@@ -179,6 +202,8 @@ def search_worst(f: Callable[[Hashable, np.ndarray], float], cases: Sequence[Has
     Returns
     -------
     WorstCase
+        The largest value with its case and point, the local maxima and every distinct evaluation
+        of the given cases (failed ones included).
     """
     fc = _Cached(f, bounds, failures)
     if cache is not None:
