@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 
-_SUBMODULES = ("symbolic", "kinematics", "jacobians", "inverse", "geometry", "dynamics", "load")
+_SUBMODULES = ("symbolic", "kinematics", "jacobians", "inverse", "geometry", "mounts", "bodies", "dynamics", "load")
 
 
 def _owner(name: str) -> str | None:
