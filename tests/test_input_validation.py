@@ -18,10 +18,12 @@ from hypothesis import strategies as st
 from iehec_ocp.apps.sweep.engine import SweepSpec, run_sweep
 from iehec_ocp.control.gains import load_gains
 from iehec_ocp.control.velocity_pi import close_velocity_loop
+from iehec_ocp.io.cylinder_limits import cylinder_limits
 from iehec_ocp.io.errors import InputFileError
+from iehec_ocp.io.findings import RangeWarning
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule, ScheduleError
-from iehec_ocp.io.validation import RangeWarning, check_schedule, cylinder_limits
+from iehec_ocp.io.validation import check_schedule
 from iehec_ocp.model.smooth import CLOSED_CORNER, smooth_opening
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle

@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     1 the inputs were accepted but the run failed (the integrator gave up, or a piston left its
     stroke: the model left its valid range) or, for ``sweep`` and ``report``, some cases failed;
     130 interrupted (Ctrl-C).  Every error is one line on stderr; a
-    :class:`~iehec_ocp.io.validation.RangeWarning` too.  A command's output folder is replaced
+    :class:`~iehec_ocp.io.findings.RangeWarning` too.  A command's output folder is replaced
     only when its run completed (:mod:`iehec_ocp.io.output_folder`): after exit status 2, 130 or
     a failed run, ``--out`` is as it was.
 
@@ -340,8 +340,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import warnings
 
+    from iehec_ocp.io.findings import RangeWarning
     from iehec_ocp.io.interrupts import watch_interrupts
-    from iehec_ocp.io.validation import RangeWarning
 
     prefix = f"iehec-ocp {args.command}"
 

@@ -22,7 +22,8 @@ import tomli_w
 from iehec_ocp.components import COMPONENT_TYPES
 from iehec_ocp.io.errors import NO_VALUE, InputFileError, did_you_mean
 from iehec_ocp.io.files import read_toml, write_atomic
-from iehec_ocp.io.validation import RangeWarning, check_parameters
+from iehec_ocp.io.findings import RangeWarning
+from iehec_ocp.io.validation import check_parameters
 from iehec_ocp.loads.crane.load import CraneLoad
 from iehec_ocp.loads.mass import MassLoad
 from iehec_ocp.model.component import ParamSpec
@@ -154,7 +155,7 @@ class ModelFile:
         (:func:`~iehec_ocp.io.validation.check_parameters`): a load whose weight neither the circuit
         at its relief setting nor the end stop within its compliance can hold raises
         :class:`ModelFileError`; one the circuit cannot hold below its relief setting gives a
-        :class:`~iehec_ocp.io.validation.RangeWarning`.
+        :class:`~iehec_ocp.io.findings.RangeWarning`.
         """
         system = self.circuit.build()
         for f in check_parameters(system):

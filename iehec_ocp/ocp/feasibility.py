@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from iehec_ocp.io.validation import cylinder_limits
+from iehec_ocp.io.cylinder_limits import cylinder_limits
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import IehecTopology, iehec_topology
 from iehec_ocp.ocp.models import relief_setting

@@ -5,7 +5,7 @@ circuit can produce goes through them, and the run would report positions (and p
 real cylinder reaches.  :class:`StrokeMonitor` looks at the samples of each integration segment
 and returns a message naming the cylinder, the time, the position and the forces on it when a
 piston leaves its stroke by more than the compliance of
-:func:`~iehec_ocp.io.validation.cylinder_limits`; the simulator raises it as a
+:func:`~iehec_ocp.io.cylinder_limits.cylinder_limits`; the simulator raises it as a
 ``SimulationError``.
 """
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.io.validation import CylinderLimits, cylinder_limits
+from iehec_ocp.io.cylinder_limits import CylinderLimits, cylinder_limits
 from iehec_ocp.model.system import SystemModel
 
 __all__ = ["StrokeMonitor"]
