@@ -37,7 +37,8 @@ import numpy as np
 from slycot import ab09md
 from slycot.exceptions import SlycotResultWarning
 
-from iehec_ocp.analysis.trim import OperatingPoint, TrimError, holding_point, trim
+from iehec_ocp.analysis.operating_point import OperatingPoint, TrimError
+from iehec_ocp.analysis.trim import holding_point, trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 

@@ -6,117 +6,26 @@ through a given position, the shaft-speed reference solved for (CasADi
 Newton, then KINSOL, then a least-squares fallback; a second start in the
 other quadrant of thesis Fig. 3.2 for lowering loads).  :func:`holding_point`
 is the state with every valve closed and each piston holding its load.  A
-:class:`TrimError` names the residual that did not vanish.
+:class:`~iehec_ocp.analysis.operating_point.TrimError` names the residual that did not vanish.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.analysis.operating_point import OperatingPoint, TrimError
 from iehec_ocp.io.interrupts import raise_if_interrupted, watch_interrupts
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import CylinderRole, IehecTopology, iehec_topology
 
-__all__ = ["TrimError", "OperatingPoint", "trim", "holding_point", "TRIM_TOL"]
+__all__ = ["trim", "holding_point", "TRIM_TOL"]
 
 #: Largest accepted scaled residual ``|xdot_i| / nominal_i`` [1/s] of a trim point.
 TRIM_TOL = 1e-6
-
-
-class TrimError(ValueError):
-    """No steady state: the message names the residual that did not vanish."""
-
-
-# ---------------------------------------------------------------------------
-# operating point
-# ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class OperatingPoint:
-    """A steady state of a :class:`~iehec_ocp.model.system.SystemModel`.
-
-    Attributes
-    ----------
-    x, u, p : numpy.ndarray
-        State, input and parameter vectors (SI).
-    names : dict
-        ``{"states": ..., "inputs": ..., "params": ...}`` name tuples.
-    xdot : numpy.ndarray
-        ``f(x, u, p)`` at the point (zero except the piston positions'
-        ``dx/dt = v``).
-    residual : float
-        Largest scaled residual ``|xdot_i| / nominal_i`` [1/s] over the
-        equations that must vanish.
-    cylinder : str
-        Active cylinder (empty when all valves are closed).
-    info : dict
-        Solver facts (method, iterations, worst residual name).
-    """
-
-    x: np.ndarray
-    u: np.ndarray
-    p: np.ndarray
-    names: dict[str, tuple[str, ...]]
-    xdot: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    residual: float = 0.0
-    cylinder: str = ""
-    info: dict = field(default_factory=dict)
-
-    def state(self, name: str) -> float:
-        """Value of one state by name.
-
-        Parameters
-        ----------
-        name : str
-            State name, e.g. ``"lift.x"``.
-
-        Returns
-        -------
-        float
-            The state's value at the operating point (SI units of that state).
-        """
-        return float(self.x[self.names["states"].index(name)])
-
-    def input(self, name: str) -> float:
-        """Value of one input by name.
-
-        Parameters
-        ----------
-        name : str
-            Input name, e.g. ``"iehec.omega_ref"``.
-
-        Returns
-        -------
-        float
-            The input's value at the operating point (SI units of that input).
-        """
-        return float(self.u[self.names["inputs"].index(name)])
-
-    def table(self) -> str:
-        """Plain-text table of states (with their derivatives) and non-zero inputs.
-
-        Returns
-        -------
-        str
-            One line per state (value and derivative) and per non-zero input, with a header line.
-        """
-        lines = [f"{'state':<18}{'value':>14}{'d/dt':>14}"]
-        xdot = self.xdot if self.xdot.size == self.x.size else np.full(self.x.size, np.nan)
-        for n, v, d in zip(self.names["states"], self.x, xdot, strict=True):
-            if n.endswith(".p"):
-                lines.append(f"{n:<18}{v / 1e5:>10.4f} bar{d / 1e5:>10.3g} b/s")
-            else:
-                lines.append(f"{n:<18}{v:>14.6g}{d:>14.3g}")
-        lines.append(f"{'input':<18}{'value':>14}")
-        for n, v in zip(self.names["inputs"], self.u, strict=True):
-            if v != 0.0:
-                lines.append(f"{n:<18}{v:>14.6g}")
-        lines.append(f"max scaled residual {self.residual:.3g} 1/s")
-        return "\n".join(lines)
 
 
 def _valve_inputs(topo: IehecTopology, active: str | None, u_on: float) -> dict[str, float]:

@@ -38,7 +38,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from iehec_ocp.analysis.trim import TrimError, trim
+from iehec_ocp.analysis.operating_point import TrimError
+from iehec_ocp.analysis.trim import trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 

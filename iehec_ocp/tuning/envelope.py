@@ -37,7 +37,8 @@ import numpy as np
 
 from iehec_ocp.analysis.linearize import linearize
 from iehec_ocp.analysis.loop_states import held_states
-from iehec_ocp.analysis.trim import OperatingPoint, TrimError, trim
+from iehec_ocp.analysis.operating_point import OperatingPoint, TrimError
+from iehec_ocp.analysis.trim import trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import CylinderRole, iehec_topology
 

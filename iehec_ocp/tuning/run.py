@@ -28,7 +28,8 @@ from iehec_ocp.analysis.foptd import fit_foptd
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.analysis.linearize import linearize
 from iehec_ocp.analysis.loop_states import held_states
-from iehec_ocp.analysis.trim import OperatingPoint, trim
+from iehec_ocp.analysis.operating_point import OperatingPoint
+from iehec_ocp.analysis.trim import trim
 from iehec_ocp.control.gain_schedule import GainSchedule
 from iehec_ocp.control.gains import PIGains, load_gains
 from iehec_ocp.control.velocity_pi import close_velocity_loop
