@@ -10,7 +10,8 @@ import numpy as np
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.ocp.collocation import Collocation
 from iehec_ocp.ocp.modes import Mode
-from iehec_ocp.ocp.nlp import NlpResult, TranscribedNlp, Transcription
+from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
+from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.problem import OcpProblem, Target
 from iehec_ocp.ocp.verification import modes_to_schedule
 from iehec_ocp.simulation.simulator import SimulationError, Simulator

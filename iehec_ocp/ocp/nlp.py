@@ -1,4 +1,4 @@
-"""The transcribed NLP of the switching OCP: its result and the interface every transcription implements.
+"""The transcribed NLP of the switching OCP and the interface every transcription implements.
 
 A *transcription* (:class:`Transcription`: :class:`~iehec_ocp.ocp.collocation.Collocation`,
 :class:`~iehec_ocp.ocp.shooting.MultipleShooting`) builds a :class:`TranscribedNlp` for one
@@ -22,7 +22,6 @@ interface the pipeline uses: ``build`` / :meth:`TranscribedNlp.guess` from a tra
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Protocol
 
 import casadi as ca
@@ -33,73 +32,12 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.models import ConvexifiedModel, relief_setting
 from iehec_ocp.ocp.modes import Mode
+from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.signals import path_constraints
 from iehec_ocp.ocp.stages import dwell_groups, mode_stages, slot_share, stage_lower_bound, stage_segments
 
-__all__ = ["NlpResult", "Transcription", "TranscribedNlp"]
-
-
-@dataclass
-class NlpResult:
-    """Solution of one NLP (scaled back to SI where it matters).
-
-    Attributes
-    ----------
-    success : bool
-        IPOPT reported success (or an acceptable level).
-    status : str
-        IPOPT return status.
-    energy : float
-        IEHEC electric energy of the transcribed trajectory [J] (the integral of the
-        epigraph slack, or of the smoothed rule in shooting).
-    energy_exact : float
-        The same integral of ``max(P_h/eta_pump, P_h eta_regen)`` evaluated at the states
-        (equals ``energy`` at an optimum) [J].
-    regularisation : float
-        Regularisation term [J].
-    weights : ndarray (N, M)
-        Mode weights per slot.
-    omega_ref : ndarray (N,)
-        Shaft-speed reference per slot [rad/s].
-    slot_lengths : ndarray (N,)
-        Slot durations [s].
-    t, x : ndarray
-        Trajectory times [s] and states (SI, optimiser-model order), the initial point
-        first: the collocation points, or the shooting integrator's output grid.
-    iterations : int
-        IPOPT iterations.
-    wall : float
-        Solve wall time [s] (excluding construction).
-    build_wall : float
-        Construction wall time [s].
-    violation : dict
-        Largest violation per constraint group at the returned point.
-    primal : numpy.ndarray or None
-        The primal vector (for warm starts).
-    dual_g : numpy.ndarray or None
-        Constraint multipliers.
-    dual_x : numpy.ndarray or None
-        Bound multipliers.
-    """
-
-    success: bool
-    status: str
-    energy: float
-    energy_exact: float
-    regularisation: float
-    weights: np.ndarray
-    omega_ref: np.ndarray
-    slot_lengths: np.ndarray
-    t: np.ndarray
-    x: np.ndarray
-    iterations: int
-    wall: float
-    build_wall: float
-    violation: dict
-    primal: np.ndarray | None = None
-    dual_g: np.ndarray | None = None
-    dual_x: np.ndarray | None = None
+__all__ = ["Transcription", "TranscribedNlp"]
 
 
 class Transcription(Protocol):

@@ -11,7 +11,7 @@ from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp.baselines import ConventionalRun
 from iehec_ocp.ocp.correction import TargetCorrection
 from iehec_ocp.ocp.modes import Mode
-from iehec_ocp.ocp.nlp import NlpResult
+from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.verification import Verification, modes_to_schedule
 from iehec_ocp.simulation.energy import energy_account
