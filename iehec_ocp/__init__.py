@@ -67,7 +67,7 @@ _API = {
     "TuningSpec": "tuning.spec",
     "run_tuning": "tuning.run",
     "run_spec": "tuning.envelope_run",
-    "feed_limits": "tuning.envelope",
+    "feed_limits": "tuning.feed_limits",
     "make_envelope": "tuning.envelope",
     "EnvelopeProblem": "tuning.envelope_problem",
     "tune_envelope": "tuning.robust",

@@ -18,7 +18,8 @@ import pytest
 from iehec_ocp.analysis.frequency import loop_metrics
 from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable, load_schedule
 from iehec_ocp.control.gains import PIGains
-from iehec_ocp.tuning.envelope import Envelope, EnvelopeError, EnvelopePoint, envelope_plant, feed_limits, make_envelope
+from iehec_ocp.tuning.envelope import Envelope, EnvelopeError, EnvelopePoint, envelope_plant, make_envelope
+from iehec_ocp.tuning.feed_limits import feed_limits
 from iehec_ocp.tuning.robust import EnvelopeProblem, RefineOptions, certify, gains_function, tune_envelope
 from iehec_ocp.tuning.schedule_design import ScheduleGrid, tune_schedule
 from iehec_ocp.tuning.uncertainty import make_uncertainty
