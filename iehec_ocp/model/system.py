@@ -4,7 +4,9 @@ A :class:`SystemModel` is what :func:`iehec_ocp.model.netlist.Circuit.build`
 returns.  Simulation, linearisation, tuning and optimisation all use its
 ``casadi.Function`` objects ``f(x, u, p) -> xdot`` and ``h(x, u, p) -> y``
 (or its symbolic expressions, to compose closed loops); none reads a
-component's internals.
+component's internals.  Its value vectors by name (``params_with``, ``inputs_with``,
+``state_with``, ``state_with_positions``, ``evaluate_outputs``) come from the mixin
+:class:`~iehec_ocp.model.system_values.SystemValues`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+from iehec_ocp.model.system_values import SystemValues
 
 if TYPE_CHECKING:
     from iehec_ocp.model.topology import Topology
@@ -32,7 +36,7 @@ def _index(names: Sequence[str]) -> dict[str, int]:
 
 
 @dataclass(frozen=True, eq=False)
-class SystemModel:
+class SystemModel(SystemValues):
     """A continuous-time system ``xdot = f(x, u, p)``, ``y = h(x, u, p)``.
 
     Attributes
@@ -394,116 +398,6 @@ class SystemModel:
             The parameter's symbol in ``p``.
         """
         return self.p[self.param(name)]
-
-    # -- values ---------------------------------------------------------------
-    def params_with(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Default parameter vector with some values replaced (SI, by name).
-
-        Parameters
-        ----------
-        overrides : mapping, optional
-            Parameter name -> SI value.
-
-        Returns
-        -------
-        numpy.ndarray
-            A copy of ``p0`` with the overrides applied.
-        """
-        p = self.p0.copy()
-        for k, v in (overrides or {}).items():
-            p[self.param(k)] = v
-        return p
-
-    def inputs_with(self, values: Mapping[str, float] | None = None) -> np.ndarray:
-        """Nominal input vector with some values replaced (SI, by name).
-
-        Parameters
-        ----------
-        values : mapping, optional
-            Input name -> SI value.
-
-        Returns
-        -------
-        numpy.ndarray
-            A copy of ``u0`` with the values applied.
-        """
-        u = self.u0.copy()
-        for k, v in (values or {}).items():
-            u[self.input(k)] = v
-        return u
-
-    def state_with(self, values: Mapping[str, float] | None = None,
-                   base: np.ndarray | None = None) -> np.ndarray:
-        """Initial (or ``base``) state vector with some values replaced.
-
-        Parameters
-        ----------
-        values : mapping, optional
-            State name -> SI value.
-        base : numpy.ndarray, optional
-            State vector to start from (default ``x0``).
-
-        Returns
-        -------
-        numpy.ndarray
-            A copy of ``base`` with the values applied.
-        """
-        x = (self.x0 if base is None else np.asarray(base, float)).copy()
-        for k, v in (values or {}).items():
-            x[self.state(k)] = v
-        return x
-
-    def state_with_positions(self, positions: Mapping[str, float], p: np.ndarray | Mapping[str, float] | None = None,
-                             base: np.ndarray | None = None) -> np.ndarray:
-        """Initial (or ``base``) state with cylinders placed at stroke positions [m], at rest.
-
-        Parameters
-        ----------
-        positions : mapping
-            Cylinder name -> stroke position [m] (0 = retracted); the load's
-            states that carry each cylinder's motion are set (a mass load's
-            piston position, the crane's joint angle).
-        p : array_like or mapping, optional
-            Parameter vector or overrides (the crane's geometry maps strokes to angles).
-        base : array_like, optional
-            State to start from (default :attr:`x0`).
-
-        Returns
-        -------
-        numpy.ndarray
-            A copy of ``base`` with the cylinders' load states set.
-        """
-        x = self.state_with(None, base)
-        pv = self.params_with(p) if p is None or isinstance(p, Mapping) else np.asarray(p, float)
-        topo = self.topology
-        for name, pos in positions.items():
-            cyl = topo.cylinder(name)
-            if topo.load is None:
-                raise ValueError(f"{self.name}: no mechanical load to place {name!r}")
-            for s, v in topo.load.slot_state_values(self.param_names, pv, cyl.slot, float(pos), 0.0).items():
-                x[self.state(s)] = v
-        return x
-
-    def evaluate_outputs(self, x, u, p=None) -> dict[str, float]:
-        """All outputs at one point, as a name -> value dict.
-
-        Parameters
-        ----------
-        x : array_like
-            State vector (SI), length ``nx``.
-        u : array_like
-            Input vector (SI), length ``nu``.
-        p : array_like, optional
-            Parameter vector (default ``p0``).
-
-        Returns
-        -------
-        dict
-            Output name -> value (SI).
-        """
-        p = self.p0 if p is None else p
-        y = np.asarray(self.h(x, u, p)).ravel()
-        return dict(zip(self.output_names, y, strict=True))
 
     # -- composition ----------------------------------------------------------
     def extend(
