@@ -11,7 +11,7 @@ For every gain set (fixed gains or a schedule):
   moves towards it); overshoot, 2 % settling time and IAE of the nonlinear response, and the same of
   the linear prediction ``G (F + C) / (1 + G C)``;
 * the thesis cycle (section 7.1: +-0.1 m/s, valves alternating every 100 ms): velocity-tracking IAE
-  and the late/early error ratio (:func:`~iehec_ocp.tuning.run.cycle_iae`);
+  and the late/early error ratio (:func:`~iehec_ocp.tuning.cycle_tuning.cycle_iae`);
 * the comparison cycle (section 7.4: each cylinder 0.2 m in 5 s and back under the position loop
   around the velocity PI): IAE of the position error and of the velocity tracking.
 """
@@ -35,8 +35,9 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import comparison_cycle_iehec, thesis_cycle
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, recommended_tolerance
+from iehec_ocp.tuning.cycle_tuning import cycle_iae
 from iehec_ocp.tuning.envelope import Envelope, EnvelopePoint, envelope_plant
-from iehec_ocp.tuning.run import cycle_iae, step_metrics
+from iehec_ocp.tuning.run import step_metrics
 
 __all__ = ["EnvelopeVerification", "envelope_step", "comparison_iae", "verify_envelope"]
 
