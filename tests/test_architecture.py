@@ -1,6 +1,6 @@
 """The package layout keeps its architecture: layers import only downwards, no import
-cycles, no private names across modules, no star imports, small files and functions
-(docstrings not counted).
+cycles, no private names across modules, no star imports, small files (physical lines) and
+functions (docstrings not counted).
 
 Layers, bottom to top (a module may import its own layer and the layers below):
 model -> components -> loads -> io -> control -> simulation -> analysis -> tuning -> ocp -> mpc -> apps.
@@ -134,8 +134,8 @@ def test_no_star_imports():
 def _docstring_lines(tree: ast.Module) -> set[int]:
     """Line numbers of the module's, classes' and functions' docstrings.
 
-    The size limits are about code: tests/test_docstrings.py asks every public parameter and return
-    value to be documented, which took eight modules past 500 lines of text.
+    The function-size limit is about code: tests/test_docstrings.py asks every public parameter
+    and return value to be documented.  The file-size limit counts every physical line.
     """
     lines: set[int] = set()
     for node in ast.walk(tree):
@@ -149,12 +149,9 @@ def _docstring_lines(tree: ast.Module) -> set[int]:
 
 @pytest.mark.parametrize("limit", [MAX_FILE_LINES])
 def test_files_are_small(limit):
-    big = {}
-    for p, tree in _modules().values():
-        n = len(p.read_text().splitlines()) - len(_docstring_lines(tree))
-        if n > limit:
-            big[str(p.relative_to(PACKAGE))] = n
-    assert not big, f"files over {limit} lines (docstrings not counted): {big}"
+    big = {str(p.relative_to(PACKAGE)): n for p, _ in _modules().values()
+           if (n := len(p.read_text().splitlines())) > limit}
+    assert not big, f"files over {limit} lines: {big}"
 
 
 def test_functions_are_small():
