@@ -124,6 +124,18 @@ class MechanicalLoad:
         """Names of the (position-like, velocity-like) states that carry a slot's motion."""
         raise NotImplementedError
 
+    def tip_strokes(self, values: dict[str, float], x: float, z: float) -> dict[str, float]:
+        """Stroke positions [m] per slot that put the load's tip at ``(x, z)`` [m] in its plane.
+
+        Raises
+        ------
+        ValueError
+            The load has no tip, the point is out of reach, needs a singular pose or a stroke
+            beyond an end (the message says which).
+        """
+        raise ValueError(f"the {self.kind or type(self).__name__} load has no tip: tip targets need a load "
+                         "with a tip (the crane)")
+
     def slot_state_values(self, values: dict[str, float], slot: str, position: float,
                           velocity: float) -> dict[str, float]:
         """State values that put a slot's stroke at ``position`` [m] moving at ``velocity`` [m/s].

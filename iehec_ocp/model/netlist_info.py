@@ -110,6 +110,12 @@ class LoadInfo:
         values = {n[len("load."):]: float(v) for n, v in zip(param_names, p, strict=True) if n.startswith("load.")}
         return self.recipe.slot_state_values(values, slot, position, velocity)
 
+    def tip_strokes(self, param_names: Sequence[str], p: np.ndarray, x: float, z: float) -> dict[str, float]:
+        """Slot -> stroke position [m] putting the load's tip at ``(x, z)`` [m], at ``p``
+        (``ValueError`` naming why not: no tip, out of reach, singular, beyond a stroke)."""
+        values = {n[len("load."):]: float(v) for n, v in zip(param_names, p, strict=True) if n.startswith("load.")}
+        return self.recipe.tip_strokes(values, x, z)
+
 
 @dataclass(frozen=True)
 class CylinderInfo:

@@ -48,7 +48,8 @@ from iehec_ocp.loads.crane.geometry import (
     mount_from_pins,
     stroke_position,
 )
-from iehec_ocp.loads.crane.jacobians import singularity_measure
+from iehec_ocp.loads.crane.inverse import inverse_kinematics
+from iehec_ocp.loads.crane.jacobians import check_singularity, singularity_measure
 from iehec_ocp.loads.crane.kinematics import CraneLinks
 from iehec_ocp.model.component import InputSpec, ParamSpec, StateSpec
 from iehec_ocp.model.load import GRAVITY, MechanicalLoad, MechanicsEquations
@@ -65,6 +66,9 @@ __all__ = [
 ]
 
 _S = "crane."  # state / input prefix
+
+#: Smallest ``|sin(theta2 + delta)|`` of a tip target (about 3 deg from a singularity, section 4.7).
+TIP_SINGULAR_BAND = 0.05
 
 #: Default ``[load]`` values in model-file units (keys with unit suffix);
 #: the provenance of each is in ``models/crane_params.toml``.
@@ -386,6 +390,35 @@ class CraneLoad(MechanicalLoad):
         mount = mounts_from_params(values)[k - 1]
         theta = float(joint_angle_from_stroke(position, mount))
         return {f"{_S}theta{k}": theta, f"{_S}omega{k}": float(velocity / lever_arm(theta, mount))}
+
+    def tip_strokes(self, values: dict[str, float], x: float, z: float) -> dict[str, float]:
+        """Lift and tilt strokes [m] of the tip at ``(x, z)`` [m] (base frame, origin joint 1, z up).
+
+        Closed-form inverse kinematics on the working branch (elbow up, thesis section 4.5), the
+        singularity check of section 4.7 (``|sin(theta2 + delta)| >= 0.05``, about 3 deg from full
+        stretch or fully folded: the joint rates of a tip speed grow without bound there), the
+        stroke positions of the joint angles (law of cosines, the mounts' geometry).
+
+        Raises
+        ------
+        ValueError
+            Out of reach (distance and reachable annulus), a singular pose (angles, kind), or a
+            stroke beyond an end (which cylinder, how far).
+        """
+        links = links_from_params(values)
+        mounts = mounts_from_params(values)
+        q = inverse_kinematics(float(x), float(z), links, elbow="up")  # ValueError: out of reach
+        check_singularity(q, TIP_SINGULAR_BAND, links)  # SingularConfigurationError (a ValueError)
+        out = {}
+        for slot, mount, theta in zip(self.SLOTS, mounts, q, strict=True):
+            s = float(stroke_position(theta, mount))
+            stroke = float(mount.stroke)
+            if not -1e-3 <= s <= stroke + 1e-3:  # 1 mm: the rounding of a target given in mm
+                raise ValueError(f"tip ({x:.4g}, {z:.4g}) m needs the {slot} cylinder at {s * 1e3:.1f} mm "
+                                 f"(theta = {math.degrees(theta):.1f} deg), beyond its stroke 0 .. "
+                                 f"{stroke * 1e3:g} mm")
+            out[slot] = min(max(s, 0.0), stroke)
+        return out
 
     def _joint(self, slot: str) -> int:
         if slot not in self.SLOTS:
