@@ -69,7 +69,7 @@ def _run_with_pi(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params
     """Simulate valve commands and velocity references with the thesis's velocity PI, on the full model."""
     loop = close_velocity_loop(plant, gains if isinstance(gains, PIGains) else load_gains(gains))
     x0_loop = np.concatenate([x0, np.zeros(loop.nx - plant.nx)])
-    sim = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3)
+    sim = Simulator(loop, dt_out=2e-3)  # the model's converged tolerances (default_tolerances)
     res = sim.run(sched, problem.horizon, x0=x0_loop, params=params)
     relief = relief_setting(plant, params) - problem.relief_margin
     return assess_result(res, loop, problem, relief), sched
@@ -205,7 +205,7 @@ def conventional_baseline(problem: OcpProblem, plant: SystemModel, x_start: dict
     params = loop.params_with({k: v for k, v in problem.params.items() if k in loop.param_index})
     x0 = loop.state_with({f"ref.{c}.x": x_start[c] for c in names},
                          loop.state_with_positions({c: x_start[c] for c in names}, params))
-    res = Simulator(loop, rtol=1e-4, atol=1e-4, dt_out=2e-3).run(sched, problem.horizon, x0=x0, params=params)
+    res = Simulator(loop, dt_out=2e-3).run(sched, problem.horizon, x0=x0, params=params)
     topo = loop.topology
     errs = {f"{t.cylinder}@{t.time:g}s": float(np.interp(t.time, res.t, res[topo.cylinder(t.cylinder).position]))
             - t.position for t in problem.targets}

@@ -132,6 +132,11 @@ class CollocationNlp(TranscribedNlp):
             for j in range(self.d):
                 self._add_rows(Ym(self.Zc[j]), np.repeat(path.output_lower[:, None], self.K, 1).ravel(order="F"),
                                np.repeat(path.output_upper[:, None], self.K, 1).ravel(order="F"), "piston speed")
+        if path.limit_names:  # derived path signals (the tip speed), bounded from above at every point
+            Lm = path.limits.map(self.K)
+            for j in range(self.d):
+                upper = np.repeat(path.limit_upper[:, None], self.K, 1).ravel(order="F")
+                self._add_rows(Lm(self.Zc[j]), -np.inf, upper, "tip speed")
         for tp in path.output_targets:
             t = tp.target
             col = tp.boundary * self.E - 1
@@ -141,8 +146,9 @@ class CollocationNlp(TranscribedNlp):
     def _state_bounds(self) -> tuple[list, list]:
         """Variable bounds of the collocation states (scaled) and slacks; targets at the element end only."""
         K, d = self.K, self.d
-        lbz = np.repeat(self.path.state_lower[:, None], K, 1)
-        ubz = np.repeat(self.path.state_upper[:, None], K, 1)
+        slot_lb, slot_ub = self.path.slot_bounds(self.N)
+        lbz = np.repeat(slot_lb, self.E, 1)  # per slot (stroke margins, joint limits), every element of it
+        ubz = np.repeat(slot_ub, self.E, 1)
         for tp in self.path.targets:
             if tp.state is None:
                 continue
@@ -158,8 +164,8 @@ class CollocationNlp(TranscribedNlp):
                 for tp in self.path.targets:
                     if tp.state is not None:
                         col = tp.boundary * self.E - 1
-                        lj[tp.state, col] = self.path.state_lower[tp.state] / self.nom[tp.state]
-                        uj[tp.state, col] = self.path.state_upper[tp.state] / self.nom[tp.state]
+                        lj[tp.state, col] = slot_lb[tp.state, tp.boundary - 1] / self.nom[tp.state]
+                        uj[tp.state, col] = slot_ub[tp.state, tp.boundary - 1] / self.nom[tp.state]
             lb.append(lj.ravel(order="F"))
             ub.append(uj.ravel(order="F"))
         lb += [np.full(K, -np.inf)] * d

@@ -41,8 +41,9 @@ from iehec_ocp.ocp.pipeline import (
 from iehec_ocp.ocp.problem import TRANSCRIPTION_NAMES, OcpProblem, ProblemError
 from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solution import OcpSolution
+from iehec_ocp.ocp.tip_targets import resolve_tip_targets
 
-__all__ = ["Ocp", "initial_state", "TRANSCRIPTIONS", "transcription_for"]
+__all__ = ["Ocp", "initial_state", "problem_params", "check_joint_limits", "TRANSCRIPTIONS", "transcription_for"]
 
 #: Names of the transcriptions (``[solver] transcription`` of a problem file).
 TRANSCRIPTIONS = TRANSCRIPTION_NAMES
@@ -63,6 +64,36 @@ def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcrip
     if name == "shooting":
         return MultipleShooting()
     raise ProblemError(f"{problem.source}: [solver] transcription = {name!r}; allowed: {list(TRANSCRIPTIONS)}")
+
+
+def problem_params(plant: SystemModel, problem: OcpProblem) -> dict[str, float]:
+    """The parameter overrides of a problem: ``[params]``, and ``payload_kg`` on every payload parameter
+    of the load's slots (the crane's ``load.payload_mass``, each mass of a mass load)."""
+    out = dict(problem.params)
+    if problem.payload is not None:
+        load = plant.topology.load if plant.topology is not None else None
+        names = sorted({s.payload for s in load.slots if s.payload}) if load is not None else []
+        if not names:
+            raise ProblemError(f"{problem.source}: [problem] payload_kg: the model {plant.name} has no payload "
+                               "parameter")
+        out.update({n: float(problem.payload) for n in names if n not in problem.params})
+    return out
+
+
+def check_joint_limits(problem: OcpProblem, plant: SystemModel, x0: np.ndarray) -> None:
+    """The initial state within the joint limits (else a :class:`ProblemError` naming the joint)."""
+    load = plant.topology.load if plant.topology is not None else None
+    for cyl, (lo, hi) in problem.joint_limits.items():
+        if load is None:
+            break
+        try:
+            state = load.slot(plant.topology.iehec.cylinder(cyl).slot).position_state
+        except KeyError:
+            continue  # an unknown cylinder is named when the NLP is built
+        v = float(x0[plant.state(state)])
+        if not lo - 1e-9 <= v <= hi + 1e-9:
+            raise ProblemError(f"{problem.source}: [constraints.joint_limits_deg] {cyl} = [{np.degrees(lo):g}, "
+                               f"{np.degrees(hi):g}] deg: the initial pose has {state} = {np.degrees(v):.2f} deg")
 
 
 def initial_state(plant: SystemModel, problem: OcpProblem, params: np.ndarray) -> np.ndarray:
@@ -93,7 +124,8 @@ class Ocp:
     conventional : SystemModel, optional
         The valve-controlled baseline circuit (open loop); without it no conventional reference.
     gains : PIGains, optional
-        Velocity-PI gains of the reference schedules (default: ``design/thesis_pi.toml``).
+        Velocity-PI gains of the reference schedules (default: the problem's ``[problem] gains`` file,
+        else ``design/thesis_pi.toml``).
 
     Raises
     ------
@@ -103,16 +135,19 @@ class Ocp:
 
     def __init__(self, plant: SystemModel, problem: OcpProblem, *, transcription: Transcription | None = None,
                  conventional: SystemModel | None = None, gains: PIGains | None = None):
-        self.plant, self.problem, self.conventional = plant, problem, conventional
+        self.plant, self.conventional = plant, conventional
         self.transcription = transcription if transcription is not None else transcription_for(problem)
-        self.gains = gains if gains is not None else load_gains(DEFAULT_GAINS)
+        self.gains = gains if gains is not None else load_gains(problem.gains or DEFAULT_GAINS)
         try:
-            self.params = plant.params_with(problem.params)
+            self.params = plant.params_with(problem_params(plant, problem))
             self.x0 = initial_state(plant, problem, self.params)
         except KeyError as exc:
             raise ProblemError(f"{problem.source}: {exc.args[0]}") from None
+        #: the problem with its tip targets resolved into cylinder targets (inverse kinematics)
+        self.problem = problem = resolve_tip_targets(problem, plant, self.params)
         self.topology = iehec_topology(plant, self.params)
         check_problem_feasibility(problem, plant, self.x0, self.params, self.topology)
+        check_joint_limits(problem, plant, self.x0)
         self.modes = build_modes(self.topology, problem.valves)
         self.model = optimiser_model(plant, self.topology)  # quasi-static valves: relaxation, first re-solves
         self.x0_model = self.x0[self.model.metadata["kept_states"]]

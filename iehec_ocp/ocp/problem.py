@@ -42,6 +42,23 @@ A problem file is a TOML document::
     position_mm = 200.0
     tolerance_mm = 5.0
 
+    [[targets]]                # or a tip target (a load with a tip: the crane), its plane's (x, z)
+    time = 5.0
+    tip_x_mm = 5400.0
+    tip_z_mm = -700.0
+    tolerance_mm = 10.0        # distance of the tip from the point
+
+Crane keys (any load where they make sense)::
+
+    [problem]
+    gains = "velocity_pi_crane_tuned.toml"  # velocity-PI gains of the reference schedules
+    payload_kg = 250.0         # the load's payload parameter(s) (the crane's log at the tip)
+    [constraints]
+    stroke_margin_mm = 2.0     # every cylinder this far from its end stops, from its first target on
+    tip_speed_max = 0.6        # |tip velocity| [m/s]
+    [constraints.joint_limits_deg]
+    lift = [-26.0, 80.0]       # the angle of the joint a cylinder drives [deg]
+
 Every error names the file, the key and the value (:class:`ProblemError`, an
 :class:`~iehec_ocp.io.errors.InputFileError`); the file's layout is validated by
 :func:`iehec_ocp.io.specs.load_spec`.  A problem built in Python has no file: its ``model`` and
@@ -50,6 +67,7 @@ Every error names the file, the key and the value (:class:`ProblemError`, an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -59,16 +77,19 @@ from pydantic import Field
 from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
-__all__ = ["ProblemError", "Target", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS", "HESSIANS",
-           "STARTS", "TRANSCRIPTION_NAMES"]
+__all__ = ["ProblemError", "Target", "TipTarget", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS",
+           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
 #: Allowed values of ``[solver] hessian``.
 HESSIANS = ("limited-memory", "exact")
 #: Allowed warm starts of the relaxation (``[solver] starts``): the thesis's 100 ms alternation and the
-#: few-switch sequential schedule (:mod:`iehec_ocp.ocp.baselines`), both simulated with the velocity PI.
-STARTS = ("thesis", "sequential")
+#: few-switch sequential schedule (:mod:`iehec_ocp.ocp.baselines`), both simulated with the velocity PI,
+#: and a quasi-static smooth-motion trajectory (:mod:`iehec_ocp.ocp.warm_start`: calm, for the crane).
+STARTS = ("thesis", "sequential", "smooth")
+#: The default warm starts.
+DEFAULT_STARTS = ("thesis", "sequential")
 #: Allowed values of ``[solver] transcription`` (:func:`iehec_ocp.ocp.ocp.transcription_for`).
 TRANSCRIPTION_NAMES = ("collocation", "shooting")
 
@@ -99,6 +120,35 @@ class Target:
     tolerance: float
 
 
+@dataclass(frozen=True)
+class TipTarget:
+    """Target position of the load's tip at one time (the crane's grapple point).
+
+    Attributes
+    ----------
+    time : float
+        Time [s] (a multiple of the slot).
+    x, z : float
+        The point [m] in the load's plane (the crane's base frame: origin joint 1, x horizontal
+        towards the working side, z up).
+    tolerance : float
+        Admissible distance of the tip from the point [m].
+    index : int
+        Its ``[[targets]]`` number (1-based), for messages.
+    """
+
+    time: float
+    x: float
+    z: float
+    tolerance: float
+    index: int = 0
+
+    @property
+    def label(self) -> str:
+        """``tip@<t>s``."""
+        return f"tip@{self.time:g}s"
+
+
 @dataclass(frozen=True, kw_only=True)
 class OcpProblem:
     """An energy-optimal switching problem (see the module docstring for the file); SI values.
@@ -125,12 +175,24 @@ class OcpProblem:
     max_iter: int = 400
     valve_dynamics: bool = False
     switch_search: int = 0
-    starts: tuple[str, ...] = STARTS
+    starts: tuple[str, ...] = DEFAULT_STARTS
     transcription: str = "collocation"
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     source: str = "<problem>"
+    #: tip targets (resolved into cylinder targets by :func:`iehec_ocp.ocp.tip_targets.resolve_tip_targets`)
+    tip_targets: tuple[TipTarget, ...] = ()
+    #: velocity-PI gains file of the reference schedules (None: the solver's default)
+    gains: Path | None = None
+    #: payload [kg] (the load's payload parameters), None: the model's
+    payload: float | None = None
+    #: distance every cylinder keeps from its end stops from its first target on [m] (0: none)
+    stroke_margin: float = 0.0
+    #: largest tip speed [m/s] (None: no limit)
+    tip_speed_max: float | None = None
+    #: cylinder -> (lower, upper) angle of the joint it drives [rad]
+    joint_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     @property
     def n_slots(self) -> int:
@@ -154,6 +216,8 @@ class _ProblemTable(SpecModel):
     conventional_model: ExistingFile | None = None
     horizon: float = Field(gt=0, description="the horizon [s], > 0")
     slot: float = Field(gt=0, description="the slot length [s], > 0")
+    gains: ExistingFile | None = None
+    payload_kg: float | None = Field(None, ge=0)
 
 
 class _Constraints(SpecModel):
@@ -163,6 +227,9 @@ class _Constraints(SpecModel):
     min_dwell_ms: float | None = Field(None, ge=0)
     max_switches: int | None = Field(None, ge=0)
     valves: Literal[VALVE_OPTIONS] | None = None
+    stroke_margin_mm: float | None = Field(None, ge=0)
+    tip_speed_max: float | None = Field(None, gt=0)
+    joint_limits_deg: dict[str, tuple[float, float]] = {}
 
 
 class _Objective(SpecModel):
@@ -181,9 +248,11 @@ class _Solver(SpecModel):
 
 
 class _TargetTable(SpecModel):
-    cylinder: str = Field(description="a cylinder name of the model")
+    cylinder: str | None = Field(None, description="a cylinder name of the model")
     time: float = Field(gt=0, description="the time of the target [s], on the slot grid")
-    position_mm: float = Field(description="the target position [mm]")
+    position_mm: float | None = Field(None, description="the target position [mm]")
+    tip_x_mm: float | None = Field(None, description="the tip's target x [mm] (crane plane)")
+    tip_z_mm: float | None = Field(None, description="the tip's target z [mm] (up)")
     tolerance_mm: float = Field(5.0, gt=0)
 
 
@@ -198,7 +267,8 @@ class _ProblemFile(SpecModel):
 
 
 #: File keys in engineering units -> (field of OcpProblem, factor to SI).
-_SI = {"relief_margin_bar": ("relief_margin", 1e5), "p_min_bar": ("p_min", 1e5), "min_dwell_ms": ("min_dwell", 1e-3)}
+_SI = {"relief_margin_bar": ("relief_margin", 1e5), "p_min_bar": ("p_min", 1e5), "min_dwell_ms": ("min_dwell", 1e-3),
+       "stroke_margin_mm": ("stroke_margin", 1e-3)}
 
 
 def load_problem(path: str | Path) -> OcpProblem:
@@ -228,13 +298,35 @@ def load_problem(path: str | Path) -> OcpProblem:
             kw[name] = value * scale if scale else value
     if "starts" in kw:
         kw["starts"] = tuple(kw["starts"])
+    if "joint_limits_deg" in kw:
+        kw["joint_limits"] = {c: (math.radians(lo), math.radians(hi))
+                              for c, (lo, hi) in kw.pop("joint_limits_deg").items()}
     p = spec.problem
-    targets = tuple(Target(t.cylinder, t.time, 1e-3 * t.position_mm, 1e-3 * t.tolerance_mm) for t in spec.targets)
+    targets, tips = _targets(spec.targets, path)
     prob = OcpProblem(name=p.name or path.stem, model=p.model, conventional_model=p.conventional_model,
                       horizon=p.horizon, slot=p.slot, targets=targets, initial=dict(spec.initial),
-                      params=dict(spec.params), source=str(path), **kw)
+                      params=dict(spec.params), source=str(path), tip_targets=tips, gains=p.gains,
+                      payload=p.payload_kg, **kw)
     validate_problem(prob)
     return prob
+
+
+def _targets(tables: list[_TargetTable], path: Path) -> tuple[tuple[Target, ...], tuple[TipTarget, ...]]:
+    """Cylinder targets and tip targets of the ``[[targets]]`` tables (each one or the other)."""
+    targets, tips = [], []
+    for k, t in enumerate(tables):
+        where = f"[[targets]] #{k + 1}"
+        cyl = t.cylinder is not None or t.position_mm is not None
+        tip = t.tip_x_mm is not None or t.tip_z_mm is not None
+        if cyl == tip or (cyl and (t.cylinder is None or t.position_mm is None)) or \
+                (tip and (t.tip_x_mm is None or t.tip_z_mm is None)):
+            raise ProblemError("a target is either a cylinder position or a tip point", path=str(path), key=where,
+                               allowed="cylinder + position_mm, or tip_x_mm + tip_z_mm (with time, tolerance_mm)")
+        if cyl:
+            targets.append(Target(t.cylinder, t.time, 1e-3 * t.position_mm, 1e-3 * t.tolerance_mm))
+        else:
+            tips.append(TipTarget(t.time, 1e-3 * t.tip_x_mm, 1e-3 * t.tip_z_mm, 1e-3 * t.tolerance_mm, k + 1))
+    return tuple(targets), tuple(tips)
 
 
 def _choice(prob: OcpProblem, key: str, value, choices) -> None:
@@ -269,8 +361,18 @@ def validate_problem(prob: OcpProblem) -> None:
         _choice(prob, f"[solver] starts #{k + 1}", st, STARTS)
     _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
     _choice(prob, "[solver] transcription", prob.transcription, TRANSCRIPTION_NAMES)
-    if not prob.targets:
+    if not prob.targets and not prob.tip_targets:
         raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
+    for t in prob.tip_targets:
+        where = f"[[targets]] #{t.index}" if t.index else "[[targets]] (tip)"
+        if not 0 < t.time <= prob.horizon + 1e-9 or not _on_grid(t.time, prob.slot):
+            raise ProblemError(f"not on the slot grid in (0, horizon = {prob.horizon:g}] s (tip target)", path=src,
+                               key=f"{where} time", value=t.time)
+    for c, (lo, hi) in prob.joint_limits.items():
+        if not lo < hi:
+            raise ProblemError("empty range", path=src, key=f"[constraints.joint_limits_deg] {c}",
+                               value=[round(math.degrees(lo), 6), round(math.degrees(hi), 6)],
+                               allowed="[lower, upper], lower < upper")
     for k, t in enumerate(prob.targets):
         where = f"[[targets]] #{k + 1}"
         if not 0 < t.time <= prob.horizon + 1e-9:

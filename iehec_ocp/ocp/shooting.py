@@ -165,8 +165,7 @@ class ShootingNlp(TranscribedNlp):
         self._add_rows(zf - self.Z, 0.0, 0.0, "dynamics")
         self._control_rows()
         self._output_rows()
-        lbz = np.repeat(self.path.state_lower[:, None], N, 1)
-        ubz = np.repeat(self.path.state_upper[:, None], N, 1)
+        lbz, ubz = (b.copy() for b in self.path.slot_bounds(N))  # node i ends slot i
         for tp in self.path.targets:
             if tp.state is not None:
                 t, k, col = tp.target, tp.state, tp.boundary - 1
@@ -183,6 +182,9 @@ class ShootingNlp(TranscribedNlp):
             self._add_rows(path.outputs.map(self.N)(self.Z),
                            np.repeat(path.output_lower[:, None], self.N, 1).ravel(order="F"),
                            np.repeat(path.output_upper[:, None], self.N, 1).ravel(order="F"), "piston speed")
+        if path.limit_names:
+            self._add_rows(path.limits.map(self.N)(self.Z), -np.inf,
+                           np.repeat(path.limit_upper[:, None], self.N, 1).ravel(order="F"), "tip speed")
         for tp in path.output_targets:
             t = tp.target
             self._add_rows(path.function((tp.signal,))(self.Z[:, tp.boundary - 1]), t.position - t.tolerance,

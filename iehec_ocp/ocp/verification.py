@@ -9,7 +9,7 @@ reported.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.modes import Mode
 from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.tip_targets import tip_errors
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
@@ -52,6 +53,12 @@ class Verification:
         Oil over the main relief valve [m^3] (0 if it stays closed).
     violations : dict
         Constraint name -> amount by which it is violated (0 = met).
+    tip_errors : dict
+        ``"tip@<t>s"`` -> distance of the tip from each tip target's point [m] (the cylinder targets
+        they were resolved into carry the tolerance).
+    balance : float
+        ``|residual| / |electric energy|`` of the energy account (the account closes to the
+        integration tolerance).
     """
 
     result: SimulationResult
@@ -67,6 +74,8 @@ class Verification:
     max_speed: float
     relief_volume: float
     violations: dict
+    tip_errors: dict = field(default_factory=dict)
+    balance: float = 0.0
 
     @property
     def feasible(self) -> bool:
@@ -92,8 +101,12 @@ def modes_to_schedule(modes: tuple[Mode, ...], slot_modes, slot_lengths, omega_r
 
 
 def verify_schedule(plant: SystemModel, problem: OcpProblem, schedule: Schedule, x0: np.ndarray,
-                    params: np.ndarray, *, p_max: float, rtol: float = 1e-4) -> Verification:
-    """Replay ``schedule`` on the full model and check targets and constraints."""
+                    params: np.ndarray, *, p_max: float, rtol: float | None = None) -> Verification:
+    """Replay ``schedule`` on the full model and check targets and constraints.
+
+    ``rtol`` (with ``atol = rtol``) overrides the model's converged tolerances
+    (:func:`~iehec_ocp.simulation.simulator.default_tolerances`: the crane's boom modes need rtol
+    1e-6, atol 1e-7; at 1e-4 a crane cycle's energy is off by an order of magnitude)."""
     sim = Simulator(plant, rtol=rtol, atol=rtol, dt_out=2e-3)
     res = sim.run(schedule, problem.horizon, x0=x0, params=params)
     return assess_result(res, plant, problem, p_max)
@@ -120,8 +133,11 @@ def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem
     viol = {"pressure max": max(pmax - p_max, 0.0), "pressure min": max(problem.p_min - pmin, 0.0),
             "piston speed": max(vmax - problem.v_max, 0.0),
             "relief flow": relief_vol if relief_vol > 1e-9 else 0.0}  # m^3; below 1 mm^3 is numerical noise
+    tips = tip_errors(res, problem.tip_targets)
+    balance = abs(acc.residual) / max(abs(acc.electric.get("total", 0.0)), 1e-12)
     return Verification(res, acc.electric.get("iehec", 0.0), acc.electric.get("boost", 0.0), acc.electric_drawn,
-                        acc.electric_regenerated, acc.bound, errs, bool(met), pmax, pmin, vmax, relief_vol, viol)
+                        acc.electric_regenerated, acc.bound, errs, bool(met), pmax, pmin, vmax, relief_vol, viol,
+                        tips, balance)
 
 
 def main_relief_valves(plant: SystemModel) -> list[str]:
