@@ -133,7 +133,7 @@ def test_problem_starts_are_validated(tmp_path):
         load_problem(path)
     path.write_text(text.replace("[solver]", '[solver]\nstarts = ["sequential"]'))
     assert load_problem(path).starts == ("sequential",)
-    assert set(STARTS) == {"thesis", "sequential"}
+    assert set(STARTS) == {"thesis", "sequential", "smooth"}
 
 
 @pytest.mark.parametrize("name", ["asymmetric", "comparison"])

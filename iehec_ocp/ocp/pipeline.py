@@ -34,11 +34,12 @@ from iehec_ocp.ocp.parallel import available_workers, race, run_parallel
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
+from iehec_ocp.ocp.warm_start import smooth_motion_guess
 from iehec_ocp.simulation.simulator import SimulationError
 
 __all__ = ["OcpError", "OcpSetup", "References", "FixedModeOutcome", "MAX_CORRECTIONS", "reference_schedules",
-           "reference_guess", "solve_relaxation", "round_relaxation", "solve_slot_grid", "solve_fixed_modes",
-           "search_switches", "verify_and_correct"]
+           "reference_guess", "smooth_guess", "solve_relaxation", "round_relaxation", "solve_slot_grid",
+           "solve_fixed_modes", "search_switches", "verify_and_correct"]
 
 #: Newton steps of the full-model target correction (:func:`~iehec_ocp.ocp.correction.correct_targets`).
 MAX_CORRECTIONS = 3
@@ -160,6 +161,12 @@ def reference_guess(nlp: TranscribedNlp, base: Verification, modes: tuple[Mode, 
     return nlp.guess(r.t, x, om, weights=w)
 
 
+def smooth_guess(s: OcpSetup, nlp: TranscribedNlp) -> np.ndarray:
+    """Primal guess of the calm quasi-static trajectory (:func:`~iehec_ocp.ocp.warm_start.smooth_motion_guess`)."""
+    t, x, om, w = smooth_motion_guess(s.model, s.topology, s.tight, s.modes, s.params, s.x0_model, p_max=nlp.p_max)
+    return nlp.guess(t, x, om, weights=w)
+
+
 def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, TranscribedNlp]:
     """The relaxed NLP from every warm start of ``problem.starts`` at once; the best local optimum.
 
@@ -170,7 +177,8 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     prob = s.problem
     nlp = s.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
     bases = {"thesis": refs.thesis, "sequential": refs.sequential}
-    guesses = [reference_guess(nlp, bases[name], s.modes, s.topology.pump) for name in prob.starts]
+    guesses = [smooth_guess(s, nlp) if name == "smooth" else reference_guess(nlp, bases[name], s.modes, s.topology.pump)
+               for name in prob.starts]
     s.log(f"[2/5] relaxed OCP: {nlp.nlp['x'].numel()} variables, {nlp.nlp['g'].numel()} constraints "
           f"({s.transcription.describe()}, {s.hessian or prob.hessian} Hessian), built in {nlp.build_wall:.2f} s; "
           f"warm starts {', '.join(prob.starts)} (on {min(available_workers(), len(guesses))} processes)")
