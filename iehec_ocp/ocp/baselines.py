@@ -204,7 +204,11 @@ def conventional_baseline(problem: OcpProblem, plant: SystemModel, x_start: dict
         raise ValueError(f"{plant.name}: the conventional circuit has no cylinder {missing}; it drives {names}")
     times, vel = straight_paths(problem, {c: x_start[c] for c in names})
     sched = Schedule(times, {f"{c}.v_avg": vel[c] for c in names})
-    params = loop.params_with({k: v for k, v in problem.params.items() if k in loop.param_index})
+    over = dict(problem.params)
+    load = plant.topology.load if plant.topology is not None else None
+    if problem.payload is not None and load is not None:  # [problem] payload_kg on the same load parameters
+        over.update({f"{s.payload}": problem.payload for s in load.slots if s.payload and s.payload not in over})
+    params = loop.params_with({k: v for k, v in over.items() if k in loop.param_index})
     x0 = loop.state_with({f"ref.{c}.x": x_start[c] for c in names},
                          loop.state_with_positions({c: x_start[c] for c in names}, params))
     res = Simulator(loop, dt_out=2e-3).run(sched, problem.horizon, x0=x0, params=params)

@@ -70,7 +70,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -229,7 +229,7 @@ class _Constraints(SpecModel):
     valves: Literal[VALVE_OPTIONS] | None = None
     stroke_margin_mm: float | None = Field(None, ge=0)
     tip_speed_max: float | None = Field(None, gt=0)
-    joint_limits_deg: dict[str, tuple[float, float]] = {}
+    joint_limits_deg: dict[str, Annotated[list[float], Field(min_length=2, max_length=2)]] = {}
 
 
 class _Objective(SpecModel):

@@ -1,0 +1,188 @@
+"""Energy-optimal switching on the log crane (issue 12) on tiny problems.
+
+The tiny crane problem: 4 slots of 100 ms, modes none / lift / tilt, the tilt 15 mm in by 0.4 s
+(folding the jib up against gravity) with a 250 kg log at the tip, at most one switch.  The
+piston positions and speeds are outputs of the crane's joint states; the physical bound is the
+potential energy of boom, jib, extension and log.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from iehec_ocp.io.model_file import load_model
+from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
+from iehec_ocp.ocp.ocp import Ocp
+from iehec_ocp.ocp.problem import ProblemError, load_problem
+from iehec_ocp.ocp.signals import cylinder_positions, signal_function
+from iehec_ocp.ocp.verification import verify_schedule
+
+from .conftest import ROOT
+
+CRANE = ROOT / "models" / "iehec_crane.toml"
+
+TINY = """
+[problem]
+name = "crane_tiny"
+model = "MODEL"
+payload_kg = 250.0
+horizon = 0.4
+slot = 0.1
+[constraints]
+max_switches = 1
+[solver]
+elements_per_slot = 1
+max_iter = 300
+TARGETS
+"""
+
+TILT_TARGET = """
+[[targets]]
+cylinder = "tilt"
+time = 0.4
+position_mm = POS
+tolerance_mm = 4.0
+"""
+
+
+def _problem(tmp_path, targets: str, extra: str = ""):
+    path = tmp_path / "crane.toml"
+    path.write_text(TINY.replace("MODEL", str(CRANE)).replace("TARGETS", targets) + extra)
+    return load_problem(path)
+
+
+@pytest.fixture(scope="module")
+def crane():
+    return load_model(CRANE).system
+
+
+@pytest.fixture(scope="module")
+def tiny(crane, tmp_path_factory):
+    start = crane.initial_value("tilt.x")
+    problem = _problem(tmp_path_factory.mktemp("crane"), TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}"))
+    ocp = Ocp(crane, problem)
+    return ocp, ocp.solve(log=lambda m: None)
+
+
+def test_payload_is_a_problem_parameter(crane, tiny):
+    """``payload_kg`` sets the crane's ``load.payload_mass``: the log at the tip."""
+    ocp, _ = tiny
+    assert ocp.params[crane.param_index["load.payload_mass"]] == pytest.approx(250.0)
+    assert crane.p0[crane.param_index["load.payload_mass"]] == pytest.approx(0.0)
+
+
+def test_relaxed_below_integer_and_verified_above_the_physical_bound(tiny):
+    """Relaxed <= integer on the grid; the verified schedule meets the target on the full crane model,
+    costs more than the potential energy it stores (boom, jib, log) over eta_pump, and its energy
+    account closes."""
+    _, sol = tiny
+    assert sol.relaxed.success and sol.integer.success
+    grid = sol.grid if sol.grid is not None and sol.grid.success else sol.integer
+    assert sol.relaxed.energy <= grid.energy * (1 + 1e-6)
+    v = sol.verification
+    assert v.targets_met, sol.table()
+    assert v.feasible, sol.table()
+    assert v.bound > 0.0  # folding the jib up lifts jib, extension and log
+    assert v.energy_iehec >= v.bound
+    assert v.balance < 1e-4
+    assert v.energy_iehec < sol.thesis.energy_iehec
+
+
+def test_replayed_schedule_meets_the_target_on_the_full_crane_model(crane, tiny):
+    """The written schedule replayed from scratch by the simulator reaches the tilt target."""
+    ocp, sol = tiny
+    replay = verify_schedule(crane, ocp.problem, sol.to_schedule(), ocp.x0, ocp.params, p_max=sol.relaxed_p_max)
+    target = ocp.problem.targets[0]
+    reached = float(np.interp(target.time, replay.result.t, replay.result["tilt.x"]))
+    assert abs(reached - target.position) <= target.tolerance
+    assert replay.energy_iehec == pytest.approx(sol.verification.energy_iehec, rel=1e-3)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: the pipeline keeps the rounded sequence tilt x4 and its re-solve "
+                   "ends at 115.6 J, a worse local optimum of that sequence than the brute force's 100.0 J; the "
+                   "best sequence, lift x2 then tilt x2 (89.3 J), pre-loads the lift first: not found by CIA")
+def test_integer_optimum_equals_brute_force_on_the_crane(crane, tiny):
+    """Every admissible mode sequence (<= 1 switch, connecting the tilt) re-solved with the same
+    fixed-mode switching-time problem: the pipeline's integer optimum is the best of them."""
+    ocp, sol = tiny
+    s = ocp.setup(log=lambda m: None)
+    prob = tightened(s.problem, TOLERANCE_SHARE)
+    n, m = prob.n_slots, len(s.modes)
+    energies, failed = {}, {}
+    for seq in itertools.product(range(m), repeat=n):
+        if sum(a != b for a, b in itertools.pairwise(seq)) > prob.max_switches:
+            continue
+        if "tilt" not in {s.modes[k].cylinder for k in seq}:
+            continue
+        res, _ = fixed_mode_solve(s.model, prob, s.modes, s.params, s.x0_model, np.array(seq), sol.relaxed)
+        if not res.success:
+            res, _ = fixed_mode_solve(s.model, prob, s.modes, s.params, s.x0_model, np.array(seq), sol.relaxed,
+                                      ipopt_options={"mu_init": 1e-2})
+        (energies if res.success else failed)[seq] = res.energy if res.success else res.status
+    assert energies, f"no fixed-mode solve succeeded: {failed}"
+    assert sol.integer.energy <= min(energies.values()) * (1 + 5e-3)
+
+
+def test_tip_target_is_resolved_by_the_inverse_kinematics(crane, tmp_path):
+    """A tip target (x, z) becomes one cylinder target per cylinder whose strokes put the tip there."""
+    p = crane.params_with({"load.payload_mass": 250.0})
+    x = crane.state_with_positions({"lift": 0.02, "tilt": 0.76}, p)
+    tip = np.asarray(signal_function(crane, ("load.tip_x", "load.tip_y"), p)(x)).ravel()
+    problem = _problem(tmp_path, f"""
+[[targets]]
+time = 0.4
+tip_x_mm = {tip[0] * 1e3:.3f}
+tip_z_mm = {tip[1] * 1e3:.3f}
+tolerance_mm = 10.0
+""")
+    ocp = Ocp(crane, problem)
+    by_cyl = {t.cylinder: t for t in ocp.problem.targets}
+    assert by_cyl["lift"].position == pytest.approx(0.02, abs=1e-5)
+    assert by_cyl["tilt"].position == pytest.approx(0.76, abs=1e-5)
+    # the per-cylinder tolerances keep the tip within the 10 mm (first order)
+    assert all(0 < t.tolerance < 10e-3 for t in by_cyl.values())
+    start = cylinder_positions(crane, ocp.topology, ocp.x0, ocp.params)
+    assert start["lift"] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("x_mm, z_mm, words", [
+    (8000.0, 0.0, "out of reach"),
+    (5854.0, 0.0, "singular"),
+    (3000.0, 500.0, "beyond its stroke"),
+])
+def test_unreachable_or_singular_tip_target_names_it(crane, tmp_path, x_mm, z_mm, words):
+    """A tip target outside the reach, at a singular pose or beyond a stroke: a ProblemError naming
+    the file, the target and the point, not a traceback."""
+    problem = _problem(tmp_path, f"""
+[[targets]]
+time = 0.4
+tip_x_mm = {x_mm}
+tip_z_mm = {z_mm}
+tolerance_mm = 10.0
+""")
+    with pytest.raises(ProblemError, match=rf"crane\.toml: \[\[targets\]\] #1: tip \({x_mm:g}, {z_mm:g}\) mm at "
+                                           rf"0\.4 s cannot be reached: .*{words}"):
+        Ocp(crane, problem)
+
+
+def test_tip_target_on_a_load_without_tip_is_refused(tmp_path):
+    """The mass load has no tip: a tip target names that."""
+    mass = load_model(ROOT / "models" / "iehec_mass.toml").system
+    path = tmp_path / "mass.toml"
+    path.write_text(TINY.replace("MODEL", str(ROOT / "models" / "iehec_mass.toml")).replace("payload_kg = 250.0\n", "")
+                    .replace("TARGETS", "[[targets]]\ntime = 0.4\ntip_x_mm = 3000.0\ntip_z_mm = 0.0\n"))
+    with pytest.raises(ProblemError, match=r"\[\[targets\]\] #1: .*no tip"):
+        Ocp(mass, load_problem(path))
+
+
+def test_joint_limits_are_checked_at_the_initial_pose(crane, tmp_path):
+    """A joint limit the initial pose violates is named (joint, range, the pose's angle)."""
+    start = crane.initial_value("tilt.x")
+    problem = _problem(tmp_path, TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}"),
+                       "[constraints.joint_limits_deg]\nlift = [0.0, 80.0]\n")
+    with pytest.raises(ProblemError, match=r"joint_limits_deg\] lift = \[0, 80\] deg: the initial pose has "
+                                           r"crane\.theta1 = -25\.\d+ deg"):
+        Ocp(crane, problem)
