@@ -13,6 +13,7 @@ import itertools
 import numpy as np
 import pytest
 
+from iehec_ocp.apps.ocp_figures import ocp_figures
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.ocp import Ocp
@@ -104,6 +105,15 @@ def test_replayed_schedule_meets_the_target_on_the_full_crane_model(crane, tiny)
 @pytest.mark.xfail(strict=True, reason="measured: the pipeline keeps the rounded sequence tilt x4 and its re-solve "
                    "ends at 115.6 J, a worse local optimum of that sequence than the brute force's 100.0 J; the "
                    "best sequence, lift x2 then tilt x2 (89.3 J), pre-loads the lift first: not found by CIA")
+def test_crane_figures_are_written(tiny, tmp_path):
+    """Joint angles, energy breakdown with the bound, the crane at the target times, Fig. 7.7-7.9."""
+    _, sol = tiny
+    files = ocp_figures(sol, tmp_path)
+    names = {f.stem for f in files}
+    assert {"crane_joint_angles", "crane_energy_breakdown", "crane_poses_optimal", "modes_valves_speed"} <= names
+    assert all(f.stat().st_size > 0 and f.with_suffix(".pdf").exists() for f in files)
+
+
 def test_integer_optimum_equals_brute_force_on_the_crane(crane, tiny):
     """Every admissible mode sequence (<= 1 switch, connecting the tilt) re-solved with the same
     fixed-mode switching-time problem: the pipeline's integer optimum is the best of them."""

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from iehec_ocp.apps.ocp_crane_figures import crane_solution_figures, is_crane_solution
 from iehec_ocp.apps.plotting import new_figure, save_figure
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.ocp.solution import OcpSolution
@@ -31,7 +32,10 @@ def ocp_figures(solution: OcpSolution, out_dir: str | Path) -> list[Path]:
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [_modes_valves_speed(solution, out), _positions_pressures_power(solution, out)]
+    figs = [_modes_valves_speed(solution, out), _positions_pressures_power(solution, out)]
+    if is_crane_solution(solution):  # joint angles, the crane at its poses, where the energy goes
+        figs += crane_solution_figures(solution, out)
+    return figs
 
 
 def _omega_schedule(sol: OcpSolution) -> np.ndarray:
