@@ -117,6 +117,7 @@ def bench_cycle(name: str) -> dict:
     print(sol.table())
     saving = 1 - v.energy_iehec / thesis.energy_iehec
     checks = {"verified schedule < 120 s": wall < 120, "targets met on the full crane model": v.targets_met,
+              "constraints met on the full crane model": v.feasible,
               "never below the physical bound": v.energy_iehec >= v.bound,
               "below the sequential reference": v.energy_iehec < seq.energy_iehec,
               "energy balance closes to 1e-4": v.balance < 1e-4}
