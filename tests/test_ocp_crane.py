@@ -17,6 +17,7 @@ from iehec_ocp.apps.ocp_figures import ocp_figures
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.ocp import Ocp
+from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
 from iehec_ocp.ocp.verification import verify_schedule
@@ -102,9 +103,6 @@ def test_replayed_schedule_meets_the_target_on_the_full_crane_model(crane, tiny)
     assert replay.energy_iehec == pytest.approx(sol.verification.energy_iehec, rel=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the pipeline keeps the rounded sequence tilt x4 and its re-solve "
-                   "ends at 115.6 J, a worse local optimum of that sequence than the brute force's 100.0 J; the "
-                   "best sequence, lift x2 then tilt x2 (89.3 J), pre-loads the lift first: not found by CIA")
 def test_crane_figures_are_written(tiny, tmp_path):
     """Joint angles, energy breakdown with the bound, the crane at the target times, Fig. 7.7-7.9."""
     _, sol = tiny
@@ -114,6 +112,9 @@ def test_crane_figures_are_written(tiny, tmp_path):
     assert all(f.stat().st_size > 0 and f.with_suffix(".pdf").exists() for f in files)
 
 
+@pytest.mark.xfail(strict=True, reason="measured: the pipeline keeps the rounded sequence tilt x4 and its re-solve "
+                   "ends at 115.6 J, a worse local optimum of that sequence than the brute force's 100.0 J; the "
+                   "best sequence, lift x2 then tilt x2 (89.3 J), pre-loads the lift first: not found by CIA")
 def test_integer_optimum_equals_brute_force_on_the_crane(crane, tiny):
     """Every admissible mode sequence (<= 1 switch, connecting the tilt) re-solved with the same
     fixed-mode switching-time problem: the pipeline's integer optimum is the best of them."""
@@ -196,3 +197,22 @@ def test_joint_limits_are_checked_at_the_initial_pose(crane, tmp_path):
     with pytest.raises(ProblemError, match=r"joint_limits_deg\] lift = \[0, 80\] deg: the initial pose has "
                                            r"crane\.theta1 = -25\.\d+ deg"):
         Ocp(crane, problem)
+
+
+def test_tip_speed_limit_bounds_the_relaxed_trajectory(crane, tmp_path):
+    """``tip_speed_max`` adds ``|J_tip qdot|^2`` rows: the relaxed optimum keeps the tip below it at
+    every collocation point (the tip speed from the joint rates, differentiated tip outputs)."""
+    start = crane.initial_value("tilt.x")
+    limit = 0.2
+    path = tmp_path / "speed.toml"
+    text = TINY.replace("MODEL", str(CRANE)).replace("max_switches = 1", f"max_switches = 1\ntip_speed_max = {limit}")
+    path.write_text(text.replace("TARGETS", TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}")))
+    ocp = Ocp(crane, load_problem(path))
+    nlp = ocp.relaxed_nlp()
+    assert nlp.path.limit_names == ("tip.speed_sq",)
+    s = ocp.setup(log=lambda m: None)
+    res = nlp.solve(smooth_guess(s, nlp))
+    assert res.success, res.status
+    speed_sq = np.asarray(nlp.path.limits.map(res.x.shape[0])((res.x / nlp.path.nominal).T)).ravel()
+    assert speed_sq.max() <= limit ** 2 * (1 + 1e-4)
+    assert speed_sq.max() > 0.0  # the tip moves

@@ -127,6 +127,18 @@ class MechanicalLoad:
     def tip_strokes(self, values: dict[str, float], x: float, z: float) -> dict[str, float]:
         """Stroke positions [m] per slot that put the load's tip at ``(x, z)`` [m] in its plane.
 
+        Parameters
+        ----------
+        values : dict
+            The load's parameter values (SI, keys without the ``load.`` prefix).
+        x, z : float
+            The point [m] (the load's base frame, z up).
+
+        Returns
+        -------
+        dict
+            Slot -> stroke position [m].
+
         Raises
         ------
         ValueError

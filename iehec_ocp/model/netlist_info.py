@@ -111,8 +111,27 @@ class LoadInfo:
         return self.recipe.slot_state_values(values, slot, position, velocity)
 
     def tip_strokes(self, param_names: Sequence[str], p: np.ndarray, x: float, z: float) -> dict[str, float]:
-        """Slot -> stroke position [m] putting the load's tip at ``(x, z)`` [m], at ``p``
-        (``ValueError`` naming why not: no tip, out of reach, singular, beyond a stroke)."""
+        """Stroke positions putting the load's tip at a point of its plane.
+
+        Parameters
+        ----------
+        param_names : sequence of str
+            The system's parameter names.
+        p : ndarray
+            Its parameter vector.
+        x, z : float
+            The point [m].
+
+        Returns
+        -------
+        dict
+            Slot -> stroke position [m].
+
+        Raises
+        ------
+        ValueError
+            Naming why not: no tip, out of reach, singular, beyond a stroke.
+        """
         values = {n[len("load."):]: float(v) for n, v in zip(param_names, p, strict=True) if n.startswith("load.")}
         return self.recipe.tip_strokes(values, x, z)
 

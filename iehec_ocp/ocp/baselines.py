@@ -39,10 +39,10 @@ from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, assess_result
 from iehec_ocp.simulation.energy import energy_account
-from iehec_ocp.simulation.simulator import SimulationResult, Simulator
+from iehec_ocp.simulation.simulator import SimulationResult, Simulator, default_tolerances
 
 __all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes", "straight_paths",
-           "ConventionalRun", "conventional_baseline"]
+           "ConventionalRun", "conventional_baseline", "REFERENCE_RTOL", "reference_tolerances"]
 
 DEFAULT_GAINS = bundled_file(BUNDLED_GAINS)  #: the bundled thesis gains (beside the package, not the working folder)
 
@@ -66,12 +66,37 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(starts, refs)), gains)
 
 
+#: Integration tolerance of the PI reference runs (rtol = atol) on a load that converges at it (the mass
+#: loads: the relaxation's warm starts of issue 6 were measured on these runs).
+REFERENCE_RTOL = 1e-4
+
+
+def reference_tolerances(plant: SystemModel) -> tuple[float, float]:
+    """``(rtol, atol)`` of the PI reference runs: :data:`REFERENCE_RTOL`, or the load's recommended
+    tolerances when they are tighter than ``REFERENCE_RTOL / 10`` (the crane's, rtol 1e-6 and atol 1e-7:
+    its boom modes are not converged at 1e-4, a crane cycle's energy is then off by an order of magnitude).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model.
+
+    Returns
+    -------
+    tuple of float
+        ``(rtol, atol)``.
+    """
+    rtol, atol = default_tolerances(plant)
+    return (rtol, atol) if rtol < REFERENCE_RTOL / 10 else (REFERENCE_RTOL, REFERENCE_RTOL)
+
+
 def _run_with_pi(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray, sched: Schedule,
                  gains: PIGains | str | Path) -> tuple[Verification, Schedule]:
     """Simulate valve commands and velocity references with the thesis's velocity PI, on the full model."""
     loop = close_velocity_loop(plant, gains if isinstance(gains, PIGains) else load_gains(gains))
     x0_loop = np.concatenate([x0, np.zeros(loop.nx - plant.nx)])
-    sim = Simulator(loop, dt_out=2e-3)  # the model's converged tolerances (default_tolerances)
+    rtol, atol = reference_tolerances(plant)
+    sim = Simulator(loop, rtol=rtol, atol=atol, dt_out=2e-3)
     res = sim.run(sched, problem.horizon, x0=x0_loop, params=params)
     relief = relief_setting(plant, params) - problem.relief_margin
     return assess_result(res, loop, problem, relief), sched

@@ -67,8 +67,28 @@ def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcrip
 
 
 def problem_params(plant: SystemModel, problem: OcpProblem) -> dict[str, float]:
-    """The parameter overrides of a problem: ``[params]``, and ``payload_kg`` on every payload parameter
-    of the load's slots (the crane's ``load.payload_mass``, each mass of a mass load)."""
+    """The parameter overrides of a problem.
+
+    ``[params]``, and ``payload_kg`` on every payload parameter of the load's slots (the crane's
+    ``load.payload_mass``, each mass of a mass load) that ``[params]`` does not set.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (its load's slots).
+    problem : OcpProblem
+        The problem.
+
+    Returns
+    -------
+    dict
+        Parameter name -> value (SI).
+
+    Raises
+    ------
+    ProblemError
+        ``payload_kg`` on a model without a payload parameter.
+    """
     out = dict(problem.params)
     if problem.payload is not None:
         load = plant.topology.load if plant.topology is not None else None
@@ -81,7 +101,22 @@ def problem_params(plant: SystemModel, problem: OcpProblem) -> dict[str, float]:
 
 
 def check_joint_limits(problem: OcpProblem, plant: SystemModel, x0: np.ndarray) -> None:
-    """The initial state within the joint limits (else a :class:`ProblemError` naming the joint)."""
+    """Check that the initial state lies within the problem's joint limits.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The problem (``joint_limits``: cylinder -> angle range [rad]).
+    plant : SystemModel
+        The full model.
+    x0 : ndarray
+        Its initial state.
+
+    Raises
+    ------
+    ProblemError
+        Naming the joint, its range and the initial angle.
+    """
     load = plant.topology.load if plant.topology is not None else None
     for cyl, (lo, hi) in problem.joint_limits.items():
         if load is None:

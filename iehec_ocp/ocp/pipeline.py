@@ -162,7 +162,20 @@ def reference_guess(nlp: TranscribedNlp, base: Verification, modes: tuple[Mode, 
 
 
 def smooth_guess(s: OcpSetup, nlp: TranscribedNlp) -> np.ndarray:
-    """Primal guess of the calm quasi-static trajectory (:func:`~iehec_ocp.ocp.warm_start.smooth_motion_guess`)."""
+    """Primal guess of the calm quasi-static trajectory (:func:`~iehec_ocp.ocp.warm_start.smooth_motion_guess`).
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem's setup.
+    nlp : TranscribedNlp
+        The relaxed NLP the guess is for.
+
+    Returns
+    -------
+    ndarray
+        Its primal vector.
+    """
     t, x, om, w = smooth_motion_guess(s.model, s.topology, s.tight, s.modes, s.params, s.x0_model, p_max=nlp.p_max)
     return nlp.guess(t, x, om, weights=w)
 

@@ -36,8 +36,23 @@ TIP_SPEED = "tip.speed_sq"
 
 
 def tip_speed_expression(model: SystemModel, outputs: tuple[str, str] = ("load.tip_x", "load.tip_y")) -> ca.SX:
-    """``|d tip / dt|^2 = |(d tip / d x) xdot|^2`` [m^2/s^2]: the tip position outputs differentiated along
-    the dynamics (the tip depends on the joint angles only, whose rates are states)."""
+    """The squared tip speed ``|d tip / dt|^2 = |(d tip / d x) xdot|^2`` [m^2/s^2].
+
+    The tip position outputs differentiated along the dynamics (the tip depends on the joint angles
+    only, whose rates are states).
+
+    Parameters
+    ----------
+    model : SystemModel
+        A model with the tip outputs.
+    outputs : tuple of str
+        The tip's (x, z) outputs.
+
+    Returns
+    -------
+    casadi.SX
+        The expression in the model's symbols.
+    """
     tip = ca.vertcat(*[model.output_expr(n) for n in outputs])
     return ca.sumsqr(ca.mtimes(ca.jacobian(tip, model.x), model.xdot))
 
@@ -137,7 +152,18 @@ class PathConstraints:
         return self._functions[key]
 
     def slot_bounds(self, n_slots: int) -> tuple[np.ndarray, np.ndarray]:
-        """State bounds per slot, shape (nx, n_slots) each (SI)."""
+        """State bounds per slot (SI).
+
+        Parameters
+        ----------
+        n_slots : int
+            Number of slots.
+
+        Returns
+        -------
+        tuple of ndarray
+            Lower and upper bounds, shape (nx, n_slots) each.
+        """
         if self.slot_lower is None:
             return (np.repeat(self.state_lower[:, None], n_slots, 1), np.repeat(self.state_upper[:, None], n_slots, 1))
         return self.slot_lower, self.slot_upper

@@ -28,7 +28,24 @@ TIP_OUTPUTS = ("load.tip_x", "load.tip_y")
 
 
 def tip_jacobian(plant: SystemModel, params: np.ndarray, strokes: dict[str, float], step: float = 1e-4) -> np.ndarray:
-    """``d (tip_x, tip_z) / d stroke`` (2 x cylinders) at rest at the stroke positions, central differences."""
+    """The tip's Jacobian ``d (tip_x, tip_z) / d stroke`` at rest at the stroke positions (central differences).
+
+    Parameters
+    ----------
+    plant : SystemModel
+        A model with the tip outputs :data:`TIP_OUTPUTS`.
+    params : ndarray
+        Its parameter vector.
+    strokes : dict
+        Cylinder -> stroke position [m] (the pose).
+    step : float
+        Difference step [m].
+
+    Returns
+    -------
+    ndarray (2, n)
+        One column per cylinder of ``strokes``, in its order [m/m].
+    """
     F = signal_function(plant, TIP_OUTPUTS, params)
     names = list(strokes)
     J = np.zeros((2, len(names)))
@@ -44,6 +61,21 @@ def tip_jacobian(plant: SystemModel, params: np.ndarray, strokes: dict[str, floa
 
 def resolve_tip_targets(problem: OcpProblem, plant: SystemModel, params: np.ndarray) -> OcpProblem:
     """The problem with its tip targets replaced by cylinder targets (module docstring).
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The problem (its ``tip_targets``).
+    plant : SystemModel
+        The full model (its load's inverse kinematics and tip outputs).
+    params : ndarray
+        Its parameter vector (the payload does not move the tip; the pins and links do).
+
+    Returns
+    -------
+    OcpProblem
+        ``problem`` with one cylinder target per cylinder and tip target added (``problem`` itself
+        when it has no tip target).
 
     Raises
     ------
@@ -74,7 +106,20 @@ def resolve_tip_targets(problem: OcpProblem, plant: SystemModel, params: np.ndar
 
 
 def tip_errors(result, tips: tuple[TipTarget, ...]) -> dict[str, float]:
-    """``"tip@<t>s"`` -> distance of the simulated tip from its point [m] (the outputs ``load.tip_x/y``)."""
+    """Distance of the simulated tip from each tip target's point.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run of a model with the outputs :data:`TIP_OUTPUTS`.
+    tips : tuple of TipTarget
+        The tip targets.
+
+    Returns
+    -------
+    dict
+        ``"tip@<t>s"`` -> distance [m] at the target's time.
+    """
     out: dict[str, float] = {}
     for tt in tips:
         x = float(np.interp(tt.time, result.t, result[TIP_OUTPUTS[0]]))

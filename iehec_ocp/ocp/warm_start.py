@@ -60,6 +60,11 @@ def ramp_profile(tau: np.ndarray, ramp: float) -> tuple[np.ndarray, np.ndarray]:
         Normalised time in [0, 1].
     ramp : float
         Ramp fraction ``r`` of each end, in (0, 0.5].
+
+    Returns
+    -------
+    s, ds : ndarray
+        Travel fraction and its rate with respect to ``tau``.
     """
     tau = np.clip(np.asarray(tau, float), 0.0, 1.0)
     r = float(np.clip(ramp, 1e-6, 0.5))
@@ -83,6 +88,22 @@ def speed_limits(model: SystemModel, topology: IehecTopology, problem: OcpProble
     line when the larger chamber fills (the lift extending, the tilt extending: its ports are reversed),
     and the boost pumps deliver only their flow ``q`` (spec section 1: 10 L/min; the 1 L accumulator
     buffers a fraction of a litre).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The optimiser model (its boost pumps' flows).
+    topology : IehecTopology
+        The IEHEC roles (areas, displacement, ``n_max``).
+    problem : OcpProblem
+        The problem (``v_max``).
+    params : ndarray
+        Parameter vector of ``model``.
+
+    Returns
+    -------
+    dict
+        Cylinder -> (extending, retracting) speed limit [m/s].
     """
     topo = model.topology.at(params)
     boost = sum(model.quantity_value(f"{c.name}.q", params)
@@ -167,6 +188,7 @@ def smooth_motion_guess(model: SystemModel, topology: IehecTopology, problem: Oc
     problem : OcpProblem
         Targets, horizon and slots.
     modes : tuple of Mode
+        The switching modes.
     params, x0 : ndarray
         Parameter vector and initial state of ``model``.
     ramp_time : float
@@ -290,8 +312,25 @@ def settle_pressures(model: SystemModel, topology: IehecTopology, params: np.nda
 
     Parameters
     ----------
+    model : SystemModel
+        The optimiser model.
+    topology : IehecTopology
+        The IEHEC roles (lines, cylinders' chambers).
+    params : ndarray
+        Parameter vector of ``model``.
+    X : ndarray (n, nx)
+        States at the samples (SI); the pressures are the starting point.
+    U : ndarray (n, nu)
+        Inputs at the samples.
     accel : dict, optional
         State index of a load velocity state -> its target derivative at each sample.
+    iterations : int
+        Gauss-Newton iterations.
+
+    Returns
+    -------
+    ndarray (n, nx)
+        ``X`` with the settled pressures.
     """
     import casadi as ca
 

@@ -399,6 +399,18 @@ class CraneLoad(MechanicalLoad):
         stretch or fully folded: the joint rates of a tip speed grow without bound there), the
         stroke positions of the joint angles (law of cosines, the mounts' geometry).
 
+        Parameters
+        ----------
+        values : dict
+            The crane's parameter values (SI, keys without the ``load.`` prefix).
+        x, z : float
+            The tip point [m].
+
+        Returns
+        -------
+        dict
+            ``{"lift": s1, "tilt": s2}`` strokes [m].
+
         Raises
         ------
         ValueError
