@@ -67,15 +67,43 @@ class OperatingPoint:
     info: dict = field(default_factory=dict)
 
     def state(self, name: str) -> float:
-        """Value of one state by name."""
+        """Value of one state by name.
+
+        Parameters
+        ----------
+        name : str
+            State name, e.g. ``"lift.x"``.
+
+        Returns
+        -------
+        float
+            The state's value at the operating point (SI units of that state).
+        """
         return float(self.x[self.names["states"].index(name)])
 
     def input(self, name: str) -> float:
-        """Value of one input by name."""
+        """Value of one input by name.
+
+        Parameters
+        ----------
+        name : str
+            Input name, e.g. ``"iehec.omega_ref"``.
+
+        Returns
+        -------
+        float
+            The input's value at the operating point (SI units of that input).
+        """
         return float(self.u[self.names["inputs"].index(name)])
 
     def table(self) -> str:
-        """Plain-text table of states (with their derivatives) and non-zero inputs."""
+        """Plain-text table of states (with their derivatives) and non-zero inputs.
+
+        Returns
+        -------
+        str
+            One line per state (value and derivative) and per non-zero input, with a header line.
+        """
         lines = [f"{'state':<18}{'value':>14}{'d/dt':>14}"]
         xdot = self.xdot if self.xdot.size == self.x.size else np.full(self.x.size, np.nan)
         for n, v, d in zip(self.names["states"], self.x, xdot, strict=True):
@@ -193,6 +221,7 @@ def trim(
     params: Mapping[str, float] | np.ndarray | None = None,
     x_guess: np.ndarray | Mapping[str, float] | None = None,
     tol: float = TRIM_TOL,
+    hold: Mapping[str, float] | None = None,
 ) -> OperatingPoint:
     """Steady motion of the open-loop plant with one cylinder selected.
 
@@ -230,10 +259,18 @@ def trim(
         and the flow ``A v / (V_p eta_vol)``.
     tol : float, optional
         Largest accepted scaled residual ``|xdot_i| / nominal_i`` [1/s].
+    hold : mapping, optional
+        States held at given values (SI) whose equations are dropped: a
+        *quasi-steady* point of the fast states with these slow ones frozen,
+        e.g. ``{"charge.p": 20e5}`` (the accumulator's pressure changes over
+        seconds; the boost pump cannot feed a fast lift's differential flow
+        for long, so without it no steady state exists there).  Their drift
+        stays in :attr:`OperatingPoint.xdot`.
 
     Returns
     -------
     OperatingPoint
+        The steady state ``x``, inputs ``u``, parameters ``p`` and the scaled residual of the solve.
 
     Raises
     ------
@@ -256,7 +293,6 @@ def trim(
     if not 0.0 <= position <= role.stroke:
         raise ValueError(f"position {position} m is outside the stroke [0, {role.stroke}] of {cylinder!r}")
     u = system.inputs_with({**(inputs or {}), **_valve_inputs(topo, cylinder, topo.u_max)})
-    i_ref = system.input(f"{topo.pump}.omega_ref")
     i_omega = system.state(f"{topo.pump}.omega")
     x, given = _start_state(system, x_guess)
     x_fill = x.copy()
@@ -266,21 +302,34 @@ def trim(
             x[i] = x_fill[i]
     _check_reachable(topo, cylinder, speed, x_fill[i_omega])
 
+    held = {system.state(n): float(v) for n, v in (hold or {}).items()}
+    return _two_starts(system, topo, role, x, u, p, (position, speed), held, bool(given), tol)
+
+
+def _two_starts(system: SystemModel, topo: IehecTopology, role: CylinderRole, x: np.ndarray, u: np.ndarray,
+                p: np.ndarray, motion: tuple[float, float], held: dict[int, float], given: bool,
+                tol: float) -> OperatingPoint:
+    """Solve from ``x``, then (unless the start was given) from the other quadrant of Fig. 3.2."""
+    position, speed = motion
+    cylinder = role.name
     label = f"{cylinder!r} at {speed} m/s, x = {position} m"
+    i_ref = system.input(f"{topo.pump}.omega_ref")
+    i_omega = system.state(f"{topo.pump}.omega")
     x_start = x.copy()
-    try:
-        fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
+
+    def attempt(x: np.ndarray) -> OperatingPoint:
+        x[list(held)] = list(held.values())
+        fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p, held)
         u[i_ref] = x[i_omega]
         return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+
+    try:
+        return attempt(x)
     except TrimError:
         if given:
             raise
-    # second start in the other quadrant of Fig. 3.2
-    x = x_start
-    _initial_guess(system, topo, p, x, u, role, position, speed, flip=True)
-    fixed, dropped = _steady_layout(system, topo, x, u, {cylinder: (position, speed)}, p)
-    u[i_ref] = x[i_omega]
-    return _solve_steady(system, x, u, p, fixed, dropped, i_ref, tol, cylinder, label)
+    _initial_guess(system, topo, p, x_start, u, role, position, speed, flip=True)
+    return attempt(x_start)
 
 
 def _role(system: SystemModel, topo: IehecTopology, cylinder: str) -> CylinderRole:
@@ -291,17 +340,19 @@ def _role(system: SystemModel, topo: IehecTopology, cylinder: str) -> CylinderRo
 
 
 def _steady_layout(system: SystemModel, topo: IehecTopology, x: np.ndarray, u: np.ndarray,
-                   moving: Mapping[str, tuple[float, float]], p: np.ndarray) -> tuple[dict[int, float], set[int]]:
+                   moving: Mapping[str, tuple[float, float]], p: np.ndarray,
+                   held: Mapping[int, float] | None = None) -> tuple[dict[int, float], set[int]]:
     """Fixed states and identically satisfied equations of a steady state.
 
     Cylinders in ``moving`` get ``(position, speed)``; the others are at rest at
     their ``x`` position with the rod-chamber pressure fixed (their closed
     chambers' continuity equations vanish identically; the piston-chamber
     pressure is solved from the force balance).  Valve signals equal their
-    commands; the piston kinematics ``dx/dt = v`` hold by construction.
+    commands; the piston kinematics ``dx/dt = v`` hold by construction; ``held`` states (index ->
+    value) are fixed and their equations dropped.
     """
-    fixed: dict[int, float] = {}
-    dropped: set[int] = set()
+    fixed: dict[int, float] = dict(held or {})
+    dropped: set[int] = set(fixed)
     for c in topo.cylinders:
         ix, iv = system.state(c.position_state), system.state(c.velocity_state)
         dropped.add(ix)
@@ -429,12 +480,19 @@ def holding_point(system: SystemModel, *, cylinder: str, position: float,
         positions).
     position : float
         Piston position [m].
-    params, x_guess, inputs, tol
-        As in :func:`trim`.
+    params : mapping or numpy.ndarray, optional
+        As in :func:`trim`: parameter overrides by name, or a whole parameter vector.
+    x_guess : numpy.ndarray or mapping, optional
+        As in :func:`trim`: initial guess / fixed values of the states.
+    inputs : mapping, optional
+        As in :func:`trim`: other input values held.
+    tol : float, optional
+        As in :func:`trim`: largest accepted scaled residual [1/s].
 
     Returns
     -------
     OperatingPoint
+        The holding state ``x``, inputs ``u``, parameters ``p`` and the scaled residual of the solve.
 
     Raises
     ------

@@ -56,6 +56,28 @@ def thesis_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, par
     velocity reference between two of its targets is the distance over the
     time, times the number of cylinders (it is connected that fraction of
     the time); the thesis's velocity PI with feed-forward sets the speed.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    gains : PIGains or str or Path, optional
+        Velocity-PI gains, or a gains file.
+    period : float, optional
+        Valve alternation period [s].
+
+    Returns
+    -------
+    verification : Verification
+        The schedule replayed on the full model (energy, target errors).
+    schedule : Schedule
+        The thesis schedule (valve commands and velocity references).
     """
     topo = iehec_topology(plant, params)
     n_cyl = len(topo.cylinders)
@@ -72,9 +94,11 @@ REFERENCE_RTOL = 1e-4
 
 
 def reference_tolerances(plant: SystemModel) -> tuple[float, float]:
-    """``(rtol, atol)`` of the PI reference runs: :data:`REFERENCE_RTOL`, or the load's recommended
-    tolerances when they are tighter than ``REFERENCE_RTOL / 10`` (the crane's, rtol 1e-6 and atol 1e-7:
-    its boom modes are not converged at 1e-4, a crane cycle's energy is then off by an order of magnitude).
+    """Integration tolerances of the PI reference runs.
+
+    :data:`REFERENCE_RTOL`, or the load's recommended tolerances when they are tighter than
+    ``REFERENCE_RTOL / 10`` (the crane's, rtol 1e-6 and atol 1e-7: its boom modes are not converged
+    at 1e-4, a crane cycle's energy is then off by an order of magnitude).
 
     Parameters
     ----------
@@ -112,6 +136,17 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
     cylinders in proportion to their displaced volume ``|dx| A`` (whole
     slots, each block at least the minimum dwell), blocks ordered so that
     the last cylinder of one interval is the first of the next.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray, optional
+        Parameter vector of ``plant``.
 
     Returns
     -------
@@ -160,7 +195,28 @@ def sequential_modes(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
 
 def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
                         *, gains: PIGains | str | Path = DEFAULT_GAINS) -> tuple[Verification, Schedule]:
-    """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model."""
+    """The few-switch schedule of :func:`sequential_modes` with the thesis's velocity PI, on the full model.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    gains : PIGains or str or Path, optional
+        Velocity-PI gains, or a gains file.
+
+    Returns
+    -------
+    verification : Verification
+        The schedule replayed on the full model (energy, target errors).
+    schedule : Schedule
+        The few-switch schedule (valve commands and velocity references).
+    """
     times, modes, refs = sequential_modes(plant, problem, x0, params)
     valves = mode_schedule(iehec_topology(plant, params), times, modes)
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains)
@@ -168,6 +224,13 @@ def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
 
 def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Velocities of the straight paths between each cylinder's targets, per interval between target times.
+
+    Parameters
+    ----------
+    problem : OcpProblem
+        The cycle (targets and their times).
+    x_start : dict
+        Cylinder -> start position [m].
 
     Returns
     -------
@@ -221,6 +284,11 @@ def conventional_baseline(problem: OcpProblem, plant: SystemModel, x_start: dict
         The conventional circuit (open loop), e.g. ``models/conventional_mass.toml``.
     x_start : dict
         Cylinder -> start position [m] (the OCP's initial state).
+
+    Returns
+    -------
+    ConventionalRun
+        The simulation, its electric energy [J] and the target errors [m].
     """
     loop = close_valve_position_loop(plant)
     names = [r.cylinder for r in proportional_roles(plant)]

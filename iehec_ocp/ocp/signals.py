@@ -59,9 +59,29 @@ def tip_speed_expression(model: SystemModel, outputs: tuple[str, str] = ("load.t
 
 def signal_function(model: SystemModel, names: tuple[str, ...], params: np.ndarray,
                     nominal: np.ndarray | None = None, extra: dict | None = None) -> ca.Function:
-    """``F(z) -> [signal values]`` (SI) at ``params`` with the inputs at ``u0``; ``x = z * nominal``
-    (``nominal`` default: 1, i.e. ``z`` is the SI state); ``extra`` maps further names to expressions
-    of the model's symbols (derived signals such as :data:`TIP_SPEED`)."""
+    """``F(z) -> [signal values]`` (SI) at ``params`` with the inputs at ``u0``.
+
+    ``x = z * nominal`` (``nominal`` default: 1, i.e. ``z`` is the SI state).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The model.
+    names : tuple of str
+        State or output names.
+    params : numpy.ndarray
+        Parameter vector.
+    nominal : numpy.ndarray, optional
+        State scaling (default 1).
+    extra : dict, optional
+        Further names -> expressions of the model's symbols (derived signals such as
+        :data:`TIP_SPEED`).
+
+    Returns
+    -------
+    casadi.Function
+        The function.
+    """
     nom = np.ones(model.nx) if nominal is None else np.asarray(nominal, float)
     z = ca.SX.sym("z", model.nx)
     extra = extra or {}
@@ -73,7 +93,24 @@ def signal_function(model: SystemModel, names: tuple[str, ...], params: np.ndarr
 
 def cylinder_positions(model: SystemModel, topology: IehecTopology, x: np.ndarray,
                        params: np.ndarray) -> dict[str, float]:
-    """Cylinder name -> piston position [m] at the state ``x`` (SI, ``model`` order)."""
+    """Cylinder name -> piston position [m] at the state ``x`` (SI, ``model`` order).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The model.
+    topology : IehecTopology
+        Its IEHEC roles.
+    x : numpy.ndarray
+        State (SI, ``model`` order).
+    params : numpy.ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    dict
+        Cylinder name -> piston position [m].
+    """
     names = tuple(c.position for c in topology.cylinders)
     vals = np.asarray(signal_function(model, names, params)(np.asarray(x, float))).ravel()
     return {c.name: float(v) for c, v in zip(topology.cylinders, vals, strict=True)}
@@ -106,6 +143,12 @@ class PathConstraints:
 
     Attributes
     ----------
+    model : SystemModel
+        The optimiser model.
+    params : numpy.ndarray
+        Its parameter vector.
+    nominal : numpy.ndarray
+        State scaling (``x = z * nominal``).
     p_max : float
         Upper pressure bound (main relief setting minus the margin) [Pa].
     pressure_nodes : tuple of str
@@ -121,7 +164,9 @@ class PathConstraints:
         State bounds per slot (``state_lower`` / ``state_upper`` with the stroke margins and the
         joint limits); None: those of every slot.
     limit_names : tuple of str
-        Derived path signals bounded from above (:data:`TIP_SPEED`); ``limit_upper`` their bounds.
+        Derived path signals bounded from above (:data:`TIP_SPEED`).
+    limit_upper : ndarray
+        Their upper bounds.
     expressions : dict
         Their expressions.
     """
@@ -145,7 +190,18 @@ class PathConstraints:
     expressions: dict = field(default_factory=dict, repr=False)
 
     def function(self, names: tuple[str, ...]) -> ca.Function:
-        """``F(z) -> values`` of some signals at the scaled state ``z`` (built once per name tuple)."""
+        """``F(z) -> values`` of some signals at the scaled state ``z`` (built once per name tuple).
+
+        Parameters
+        ----------
+        names : tuple of str
+            Signal names.
+
+        Returns
+        -------
+        casadi.Function
+            ``F(z)`` of the signals at the scaled state ``z``.
+        """
         key = tuple(names)
         if key not in self._functions:
             self._functions[key] = signal_function(self.model, key, self.params, self.nominal, self.expressions)
@@ -184,7 +240,20 @@ class PathConstraints:
         return tuple(tp for tp in self.targets if tp.state is None)
 
     def values(self, names: tuple[str, ...], X: np.ndarray) -> np.ndarray:
-        """Signal values along a trajectory ``X`` (SI states, one row per point): shape (points, signals)."""
+        """Signal values along a trajectory ``X`` (SI states, one row per point): shape (points, signals).
+
+        Parameters
+        ----------
+        names : tuple of str
+            Signal names.
+        X : numpy.ndarray
+            SI states, one row per point.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape (points, signals).
+        """
         X = np.atleast_2d(np.asarray(X, float))
         F = self.function(tuple(names)).map(X.shape[0])
         return np.asarray(F((X / self.nominal).T), float).reshape(len(names), X.shape[0]).T
@@ -192,10 +261,29 @@ class PathConstraints:
 
 def path_constraints(model: SystemModel, topology: IehecTopology, problem: OcpProblem, params: np.ndarray,
                      p_max: float) -> PathConstraints:
-    """The bounds of ``problem`` on ``model``: every main pressure in ``[p_min, p_max]`` (the reliefs stay
-    closed), ``|piston speed| <= v_max``, ``|omega| <= n_max``, each target within its tolerance.
+    """The bounds of ``problem`` on ``model``: pressures, piston speeds, shaft speed, targets.
 
-    ``topology`` must be evaluated at ``params`` (its ``n_max``)."""
+    Every main pressure in ``[p_min, p_max]`` (the reliefs stay closed), ``|piston speed| <= v_max``, ``|omega| <=
+    n_max``, each target within its tolerance.  ``topology`` must be evaluated at ``params`` (its ``n_max``).
+
+    Parameters
+    ----------
+    model : SystemModel
+        The optimiser model.
+    topology : IehecTopology
+        Its IEHEC roles, evaluated at ``params``.
+    problem : OcpProblem
+        The constraints and targets.
+    params : numpy.ndarray
+        Parameter vector.
+    p_max : float
+        Upper pressure bound [Pa].
+
+    Returns
+    -------
+    PathConstraints
+        The bounds and target points.
+    """
     nx = model.nx
     lb, ub = np.full(nx, -np.inf), np.full(nx, np.inf)
     nodes = [topology.line1, topology.line2] + [n for c in topology.cylinders for n in (c.chamber_A, c.chamber_B)]

@@ -63,8 +63,10 @@ def ramp_profile(tau: np.ndarray, ramp: float) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    s, ds : ndarray
-        Travel fraction and its rate with respect to ``tau``.
+    s : ndarray
+        Travel fraction.
+    ds : ndarray
+        Its rate with respect to ``tau``.
     """
     tau = np.clip(np.asarray(tau, float), 0.0, 1.0)
     r = float(np.clip(ramp, 1e-6, 0.5))
@@ -300,10 +302,12 @@ def _relief_lines(model: SystemModel, topology: IehecTopology, X: np.ndarray, x0
 def settle_pressures(model: SystemModel, topology: IehecTopology, params: np.ndarray, X: np.ndarray,
                      U: np.ndarray, accel: dict[int, np.ndarray] | None = None, *,
                      iterations: int = 40) -> np.ndarray:
-    """The line, charge and chamber pressures at each sample made quasi-steady (``dp/dt = 0``, Eq. 3.5,
-    3.6) and the load's velocity states accelerating as ``accel`` says (the equations of motion with
-    the cylinder forces, Eq. 2.16), the other states and the inputs held: damped Gauss-Newton
-    (Levenberg-Marquardt) on the model's own equations, sample by sample.
+    """Settle the pressures of a trajectory on the model's own equations, sample by sample.
+
+    The line, charge and chamber pressures at each sample are made quasi-steady (``dp/dt = 0``,
+    Eq. 3.5, 3.6) and the load's velocity states accelerate as ``accel`` says (the equations of
+    motion with the cylinder forces, Eq. 2.16), the other states and the inputs held: damped
+    Gauss-Newton (Levenberg-Marquardt).
 
     A static force balance leaves out the valve pressure drops that carry the flows, friction and
     inertia; the line nodes are stiff (a 1 bar error is a defect of about 1 in the collocation's
