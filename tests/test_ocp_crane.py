@@ -9,18 +9,21 @@ potential energy of boom, jib, extension and log.
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from iehec_ocp.apps.ocp_figures import ocp_figures
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.ocp import pipeline
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
 from iehec_ocp.ocp.verification import verify_schedule
+from iehec_ocp.simulation.simulator import SimulationError
 
 from .conftest import ROOT
 
@@ -216,3 +219,23 @@ def test_tip_speed_limit_bounds_the_relaxed_trajectory(crane, tmp_path):
     speed_sq = np.asarray(nlp.path.limits.map(res.x.shape[0])((res.x / nlp.path.nominal).T)).ravel()
     assert speed_sq.max() <= limit ** 2 * (1 + 1e-4)
     assert speed_sq.max() > 0.0  # the tip moves
+
+
+def test_a_failed_correction_trial_keeps_the_uncorrected_schedule(tiny, monkeypatch):
+    """A full-model correction trial that leaves the model's validity (measured on the crane comparison
+    cycle: the lift boom driven 10.7 mm into its end stop) ends the correction with a log line naming
+    it; the uncorrected verification is reported instead of an abort."""
+    ocp, sol = tiny
+    logs: list[str] = []
+    s = ocp.setup(log=logs.append)
+    missed = replace(sol.verification, targets_met=False)
+    monkeypatch.setattr(pipeline, "verify_schedule", lambda *a, **k: missed)
+
+    def trial_fails(*a, **k):
+        raise SimulationError("lift left its stroke at t = 0.3 s")
+
+    monkeypatch.setattr(pipeline, "correct_targets", trial_fails)
+    ver, corr, omega = pipeline.verify_and_correct(s, sol.slot_modes, sol.integer, sol.relaxed_p_max)
+    assert ver is missed and corr is None
+    assert np.array_equal(omega, sol.integer.omega_ref)
+    assert any("correction stopped" in m and "left its stroke" in m for m in logs)

@@ -544,8 +544,13 @@ def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
     s.log(f"[5/5] verified on the full model: {report(ver)}")
     if ver.targets_met:
         return ver, None, integer.omega_ref
-    corr = correct_targets(s.problem, s.modes, slot_modes, integer.slot_lengths, integer.omega_ref, verify,
-                           n_max=s.topology.n_max, share=TOLERANCE_SHARE, max_steps=MAX_CORRECTIONS, first=ver,
-                           log=s.log)
+    try:
+        corr = correct_targets(s.problem, s.modes, slot_modes, integer.slot_lengths, integer.omega_ref, verify,
+                               n_max=s.topology.n_max, share=TOLERANCE_SHARE, max_steps=MAX_CORRECTIONS, first=ver,
+                               log=s.log)
+    except SimulationError as exc:  # a trial left the model's validity (e.g. a boom driven into its end stop)
+        s.log(f"      full-model correction stopped, a trial simulation failed: {exc}; the uncorrected "
+              "schedule is reported")
+        return ver, None, integer.omega_ref
     s.log(f"      corrected on the full model ({corr.simulations} simulations): {report(corr.verification)}")
     return corr.verification, corr, corr.omega_ref
