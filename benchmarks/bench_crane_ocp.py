@@ -64,8 +64,8 @@ def joystick_reference(ocp: Ocp) -> dict:
 
 
 def bench_cycle(name: str) -> dict:
-    """References and the optimiser on ``design/ocp_<name>.toml``; the issue's checks printed."""
-    prob = load_problem(ROOT / "design" / f"ocp_{name}.toml")
+    """References and the optimiser on ``design/ocp_<name>.toml`` (or a problem file); the issue's checks printed."""
+    prob = load_problem(name if name.endswith(".toml") else ROOT / "design" / f"ocp_{name}.toml")
     plant = load_model(prob.model).system
     conventional = load_model(prob.conventional_model).system if prob.conventional_model else None
     print(f"== {name}: {prob.horizon:g} s, {prob.n_slots} slots, payload {prob.payload} kg, gains "
@@ -121,7 +121,7 @@ def bench_cycle(name: str) -> dict:
               "never below the physical bound": v.energy_iehec >= v.bound,
               "below the sequential reference": v.energy_iehec < seq.energy_iehec,
               "energy balance closes to 1e-4": v.balance < 1e-4}
-    if name == "crane_comparison":
+    if "comparison" in name:
         checks[">= 40 % less than the thesis alternation"] = saving >= 0.40
     if joy is not None:
         checks["below the joystick reference"] = v.energy_iehec < joy["energy"]
