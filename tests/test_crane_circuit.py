@@ -38,7 +38,7 @@ from iehec_ocp.loads.crane import (
     position_jacobian,
     tip_position,
 )
-from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.loads.crane.parameters import links_from_params, mounts_from_params
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.simulation.cycles import thesis_cycle
 from iehec_ocp.simulation.energy import energy_account
@@ -205,7 +205,7 @@ def test_cartesian_layer_maps_a_pure_tip_x_command_to_the_inverse_jacobian(crane
 
 
 def test_singularity_guard_is_exact_outside_the_band_and_bounded_inside():
-    from iehec_ocp.loads.crane.load import default_values
+    from iehec_ocp.loads.crane.parameters import default_values
 
     vals = default_values()
     links = links_from_params(vals)

@@ -29,7 +29,7 @@ from matplotlib import colormaps
 from iehec_ocp.apps.plotting import new_figure, position_figure, power_figure, save_figure, velocity_figure
 from iehec_ocp.control.joystick import crane_values
 from iehec_ocp.loads.crane.kinematics import frame_origins
-from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.loads.crane.parameters import links_from_params, mounts_from_params
 from iehec_ocp.simulation.joystick_cycles import JoystickCycle
 from iehec_ocp.simulation.simulator import SimulationResult
 

@@ -70,7 +70,7 @@ import numpy as np
 from iehec_ocp.loads.crane.geometry import CylinderMount, lever_arm
 from iehec_ocp.loads.crane.jacobians import position_jacobian, singularity_measure
 from iehec_ocp.loads.crane.kinematics import CraneLinks, tip_position
-from iehec_ocp.loads.crane.load import links_from_params, mounts_from_params
+from iehec_ocp.loads.crane.parameters import links_from_params, mounts_from_params
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
 

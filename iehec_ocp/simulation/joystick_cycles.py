@@ -48,7 +48,7 @@ from iehec_ocp.loads.crane.geometry import CylinderMount, joint_angle_from_strok
 from iehec_ocp.loads.crane.inverse import inverse_kinematics
 from iehec_ocp.loads.crane.jacobians import check_singularity
 from iehec_ocp.loads.crane.kinematics import CraneLinks, tip_position
-from iehec_ocp.loads.crane.load import default_values, links_from_params, mounts_from_params
+from iehec_ocp.loads.crane.parameters import default_values, links_from_params, mounts_from_params
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import IehecTopology, iehec_topology
 from iehec_ocp.simulation.cycles import Cycle

@@ -1,5 +1,6 @@
 """The LUT log crane: kinematics (forward, Jacobians and singularities,
-inverse), cylinder geometry, Lagrangian dynamics and the
+inverse), cylinder geometry, Lagrangian dynamics, the ``[load]`` parameters
+(:mod:`~iehec_ocp.loads.crane.parameters`) and the
 :class:`~iehec_ocp.loads.crane.load.CraneLoad` adapter that plugs it into the
 circuit (thesis chapter 4, spec section 4); :mod:`~iehec_ocp.loads.crane.symbolic`
 holds the numeric/symbolic helpers they share.
@@ -11,7 +12,8 @@ from __future__ import annotations
 
 import importlib
 
-_SUBMODULES = ("symbolic", "kinematics", "jacobians", "inverse", "geometry", "mounts", "bodies", "dynamics", "load")
+_SUBMODULES = ("symbolic", "kinematics", "jacobians", "inverse", "geometry", "mounts", "bodies", "dynamics",
+               "parameters", "load")
 
 
 def _owner(name: str) -> str | None:
