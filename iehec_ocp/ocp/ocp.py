@@ -25,6 +25,7 @@ from iehec_ocp.ocp.baselines import DEFAULT_GAINS
 from iehec_ocp.ocp.collocation import Collocation
 from iehec_ocp.ocp.feasibility import check_problem_feasibility
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, tightened
+from iehec_ocp.ocp.fixed_mode_steps import search_switches, solve_fixed_modes, solve_slot_grid
 from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
@@ -32,10 +33,7 @@ from iehec_ocp.ocp.pipeline import (
     OcpSetup,
     reference_schedules,
     round_relaxation,
-    search_switches,
-    solve_fixed_modes,
     solve_relaxation,
-    solve_slot_grid,
     verify_and_correct,
 )
 from iehec_ocp.ocp.problem import TRANSCRIPTION_NAMES, OcpProblem, ProblemError

@@ -26,7 +26,8 @@ import numpy as np
 
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.ocp.modes import Mode
-from iehec_ocp.ocp.nlp import NlpResult, TranscribedNlp
+from iehec_ocp.ocp.nlp import TranscribedNlp
+from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.problem import OcpProblem
 
 __all__ = ["MultipleShooting", "ShootingNlp", "INTEGRATORS"]
@@ -292,7 +293,7 @@ class ShootingNlp(TranscribedNlp):
         return fn
 
     def unpack(self, xopt: np.ndarray, stats: dict, wall: float, lam_g=None, lam_x=None) -> NlpResult:
-        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp.NlpResult`.
+        """Split a primal vector into a :class:`~iehec_ocp.ocp.nlp_result.NlpResult`.
 
         The trajectory is each slot integrated from its node (``output_points`` per slot), with the exact rule's energy.
 
