@@ -72,7 +72,12 @@ def _cmd_linearize(args) -> int:
     folder = OutputFolder(args.out, command="linearize")
     system = load_model(args.model).system
     _check_operating_point(args, system)
-    op = trim(system, cylinder=args.cylinder, speed=args.speed, position=args.position)
+    from iehec_ocp.io.solver_chatter import SolverChatter
+
+    with SolverChatter(verbose=args.verbose) as chatter:  # a failed first start's KINSOL warnings: counted
+        op = trim(system, cylinder=args.cylinder, speed=args.speed, position=args.position)
+    if chatter.summary():
+        print(chatter.summary(), file=sys.stderr)
     print(op.table())
     inputs = args.input or ["iehec.omega_ref"]
     outputs = args.output or [f"{args.cylinder}.v"]
@@ -129,6 +134,7 @@ def _cmd_tune(args) -> int:
 
     from iehec_ocp.apps.tuning_figures import tuning_figures
     from iehec_ocp.io.output_folder import OutputFolder
+    from iehec_ocp.io.solver_chatter import SolverChatter
     from iehec_ocp.tuning.envelope_run import run_spec
     from iehec_ocp.tuning.run import load_tuning_spec
 
@@ -138,7 +144,10 @@ def _cmd_tune(args) -> int:
     gains_file = _gains_target(args, spec)
     print(f"tuning {spec.name}: " + ("over the operating envelope" if spec.envelope else
                                      f"{len(spec.grid())} grid points") + f", method {spec.method}")
-    res = run_spec(spec, verify=not args.no_verify, progress=True)
+    with SolverChatter(verbose=args.verbose) as chatter:  # KINSOL's warnings of failed trim starts: counted
+        res = run_spec(spec, verify=not args.no_verify, progress=True)
+    if chatter.summary():
+        print(chatter.summary(), file=sys.stderr)
     with folder as tmp:
         files = {k: folder.final(v) for k, v in res.write(tmp).items()}
         figs = tuning_figures(res, tmp / "figures")
@@ -261,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     gains_option(lz, "PI gains file of the loop margins")
     lz.add_argument("--out", default="out/linearize", type=output_folder_option, metavar="DIR",
                     help="output folder of the figures, replaced whole when the run completes (default: out/linearize)")
+    lz.add_argument("--verbose", action="store_true",
+                    help="show CasADi's solver warnings as they come (default: counted, one line)")
     lz.set_defaults(func=_cmd_linearize)
 
     tu = sub.add_parser(
@@ -278,6 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(relative to the spec, e.g. design/velocity_pi_tuned.toml), and a tuned gain schedule "
                          "to the spec's [schedule] output; without this option no file outside --out is written")
     tu.add_argument("--no-verify", action="store_true", help="skip the nonlinear verification")
+    tu.add_argument("--verbose", action="store_true",
+                    help="show CasADi's solver warnings as they come (default: counted, one line at the end)")
     tu.set_defaults(func=_cmd_tune)
 
     rp = sub.add_parser("report", help="run every study and write a self-contained report",
