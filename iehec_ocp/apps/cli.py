@@ -177,13 +177,17 @@ def _cmd_report(args) -> int:
 
     from iehec_ocp.apps.report import run_report
     from iehec_ocp.io.output_folder import OutputFolder
+    from iehec_ocp.io.solver_chatter import SolverChatter
 
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     folder = OutputFolder(args.out, command="report")
     t0 = time.perf_counter()
-    with folder as tmp:  # a complete report (failed studies named in it) replaces --out; an interrupted one not
+    with folder as tmp, SolverChatter(verbose=args.verbose) as chatter:
+        # a complete report (failed studies named in it) replaces --out; an interrupted one not
         index, outcomes = run_report(tmp, quick=args.quick, studies_dir=args.studies, only=args.only)
         index = folder.final(index)
+    if chatter.summary():
+        print(chatter.summary(), file=sys.stderr)
     failed = [o.name for o in outcomes if o.error]
     print(f"wrote {index} in {time.perf_counter() - t0:.1f} s wall ({'quick' if args.quick else 'full'} settings)"
           + (f"; failed studies: {failed}" if failed else ""))
@@ -301,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="coarse settings (a few minutes)")
     rp.add_argument("--studies", metavar="DIR", help="folder of the study files (default: the bundled studies/)")
     rp.add_argument("--only", action="append", metavar="STUDY", help="run only this study; repeatable")
+    rp.add_argument("--verbose", action="store_true",
+                    help="show CasADi's solver warnings as they come (default: counted, one line at the end)")
     rp.set_defaults(func=_cmd_report)
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (local process pool or a Dask cluster)",
