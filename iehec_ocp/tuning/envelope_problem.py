@@ -7,8 +7,6 @@ the cost of a frequency response only; :class:`RefineOptions` are the refinement
 
 from __future__ import annotations
 
-import contextlib
-import io
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
@@ -16,6 +14,7 @@ import control
 
 from iehec_ocp.control.gain_schedule import GainSchedule
 from iehec_ocp.control.gains import PIGains
+from iehec_ocp.io.solver_chatter import SolverChatter
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.tuning.envelope import (
     Envelope,
@@ -186,13 +185,12 @@ class EnvelopeProblem:
         if hit is None:
             params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
             self.n_trims += 1
-            chatter = io.StringIO()
-            try:
-                with contextlib.redirect_stderr(chatter):  # solver chatter: counted in the certificate
+            with SolverChatter() as chatter:  # CasADi's solver warnings: counted in the certificate
+                try:
                     hit = LoopResponse(self.plant(point, params), self.points_per_decade)
-            except InfeasiblePointError as exc:
-                hit = exc
-            self.solver_messages += [m for m in chatter.getvalue().split("CasADi - ") if m.strip()]
+                except InfeasiblePointError as exc:
+                    hit = exc
+            self.solver_messages += chatter.messages
             self.cache[point] = hit
         if isinstance(hit, InfeasiblePointError):
             raise hit
