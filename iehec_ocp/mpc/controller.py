@@ -289,6 +289,7 @@ class MpcController:
         """
         self.last_mode, self.on_for = int(mode), float(on_for)
         self._z: np.ndarray | None = None
+        self._schedule = self.model.schedule(None)  # the load schedule of the step being decided
         self.estimator = SlotEstimator()
         self._pending: tuple | None = None  # (positions, mode, applied speed, switched in) of the last slot
         self._dprev = np.zeros(self.nlp.nc)  # mean speeds of the last slot [m/s]
@@ -328,7 +329,7 @@ class MpcController:
 
     # -- one step -------------------------------------------------------------------------
     def decide(self, positions: np.ndarray, omega: float, references: np.ndarray,
-               charge_pressure: float | None = None) -> Decision:
+               charge_pressure: float | None = None, loads: np.ndarray | None = None) -> Decision:
         """The decision for the next slot.
 
         Parameters
@@ -341,6 +342,9 @@ class MpcController:
             Reference positions at the ends of the horizon's slots [m].
         charge_pressure : float, optional
             Measured charge pressure [Pa] (default: the resting one).
+        loads : ndarray (n_cyl,), optional
+            Static load on each cylinder at the measured pose [N] (the reduced model's
+            ``load_outputs``; a pose-dependent load, the crane); default the nominal maps.
 
         Returns
         -------
@@ -353,6 +357,7 @@ class MpcController:
         with watch_interrupts() as watch:
             try:
                 pc = self.model.p_charge if charge_pressure is None else float(charge_pressure)
+                self._schedule = self.model.schedule(None if loads is None else np.asarray(loads, float))
                 dec = self._decide(np.asarray(positions, float), float(omega), np.asarray(references, float),
                                    self.model.charge.fraction(pc))
             except Exception as exc:  # noqa: BLE001 - any failure of the step is a fallback slot, not a crash
@@ -372,8 +377,9 @@ class MpcController:
     def _decide(self, positions: np.ndarray, omega: float, references: np.ndarray, charge: float) -> Decision:
         s, nlp = self.settings, self.nlp
         x0 = nlp.state(positions, charge, self.last_mode, self._dprev, omega)
-        p = nlp.parameters(x0, references)
-        cold = nlp.initial_guess(x0, references)
+        sch = self._schedule
+        p = nlp.parameters(x0, references, schedule=sch)
+        cold = nlp.initial_guess(x0, references, sch)
         # warm start: the previous solution shifted by one slot, half-way to the consistent guess (an
         # interior-point method started on the shifted solution's active bounds needs ~50 % more iterations)
         z0 = cold if self._z is None else WARM_BLEND * nlp.shifted(self._z, x0) + (1.0 - WARM_BLEND) * cold
@@ -400,12 +406,11 @@ class MpcController:
             if best is not None:
                 chosen, mode = best
         speed = float(chosen.speeds[0, mode - 1]) if mode > 0 else 0.0
+        lo, hi = (float(sch[1][mode - 1]), float(sch[2][mode - 1])) if mode > 0 else (0.0, 0.0)
         if mode > 0 and chosen is relaxed:  # no fixed solve succeeded: the relaxed speed while connected
-            lo, hi = self.model.bounds(mode - 1)
             speed = float(np.clip(speed, lo, hi))
         applied = speed
         if mode > 0 and s.estimator:
-            lo, hi = self.model.bounds(mode - 1)
             corr = self.estimator.correction(mode - 1, speed, mode != self.last_mode)
             applied = float(np.clip(speed + corr / s.slot, lo, hi))
         r1, r2, tb = self._omega_ref(mode, applied, omega)
@@ -428,7 +433,7 @@ class MpcController:
         """The problem with the first slot's weights fixed to ``mode`` (the rest relaxed), warm-started
         from the relaxed solution."""
         nlp = self.fixed_nlp
-        p = nlp.parameters(x0, references, first_mode=mode)
+        p = nlp.parameters(x0, references, first_mode=mode, schedule=self._schedule)
         return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter,
                          jit=self.settings.jit)
 
@@ -436,7 +441,7 @@ class MpcController:
         """The speed reference of the decision, ``omega_k(v)``: ``(first level, second level, switch time)``."""
         if mode == 0:
             return 0.0, 0.0, 0.0
-        target = float(self.model.omega(mode - 1, speed))
+        target = float(self.model.omega(mode - 1, speed, self._schedule[0][mode - 1]))
         if not self.settings.lag_compensation:
             return target, target, 0.0
         return self.model.shaped_reference(target, omega, self.settings.slot)

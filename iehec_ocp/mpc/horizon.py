@@ -176,30 +176,35 @@ class HorizonNlp:
                    "s": slice(M + 2 * nc, 2 * M + 2 * nc), "sigma": 2 * M + 2 * nc, "om": 2 * M + 2 * nc + 1}
         self.nus = 2 * M + 2 * nc + 2
         self.stride = self.nxs + self.nus
+        self.L = model.n_levels
+        self.nq = nc * self.L + 2 * nc  # the load schedule: level weights, speed bounds while connected
         self._build()
         self._solvers: dict = {}
 
     # -- construction ---------------------------------------------------------------
     def _stage_functions(self):
-        """``F(x, u) -> x+``, the path constraints ``g(x, u)`` and the stage cost ``l(x, u, r)`` [kJ]."""
-        nc, h, W, m, ix, iu = self.nc, self.h, self.weights, self.model, self.ix, self.iu
+        """``F(x, u, q) -> x+``, the path constraints ``g(x, u, q)`` and the stage cost ``l(x, u, r, q)`` [kJ];
+        ``q`` the load schedule (:meth:`~iehec_ocp.mpc.reduced.ReducedModel.schedule`), held over the horizon."""
+        nc, h, W, m, ix, iu, L = self.nc, self.h, self.weights, self.model, self.ix, self.iu, self.L
         x = ca.SX.sym("x", self.nxs)
         u = ca.SX.sym("u", self.nus)
         r = ca.SX.sym("r", nc)
+        q = ca.SX.sym("q", self.nq)
+        lam = [q[k * L:(k + 1) * L] for k in range(nc)]
+        vlo, vhi = q[nc * L:nc * L + nc], q[nc * L + nc:]
         w, d, e, s, sigma, om = u[iu["w"]], u[iu["d"]], u[iu["e"]], u[iu["s"]], u[iu["sigma"]], u[iu["om"]]
         c = x[ix["c"]]
         g = [ca.sum1(w) - 1.0]
         draw = 0
         spread = (om - x[ix["om"]]) ** 2  # the shaft speed's change from the last slot [(omega / n_max)^2]
         for k in range(nc):
-            lo, hi = m.bounds(k)
-            g += [d[k] - lo * w[k + 1], hi * w[k + 1] - d[k]]  # v_min <= v_k <= v_max while connected
+            g += [d[k] - vlo[k] * w[k + 1], vhi[k] * w[k + 1] - d[k]]  # v_min <= v_k <= v_max while connected
         for k in range(nc):
             wk = w[k + 1] + _EPS
-            pk = wk * m.power(k, d[k] / wk) / 1e3  # perspective w P(d / w) [kW]: convex if P is
+            pk = wk * m.power(k, d[k] / wk, lam[k]) / 1e3  # perspective w P(d / w) [kW]: convex if P is
             g += [e[k] - pk / m.eta_pump, e[k] - pk * m.eta_regen]
-            draw += wk * m.charge_draw(k, d[k] / wk)  # w q_k(v) [m^3/s]
-            spread += wk * (m.omega(k, d[k] / wk) / m.n_max - om) ** 2  # each connected mode's speed off it
+            draw += wk * m.charge_draw(k, d[k] / wk, lam[k])  # w q_k(v) [m^3/s]
+            spread += wk * (m.omega(k, d[k] / wk, lam[k]) / m.n_max - om) ** 2  # each connected mode's speed off it
         g += [s - (w - x[ix["w"]]), s + (w - x[ix["w"]])]
         g += [c + sigma - m.charge.reserve]
         c_next = c + h * (m.charge.supply(c) - draw / m.charge.v_rest)  # Eq. 3.9, explicit Euler (h / tau ~ 0.4)
@@ -207,8 +212,8 @@ class HorizonNlp:
         cost = h * ca.sum1(e) + _RESERVE_COST * sigma + 1e-3 * (
             W.tracking * h * ca.sumsqr(nxt[ix["x"]] - r) + 0.5 * W.switch * ca.sum1(s)
             + W.speed_regularisation * ca.sumsqr(d - x[ix["d"]]) + W.shaft * m.n_max**2 * spread)
-        return (ca.Function("F", [x, u], [nxt]), ca.Function("g", [x, u], [ca.vertcat(*g)]),
-                ca.Function("l", [x, u, r], [cost]))
+        return (ca.Function("F", [x, u, q], [nxt]), ca.Function("g", [x, u, q], [ca.vertcat(*g)]),
+                ca.Function("l", [x, u, r, q], [cost]))
 
     def _build(self) -> None:
         N, nc, M = self.N, self.nc, self.M
@@ -216,8 +221,10 @@ class HorizonNlp:
         X = [ca.SX.sym(f"X{i}", self.nxs) for i in range(N + 1)]
         U = [ca.SX.sym(f"U{i}", self.nus) for i in range(N)]
         n_fix = M if self.fixed_first else 0
-        P = ca.SX.sym("P", self.nxs + N * nc + n_fix)  # x0, references at the slot ends, the fixed first weights
+        # x0, references at the slot ends, the load schedule, the fixed first weights
+        P = ca.SX.sym("P", self.nxs + N * nc + self.nq + n_fix)
         R = ca.reshape(P[self.nxs:self.nxs + N * nc], nc, N)
+        Q = P[self.nxs + N * nc:self.nxs + N * nc + self.nq]
         self.ng_path = int(g.size1_out(0))
         gs, lbg, ubg, eq = [], [], [], []
 
@@ -229,15 +236,15 @@ class HorizonNlp:
 
         J = 0
         for i in range(N):
-            rows(X[i + 1] - F(X[i], U[i]), 0.0, 0.0, True)  # gap closing first, then the stage's path rows
+            rows(X[i + 1] - F(X[i], U[i], Q), 0.0, 0.0, True)  # gap closing first, then the stage's path rows
             if i == 0:  # the initial state (and the fixed first weights): path rows of stage 0
                 rows(X[0] - P[: self.nxs], 0.0, 0.0, True)
                 if n_fix:
-                    rows(U[0][self.iu["w"]] - P[self.nxs + N * nc:], 0.0, 0.0, True)
-            gi = g(X[i], U[i])
+                    rows(U[0][self.iu["w"]] - P[self.nxs + N * nc + self.nq:], 0.0, 0.0, True)
+            gi = g(X[i], U[i], Q)
             rows(gi[0], 0.0, 0.0, True)
             rows(gi[1:], 0.0, np.inf, False)
-            J += l(X[i], U[i], R[:, i])
+            J += l(X[i], U[i], R[:, i], Q)
         J += 1e-3 * self.weights.terminal * ca.sumsqr(X[N][self.ix["x"]] - R[:, N - 1])
         z = []
         for i in range(N):
@@ -247,8 +254,8 @@ class HorizonNlp:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.equality = eq
         self.nz = int(self.nlp["x"].numel())
-        vlo = np.array([self.model.bounds(k)[0] for k in range(nc)])
-        vhi = np.array([self.model.bounds(k)[1] for k in range(nc)])
+        vlo = np.array([min(lv.v_min for lv in self.model.levels[k]) for k in range(nc)])  # the levels' envelope
+        vhi = np.array([max(lv.v_max for lv in self.model.levels[k]) for k in range(nc)])
         ulo = np.concatenate([np.zeros(M), vlo, np.full(nc, -np.inf), np.zeros(M), [0.0, -1.0]])
         uhi = np.concatenate([np.ones(M), vhi, np.full(nc, np.inf), np.full(M, np.inf), [np.inf, 1.0]])
         free = np.full(self.nxs, np.inf)
@@ -358,11 +365,12 @@ class HorizonNlp:
         return np.concatenate([np.asarray(positions, float), [float(charge)], wprev, dprev,
                                [float(np.clip(omega / self.model.n_max, -1.0, 1.0))]])
 
-    def parameters(self, x0: np.ndarray, references: np.ndarray, first_mode: int | None = None) -> np.ndarray:
+    def parameters(self, x0: np.ndarray, references: np.ndarray, first_mode: int | None = None,
+                   schedule: tuple | None = None) -> np.ndarray:
         """The parameter vector of one solve.
 
-        The initial stage state (:meth:`state`), references (N, n_cyl) [m] and, for ``fixed_first``,
-        the first slot's mode.
+        The initial stage state (:meth:`state`), references (N, n_cyl) [m], the load schedule and, for
+        ``fixed_first``, the first slot's mode.
 
         Parameters
         ----------
@@ -372,13 +380,18 @@ class HorizonNlp:
             Reference positions at the slots' ends [m].
         first_mode : int, optional
             The first slot's mode (``fixed_first`` only).
+        schedule : tuple, optional
+            ``(lam, v_min, v_max)`` of :meth:`~iehec_ocp.mpc.reduced.ReducedModel.schedule` at the measured
+            loads (default: the nominal maps).
 
         Returns
         -------
         ndarray
             The parameter vector.
         """
-        parts = [np.asarray(x0, float), np.asarray(references, float).ravel()]
+        lam, lo, hi = self.model.schedule(None) if schedule is None else schedule
+        parts = [np.asarray(x0, float), np.asarray(references, float).ravel(),
+                 np.concatenate([np.asarray(lam, float).ravel(), lo, hi])]
         if self.fixed_first:
             if first_mode is None:
                 raise ValueError("fixed_first: the first slot's mode is needed")
@@ -428,7 +441,7 @@ class HorizonNlp:
                                wall, z, viol if np.isfinite(viol) else np.inf)
 
     # -- initial points ------------------------------------------------------------------------
-    def initial_guess(self, x0: np.ndarray, references: np.ndarray) -> np.ndarray:
+    def initial_guess(self, x0: np.ndarray, references: np.ndarray, schedule: tuple | None = None) -> np.ndarray:
         """A consistent initial point.
 
         Equal weights, the mean speeds that follow the references (half the bounds at most), the
@@ -440,6 +453,8 @@ class HorizonNlp:
             The initial stage state.
         references : ndarray (N, n_cyl)
             Reference positions [m].
+        schedule : tuple, optional
+            The load schedule (:meth:`parameters`).
 
         Returns
         -------
@@ -449,13 +464,12 @@ class HorizonNlp:
         N, nc, M, m = self.N, self.nc, self.M, self.model
         z = np.zeros(self.nz)
         xs = np.asarray(x0, float).copy()
-        vlo = np.array([m.bounds(k)[0] for k in range(nc)])
-        vhi = np.array([m.bounds(k)[1] for k in range(nc)])
+        lam, vlo, vhi = m.schedule(None) if schedule is None else schedule
         w = np.full(M, 1.0 / M)
         for i in range(N):
             z[self.x_index(i):self.x_index(i) + self.nxs] = xs
             v = np.clip((references[i] - xs[:nc]) / (self.h * w[1:]), 0.5 * vlo, 0.5 * vhi)
-            pw = [(w[k + 1] + _EPS) * float(m.power(k, v[k])) / 1e3 for k in range(nc)]
+            pw = [(w[k + 1] + _EPS) * float(m.power(k, v[k], lam[k])) / 1e3 for k in range(nc)]
             e = [max(p / m.eta_pump, p * m.eta_regen) + 1e-3 for p in pw]
             om = xs[self.ix["om"]]
             u = np.concatenate([w, w[1:] * v, e, np.abs(w - xs[self.ix["w"]]) + 1e-3, [1e-3, om]])

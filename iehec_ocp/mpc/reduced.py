@@ -42,12 +42,15 @@ from iehec_ocp.analysis.operating_point import TrimError
 from iehec_ocp.analysis.trim import trim
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.mpc.charge import RESERVE, ChargeCircuit, charge_circuit, charge_valves
+from iehec_ocp.mpc.load_levels import level_poses, load_force_outputs
 
-__all__ = ["CylinderMap", "ChargeCircuit", "ReducedModel", "build_reduced_model", "main_nodes", "RESERVE"]
+__all__ = ["CylinderMap", "ChargeCircuit", "ReducedModel", "build_reduced_model", "main_nodes", "RESERVE",
+           "LOAD_LEVELS"]
 
-#: Reserve of the accumulator the controller keeps [fraction of its oil at rest]: below its precharge the
-#: accumulator is empty and the charge pressure, the suction line with it, collapses within a slot.
-RESERVE = 0.15
+#: Load levels per cylinder of a load whose forces depend on the pose (the crane): the maps are linear in
+#: the load between them (tests/test_mpc_crane.py checks them against trims at other poses).
+LOAD_LEVELS = 3
 
 
 def main_nodes(plant: SystemModel) -> tuple[str, ...]:
@@ -101,68 +104,6 @@ class CylinderMap:
 
 
 @dataclass
-class ChargeCircuit:
-    """The charge line as the controller sees it: stored oil against supply.
-
-    Attributes
-    ----------
-    node : str
-        The charge node.
-    pressure : ndarray
-        Pressures of the table [Pa] (the accumulator holding oil, increasing).
-    volume : ndarray
-        Oil in the accumulator(s) there [m^3].
-    net_supply : ndarray
-        Boost pump minus charge relief flow there [m^3/s] (Eq. 3.9).
-    v_rest : float
-        Oil at the resting charge pressure [m^3] (the unit of the controller's charge state).
-    reserve : float
-        Smallest stored oil the controller keeps [fraction of ``v_rest``].
-    """
-
-    node: str
-    pressure: np.ndarray
-    volume: np.ndarray
-    net_supply: np.ndarray
-    v_rest: float
-    reserve: float = RESERVE
-    _fn: dict = field(default_factory=dict, repr=False)
-
-    def fraction(self, p: float) -> float:
-        """The stored oil at the charge pressure ``p`` [fraction of ``v_rest``] (0 below the precharge).
-
-        Parameters
-        ----------
-        p : float
-            Charge pressure [Pa].
-
-        Returns
-        -------
-        float
-            Stored oil [fraction of ``v_rest``].
-        """
-        return float(np.interp(p, self.pressure, self.volume, left=0.0)) / self.v_rest
-
-    def supply(self, c):
-        """Net supply [fraction of ``v_rest`` per s] at the stored oil ``c`` (numeric or CasADi).
-
-        Parameters
-        ----------
-        c : float or casadi.SX
-            Stored oil [fraction of ``v_rest``].
-
-        Returns
-        -------
-        float or casadi.SX
-            Net supply [fraction of ``v_rest`` per s].
-        """
-        if "s" not in self._fn:
-            self._fn["s"] = ca.interpolant("charge_supply", "bspline", [self.volume / self.v_rest],
-                                           self.net_supply / self.v_rest)
-        return self._fn["s"](c)
-
-
-@dataclass
 class ReducedModel:
     """The controller model of one plant at one parameter vector (see the module docstring).
 
@@ -179,6 +120,13 @@ class ReducedModel:
     p_charge : float
         The charge pressure the points were computed at [Pa].
     charge : ChargeCircuit
+    levels : tuple of tuple of CylinderMap
+        Per cylinder, its maps at the load levels (a pose-dependent load, the crane; one per cylinder, its
+        ``maps`` entry, for mass loads).
+    loads : tuple of ndarray
+        Per cylinder, the static load force of each level [N] (increasing; ``[nan]`` for one level).
+    load_outputs : tuple of str
+        The model outputs of those forces (empty for one level).
     """
 
     plant: SystemModel
@@ -190,21 +138,68 @@ class ReducedModel:
     tau: float
     p_charge: float
     charge: ChargeCircuit
+    levels: tuple[tuple[CylinderMap, ...], ...] = ()
+    loads: tuple[np.ndarray, ...] = ()
+    load_outputs: tuple[str, ...] = ()
     _fns: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if not self.levels:
+            self.levels = tuple((m,) for m in self.maps)
+            self.loads = tuple(np.array([math.nan]) for _ in self.maps)
 
     @property
     def cylinders(self) -> tuple[str, ...]:
         """Cylinder names (netlist order)."""
         return tuple(m.cylinder for m in self.maps)
 
-    def _spline(self, k: int, what: str) -> ca.Function:
-        key = (k, what)
+    @property
+    def n_levels(self) -> int:
+        """Load levels per cylinder (1: the load does not depend on the pose)."""
+        return max(len(lv) for lv in self.levels)
+
+    def schedule(self, forces: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The level weights and speed bounds at the measured static loads (linear in the load between levels).
+
+        Parameters
+        ----------
+        forces : ndarray (n_cyl,) or None
+            Static load force on each cylinder [N] (the outputs :attr:`load_outputs` at the measured state);
+            None or one level: the nominal maps.
+
+        Returns
+        -------
+        lam : ndarray (n_cyl, n_levels)
+            Weights of the levels' maps (hat functions of the load, clipped to the levels' range; rows sum to 1).
+        v_min, v_max : ndarray (n_cyl,)
+            Admissible speeds while connected [m/s], interpolated the same way.
+        """
+        L = self.n_levels
+        lam = np.zeros((len(self.maps), L))
+        for k, f_k in enumerate(self.loads):
+            if forces is None or len(f_k) == 1:
+                lam[k, min(len(f_k) // 2, L - 1)] = 1.0
+                continue
+            eye = np.eye(len(f_k))
+            lam[k, :len(f_k)] = [np.interp(float(forces[k]), f_k, eye[j]) for j in range(len(f_k))]
+        lo = np.array([sum(w * m.v_min for w, m in zip(lam[k], lv, strict=False)) for k, lv in enumerate(self.levels)])
+        hi = np.array([sum(w * m.v_max for w, m in zip(lam[k], lv, strict=False)) for k, lv in enumerate(self.levels)])
+        return lam, lo, hi
+
+    def _spline(self, k: int, what: str, j: int | None = None) -> ca.Function:
+        key = (k, what, j)
         if key not in self._fns:
-            m = self.maps[k]
-            self._fns[key] = ca.interpolant(f"{m.cylinder}_{what}", "bspline", [m.v], getattr(m, what))
+            m = self.maps[k] if j is None else self.levels[k][j]
+            self._fns[key] = ca.interpolant(f"{m.cylinder}_{what}_{j}", "bspline", [m.v], getattr(m, what))
         return self._fns[key]
 
-    def power(self, k: int, v):
+    def _blend(self, k: int, what: str, v, lam):
+        """The map ``what`` of cylinder ``k`` at ``v``: nominal (``lam`` None) or the levels weighted by ``lam``."""
+        if lam is None:
+            return self._spline(k, what)(v)
+        return sum(lam[j] * self._spline(k, what, j)(v) for j in range(len(self.levels[k])))
+
+    def power(self, k: int, v, lam=None):
         """Hydraulic power ``P_k(v)`` [W] of cylinder ``k`` connected at ``v`` (numeric or CasADi).
 
         Parameters
@@ -213,15 +208,17 @@ class ReducedModel:
             Cylinder index (netlist order).
         v : float or casadi.SX
             Piston speed while connected [m/s] (numeric or CasADi).
+        lam : sequence, optional
+            Level weights of cylinder ``k`` (numeric or CasADi; :meth:`schedule`); default the nominal map.
 
         Returns
         -------
         float or casadi.SX
             [W].
         """
-        return self._spline(k, "p_hyd")(v)
+        return self._blend(k, "p_hyd", v, lam)
 
-    def omega(self, k: int, v):
+    def omega(self, k: int, v, lam=None):
         """Shaft-speed reference ``omega_k(v)`` [rad/s] that moves cylinder ``k`` at ``v``.
 
         Parameters
@@ -230,15 +227,17 @@ class ReducedModel:
             Cylinder index (netlist order).
         v : float or casadi.SX
             Piston speed while connected [m/s] (numeric or CasADi).
+        lam : sequence, optional
+            Level weights of cylinder ``k`` (numeric or CasADi; :meth:`schedule`); default the nominal map.
 
         Returns
         -------
         float or casadi.SX
             [rad/s].
         """
-        return self._spline(k, "omega_ref")(v)
+        return self._blend(k, "omega_ref", v, lam)
 
-    def charge_draw(self, k: int, v):
+    def charge_draw(self, k: int, v, lam=None):
         """Flow ``q_k(v)`` [m^3/s] cylinder ``k`` draws from the charge line while connected at ``v``.
 
         Parameters
@@ -247,15 +246,17 @@ class ReducedModel:
             Cylinder index (netlist order).
         v : float or casadi.SX
             Piston speed while connected [m/s] (numeric or CasADi).
+        lam : sequence, optional
+            Level weights of cylinder ``k`` (numeric or CasADi; :meth:`schedule`); default the nominal map.
 
         Returns
         -------
         float or casadi.SX
             [m^3/s].
         """
-        return self._spline(k, "q_charge")(v)
+        return self._blend(k, "q_charge", v, lam)
 
-    def electric_power(self, k: int, v: float) -> float:
+    def electric_power(self, k: int, v: float, lam=None) -> float:
         """Electric power [W] with the exact 0.90 / 0.86 rule at ``v`` (numeric).
 
         Parameters
@@ -264,13 +265,15 @@ class ReducedModel:
             Cylinder index (netlist order).
         v : float or casadi.SX
             Piston speed while connected [m/s].
+        lam : sequence, optional
+            Level weights of cylinder ``k`` (numeric or CasADi; :meth:`schedule`); default the nominal map.
 
         Returns
         -------
         float
             [W].
         """
-        ph = float(self.power(k, v))
+        ph = float(self.power(k, v, lam))
         return max(ph / self.eta_pump, ph * self.eta_regen)
 
     def speed_of(self, k: int, omega: float) -> float:
@@ -344,46 +347,55 @@ class ReducedModel:
 
 
 def _trim_branch(plant: SystemModel, cyl: str, position: float, speeds: np.ndarray, params: np.ndarray,
-                 hold: dict, start) -> list:
-    """Trim points along ``speeds``: each started from its neighbour (continuation from ``start``), else from
-    the load's guesses in both quadrants of Fig. 3.2 (where the flow path changes quadrant, e.g. a light
-    lift pushed out by the charge pressure over its area difference, ``omega(v)`` jumps between the
-    chambers' areas and the neighbour is no start).  A speed where neither converges is left out (inside
-    a quadrant change there may be no steady motion); beyond n_max none does."""
+                 hold: dict, start, base: dict | None = None) -> list:
+    """Trim points ``(v, point)`` along ``speeds``: each started from its neighbour (continuation from
+    ``start``), else from the load's guesses in both quadrants of Fig. 3.2 (where the flow path changes
+    quadrant, e.g. a light lift pushed out by the charge pressure over its area difference, ``omega(v)``
+    jumps between the chambers' areas and the neighbour is no start).  A speed where neither converges is
+    left out (inside a quadrant change there may be no steady motion); beyond n_max none does."""
     points, guess = [], start.x
     for v in speeds:
-        for x_guess in (guess, None):
+        for x_guess in (guess, base):  # base: the pose (None: the load's guesses at the initial state)
             try:
                 op = trim(plant, cylinder=cyl, speed=float(v), position=position, params=params, x_guess=x_guess,
                           hold=hold)
             except TrimError:
                 continue
-            points.append(op)
+            points.append((float(v), op))
             guess = op.x
             break
     return points
 
 
 def _cylinder_map(plant: SystemModel, k: int, params: np.ndarray, hold: dict, v_limit: float, n_points: int,
-                  p_min: float, p_max: float) -> CylinderMap:
+                  p_min: float, p_max: float, pose: dict | None = None) -> CylinderMap:
+    """The map of cylinder ``k`` at ``pose`` (cylinder -> position [m]; default its mid-stroke, the others
+    at the model's initial state): the others rest there, which sets the load a pose-dependent load puts on
+    cylinder ``k`` (the crane)."""
     topo = iehec_topology(plant, params)
     c = topo.cylinders[k]
-    position = 0.5 * c.stroke
+    position = float(pose[c.name]) if pose else 0.5 * c.stroke
+    base = None
+    if pose:  # the load's states at the pose (the pressures guessed from its load by the trim)
+        xp, x0 = plant.state_with_positions(pose, params), plant.x0
+        base = {n: float(xp[i]) for n, i in plant.state_index.items() if xp[i] != x0[i]}
     half = np.linspace(0.0, v_limit, n_points)[1:]
-    free = trim(plant, cylinder=c.name, speed=0.0, position=position, params=params)  # at rest the charge settles
+    free = trim(plant, cylinder=c.name, speed=0.0, position=position, params=params,
+                x_guess=base)  # at rest the charge settles
     zero = trim(plant, cylinder=c.name, speed=0.0, position=position, params=params, hold=hold, x_guess=free.x)
-    ups = _trim_branch(plant, c.name, position, half, params, hold, zero)
-    downs = _trim_branch(plant, c.name, position, -half, params, hold, zero)
-    pts = downs[::-1] + [zero] + ups
-    v = np.array([op.x[plant.state(c.velocity_state)] for op in pts])
+    ups = _trim_branch(plant, c.name, position, half, params, hold, zero, base)
+    downs = _trim_branch(plant, c.name, position, -half, params, hold, zero, base)
+    pts = downs[::-1] + [(0.0, zero)] + ups
+    v = np.array([s for s, _ in pts])  # the piston speed the trim moves at (a state of a mass load only)
+    pts = [op for _, op in pts]
     om = np.array([op.input(f"{topo.pump}.omega_ref") for op in pts])
     nodes = main_nodes(plant)
-    charge_valves = _charge_valves(plant)
+    valves = charge_valves(plant)
     ph, hi, lo, qc = [], [], [], []
     for op in pts:
         y = plant.evaluate_outputs(op.x, op.u, op.p)
         ph.append(y[f"{topo.pump}.P_hyd"])
-        qc.append(sum(sign * y[f"{name}.Q"] for name, sign in charge_valves))
+        qc.append(sum(sign * y[f"{name}.Q"] for name, sign in valves))
         pr = [op.state(f"{n}.p") for n in nodes]
         hi.append(max(pr))
         lo.append(min(pr))
@@ -399,55 +411,15 @@ def _cylinder_map(plant: SystemModel, k: int, params: np.ndarray, hold: dict, v_
     return CylinderMap(c.name, v, om, np.array(ph), hi, lo, float(v[a]), float(v[b]), np.array(qc))
 
 
-_SUPPLY_KINDS = ("boost_pump", "relief_valve")
-
-
-def _on_charge(plant: SystemModel):
-    """``(component, sign)`` of every component on the charge node except accumulators: ``sign`` +1 when its
-    flow (a -> b) leaves the node."""
-    node = plant.topology.hydraulics.charge_nodes[0]
-    for comp in plant.topology.components:
-        ports = comp.ports
-        if comp.kind == "accumulator" or node not in ports.values():
-            continue
-        yield comp, (1.0 if ports.get("a") == node else -1.0)
-
-
-def _charge_valves(plant: SystemModel) -> list[tuple[str, float]]:
-    """The check valves between the charge line and the IEHEC lines (the cylinders' differential flow)."""
-    return [(c.name, s) for c, s in _on_charge(plant) if c.kind not in _SUPPLY_KINDS]
-
-
-def _charge_circuit(plant: SystemModel, rest: np.ndarray, params: np.ndarray) -> ChargeCircuit:
-    """The accumulator's oil and the net supply along the charge pressure, from the model's outputs."""
-    node = plant.topology.hydraulics.charge_nodes[0]
-    i = plant.state(f"{node}.p")
-    supply = [(c.name, -s) for c, s in _on_charge(plant) if c.kind in _SUPPLY_KINDS]  # + into the node
-    accs = [c.name for c in plant.topology.components if c.kind == "accumulator" and node in c.ports.values()]
-    p_rest = float(rest[i])
-    grid = np.linspace(0.2 * p_rest, p_rest + 3e5, 241)
-    vol, net = [], []
-    for p in grid:
-        x = rest.copy()
-        x[i] = p
-        y = plant.evaluate_outputs(x, plant.u0, params)
-        vol.append(sum(y[f"{a}.V_oil"] for a in accs))
-        net.append(sum(s * y[f"{n}.Q"] for n, s in supply))
-    vol, net = np.array(vol), np.array(net)
-    keep = np.concatenate([[False], np.diff(vol) > 1e-12]) & (vol > 0)
-    v_rest = float(np.interp(p_rest, grid, vol))
-    return ChargeCircuit(node, grid[keep], vol[keep], net[keep], v_rest)
-
-
 def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *, v_max: float = 0.15,
                         p_min: float = 2e5, relief_margin: float = 20e5, n_points: int = 31,
-                        verbose: bool = False) -> ReducedModel:
+                        n_levels: int = LOAD_LEVELS, verbose: bool = False) -> ReducedModel:
     """Derive the controller model from the full open-loop plant (see the module docstring).
 
     Parameters
     ----------
     plant : SystemModel
-        The IEHEC circuit (open loop, valve signal states), mass loads.
+        The IEHEC circuit (open loop, valve signal states), mass loads or the crane.
     params : ndarray, optional
         Its parameter vector (default ``plant.p0``): e.g. the controller's payload.
     v_max : float
@@ -456,6 +428,9 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
         Pressure bounds [Pa]: every main pressure in ``[p_min, relief setting - relief_margin]``.
     n_points : int
         Grid points per direction (0 included).
+    n_levels : int
+        Load levels per cylinder where the load depends on the pose (the crane, module docstring); a
+        mass load has one.
     verbose : bool
         Print the root finders' messages (captured otherwise: a trim start failing across a quadrant
         change is expected, the next start or the next speed is tried).
@@ -473,10 +448,18 @@ def build_reduced_model(plant: SystemModel, params: np.ndarray | None = None, *,
     hold = {f"{n}.p": rest.state(f"{n}.p") for n in charge}
     p_max = float(hyd.relief_setting) - relief_margin
     chatter = io.StringIO()  # KINSOL's warnings of the starts that fail where the flow path changes quadrant
+    poses, loads = level_poses(plant, p, n_levels)
     with contextlib.redirect_stderr(chatter), contextlib.redirect_stdout(chatter):
-        maps = tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max)
-                     for k in range(len(topo.cylinders)))
+        if poses:  # the crane: maps per load level, the nominal one at the initial pose's level
+            levels = tuple(tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max, q) for q in poses[k])
+                           for k in range(len(topo.cylinders)))
+            maps = tuple(lv[len(lv) // 2] for lv in levels)
+        else:
+            maps = tuple(_cylinder_map(plant, k, p, hold, v_max, n_points, p_min, p_max)
+                         for k in range(len(topo.cylinders)))
+            levels, loads = (), ()
     if verbose:
         print(chatter.getvalue(), end="")
     return ReducedModel(plant, p, maps, float(topo.eta_pump), float(topo.eta_regen), float(topo.n_max),
-                        float(topo.tau), float(next(iter(hold.values()), math.nan)), _charge_circuit(plant, rest.x, p))
+                        float(topo.tau), float(next(iter(hold.values()), math.nan)), charge_circuit(plant, rest.x, p),
+                        levels, tuple(loads), load_force_outputs(plant) if poses else ())
