@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,17 +28,16 @@ from iehec_ocp.io.errors import did_you_mean
 from iehec_ocp.io.schedule import Schedule, ScheduleError
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
+from iehec_ocp.mpc.tip_commands import TIP_COLUMNS, TipCommands, resolve_tip_commands, tip_commands_from_schedule
 from iehec_ocp.ocp.baselines import straight_paths
 from iehec_ocp.ocp.problem import OcpProblem, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions
 
 __all__ = ["CommandTrace", "load_commands", "commands_from_schedule", "comparison_commands", "operator_traces",
-           "references", "COMPARISON_PROBLEM", "TIP_COLUMNS"]
+           "references", "resolve_tip_trace", "COMPARISON_PROBLEM", "TIP_COLUMNS"]
 
 #: The problem file of the comparison cycle (targets, horizon).
 COMPARISON_PROBLEM = bundled_file("design/ocp_comparison.toml")
-#: Tip-velocity columns of a crane command file [m/s] (base frame, z up).
-TIP_COLUMNS = ("tip.vx", "tip.vz")
 
 
 @dataclass(frozen=True)
@@ -59,6 +58,11 @@ class CommandTrace:
         The file, or a description.
     start : tuple of float, optional
         Start positions the trace was made for [m] (None: the model's initial state).
+    tip : TipCommands, optional
+        The tip-velocity commands the rows come from (crane); ``velocities`` are their piston speeds
+        along the tip path once :func:`resolve_tip_trace` has mapped them (``pending`` until then).
+    pending : bool
+        Tip commands not mapped to piston speeds yet (the start pose is needed).
     """
 
     name: str
@@ -68,6 +72,8 @@ class CommandTrace:
     duration: float
     source: str = "<commands>"
     start: tuple[float, ...] | None = None
+    tip: TipCommands | None = None
+    pending: bool = False
 
     def at(self, t: float) -> np.ndarray:
         """The commands in force at ``t`` (the last row with ``times <= t``) [m/s].
@@ -144,26 +150,68 @@ def commands_from_schedule(plant: SystemModel, sched: Schedule, *, v_max: float 
     """
     cyls = iehec_topology(plant).names
     allowed_cols = [f"{c}.v_ref" for c in cyls]
-    is_crane = plant.topology.load is not None and plant.topology.load.kind == "crane"
     for col in sched.values:
-        if col in allowed_cols:
-            continue
-        if col in TIP_COLUMNS and is_crane:
-            raise ScheduleError("tip-velocity commands are not supported by the controller yet (crane: give "
-                                "the piston-velocity commands)", path=path, key=f"column {col!r}",
-                                allowed=", ".join(allowed_cols))
-        raise ScheduleError(f"unknown column{did_you_mean(col, allowed_cols)}", path=path, key=f"column {col!r}",
-                            allowed="t, " + ", ".join(allowed_cols))
+        if col not in allowed_cols and col not in TIP_COLUMNS:
+            raise ScheduleError(f"unknown column{did_you_mean(col, allowed_cols + list(TIP_COLUMNS))}", path=path,
+                                key=f"column {col!r}", allowed="t, " + ", ".join(allowed_cols) + " (or, for the "
+                                "crane, " + ", ".join(TIP_COLUMNS) + ")")
+    tips = [c for c in sched.values if c in TIP_COLUMNS]
+    mixed = [c for c in sched.values if c in allowed_cols]
+    if tips and mixed:
+        raise ScheduleError("piston-velocity and tip-velocity columns mixed", path=path,
+                            key=f"columns {', '.join(mixed + tips)}",
+                            allowed=f"either {', '.join(allowed_cols)} or {', '.join(TIP_COLUMNS)}")
+    tip = tip_commands_from_schedule(plant, sched, path) if tips else None
     if abs(float(sched.times[0])) > 1e-12:
         raise ScheduleError("the first row must be at t = 0", path=path, key=f"{sched.row_name(0)}, column 't'",
                             value=float(sched.times[0]), allowed="0")
-    _check_speeds(sched, v_max, path)
+    if tip is None:
+        _check_speeds(sched, v_max, path)
     vel = np.column_stack([sched.values.get(f"{c}.v_ref", np.zeros(sched.times.size)) for c in cyls])
     dur = float(duration) if duration is not None else float(sched.times[-1])
     if not dur > 0:
         raise ScheduleError("no duration: the last row is at t = 0; give the run's length (--duration)", path=path,
                             allowed="a last row at the end of the run, or a duration > 0 s")
-    return CommandTrace(name, sched.times.copy(), vel, cyls, dur, str(path) if path else "<commands>")
+    return CommandTrace(name, sched.times.copy(), vel, cyls, dur, str(path) if path else "<commands>", tip=tip,
+                        pending=tip is not None)
+
+
+def resolve_tip_trace(trace: CommandTrace, plant: SystemModel, x0: np.ndarray, params: np.ndarray, slot: float,
+                      v_max: float = 0.15) -> CommandTrace:
+    """The trace with its tip commands mapped to piston speeds along the tip path from ``x0``.
+
+    :func:`~iehec_ocp.mpc.tip_commands.resolve_tip_commands`; a trace of piston speeds is returned as it is.
+
+    Parameters
+    ----------
+    trace : CommandTrace
+        The commands.
+    plant : SystemModel
+        The circuit (with a tip for tip commands).
+    x0 : ndarray
+        The start state.
+    params : ndarray
+        Its parameter vector.
+    slot : float
+        Row spacing of the mapped commands [s].
+    v_max : float
+        Piston speed limit [m/s].
+
+    Returns
+    -------
+    CommandTrace
+        Rows every ``slot`` with the piston speeds of the tip path (``tip`` kept, not ``pending``).
+
+    Raises
+    ------
+    ScheduleError
+        A point of the path out of reach, at a singular pose or beyond a stroke, a piston speed beyond
+        ``v_max``.
+    """
+    if not trace.pending:
+        return trace
+    times, vel = resolve_tip_commands(plant, trace.tip, x0, params, slot, trace.duration, v_max)
+    return replace(trace, times=times, velocities=vel, pending=False)
 
 
 def load_commands(path: str | Path, plant: SystemModel, *, v_max: float = 0.15,

@@ -24,8 +24,9 @@ from iehec_ocp.control.velocity_pi import close_velocity_loop
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
-from iehec_ocp.mpc.commands import CommandTrace, references
+from iehec_ocp.mpc.commands import CommandTrace, references, resolve_tip_trace
 from iehec_ocp.mpc.controller import Decision, MpcController
+from iehec_ocp.mpc.tip_commands import piston_speeds
 from iehec_ocp.ocp.baselines import DEFAULT_GAINS
 from iehec_ocp.ocp.signals import signal_function
 from iehec_ocp.simulation.energy import energy_account
@@ -143,6 +144,9 @@ class ClosedLoopRun:
     aborted : str
         Why the run stopped early (the full model left its valid range: a piston beyond its end stop's
         compliance, the integrator gave up); empty when it ran to the end.
+    tip_unmapped : int
+        Tip commands: slots whose measured pose was too near a singular one to map the tip velocity
+        through the Jacobian (the tip path's piston speeds used instead).
     """
 
     result: SimulationResult
@@ -156,6 +160,7 @@ class ClosedLoopRun:
     shadow_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     shadow_cpu: np.ndarray = field(default_factory=lambda: np.zeros(0))
     aborted: str = ""
+    tip_unmapped: int = 0
 
     @property
     def energy(self) -> float:
@@ -305,6 +310,9 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
         x0 = resting_state(plant, dict(zip(names, trace.start, strict=True)) if trace.start else None, pp)
     pos_fn = signal_function(plant, tuple(c.position for c in topo.cylinders), pp)
     h, N = controller.settings.slot, controller.settings.n_slots
+    trace = resolve_tip_trace(trace, plant, x0, pp, h, controller.settings.v_max)
+    outs = controller.model.load_outputs
+    load_fn = signal_function(plant, outs, pp) if outs else None
     K = int(round(trace.duration / h))
     lo, hi = stroke_box(plant, pp)
     x = np.asarray(x0, float).copy()
@@ -313,13 +321,20 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     R = references(trace, start, grid, lo, hi)
     sim = _Plant(plant, pp, gains or load_gains(DEFAULT_GAINS), rtol, dt_out)
     controller.reset(0)
-    parts, decisions, modes, shadow_t, shadow_c, aborted = [], [], [], [], [], ""
+    parts, decisions, modes, shadow_t, shadow_c, aborted, unmapped = [], [], [], [], [], "", 0
     q_off = np.zeros(len(plant.quadrature_names))
     for k in range(K):
         t = k * h
         pos = np.asarray(pos_fn(x)).ravel()
         omega = float(x[sim.omega_index])
         v_cmd = trace.at(t)
+        if trace.tip is not None:  # the tip velocity through the Jacobian at the measured pose (Eq. 4.35)
+            try:
+                v_cmd = np.clip(piston_speeds(plant, pp, dict(zip(names, pos, strict=True)), trace.tip.at(t)),
+                                -controller.settings.v_max, controller.settings.v_max)
+            except ValueError:  # near a singular pose: the tip path's piston speeds
+                unmapped += 1
+        loads = np.asarray(load_fn(x)).ravel() if load_fn is not None else None
         r_now = np.array([np.interp(t, grid, R[:, j]) for j in range(len(names))])
         if controller.settings.preview:
             tf = t + h * np.arange(1, N + 1)
@@ -330,10 +345,10 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
         pc = float(x[sim.charge_index])
         if shadow is not None:
             shadow.last_mode, shadow.on_for = controller.last_mode, controller.on_for
-            sd = shadow.decide(pos, omega, refs, pc)
+            sd = shadow.decide(pos, omega, refs, pc, loads)
             shadow_t.append(sd.solve_time)
             shadow_c.append(sd.cpu_time)
-        dec = controller.decide(pos, omega, refs, pc)
+        dec = controller.decide(pos, omega, refs, pc, loads)
         mode = 1 + (controller.last_mode % len(names)) if dec.fallback else dec.mode  # fallback: next in turn
         try:
             if dec.fallback:
@@ -363,4 +378,5 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     P = P.reshape(len(T), len(names))
     Rt = np.column_stack([np.interp(T, grid, R[:, j]) for j in range(len(names))])
     return ClosedLoopRun(res, trace, h * np.arange(len(decisions)), decisions, np.array(modes, int), Rt, P, names,
-                         np.array(shadow_t[: len(decisions)]), np.array(shadow_c[: len(decisions)]), aborted)
+                         np.array(shadow_t[: len(decisions)]), np.array(shadow_c[: len(decisions)]), aborted,
+                         unmapped)
