@@ -17,16 +17,44 @@ import sys
 import time
 
 from iehec_ocp.apps.simulate_cli import gains_option, number_option, output_folder_option
-from iehec_ocp.io.bundled import DEFAULT_MODEL, bundled_file
+from iehec_ocp.io.bundled import DEFAULT_GAINS, DEFAULT_MODEL, bundled_file
 
 __all__ = ["add_mpc_parser", "cmd_mpc"]
 
+#: The crane's bundled tip-velocity commands (``--cycle tip``): the joystick line of thesis section 5.5.
+TIP_LINE = "design/mpc_crane_tip_line.csv"
+#: The bundled crane model (in messages).
+CRANE_MODEL = "models/iehec_crane.toml"
+#: The velocity-PI gains of the baselines and the fallback on the crane (``optimize``'s crane problems use
+#: the same file); the thesis gains elsewhere.
+CRANE_GAINS = "design/velocity_pi_crane_tuned.toml"
+
+
+def _gains_file(args, plant) -> str:
+    """``--gains``, else the crane-tuned gains for a model with a tip, else the thesis gains."""
+    from iehec_ocp.mpc.tip_commands import has_tip
+
+    if args.gains:
+        return args.gains
+    return str(bundled_file(CRANE_GAINS if has_tip(plant) else DEFAULT_GAINS))
+
 
 def _trace(args, plant, settings):
-    from iehec_ocp.mpc.commands import comparison_commands, load_commands, operator_traces
+    from iehec_ocp.mpc.commands import comparison_commands, load_commands, operator_traces, resolve_tip_trace
+    from iehec_ocp.mpc.tip_commands import has_tip
 
-    if args.commands:
-        return load_commands(args.commands, plant, v_max=settings.v_max, duration=args.duration), None
+    if args.cycle == "tip" or args.commands:
+        if args.cycle == "tip" and not has_tip(plant):
+            raise ValueError(f"--cycle tip: the model {plant.name} ({args.model}) has no tip; allowed: a crane "
+                             f"model, e.g. {CRANE_MODEL}")
+        path = args.commands or bundled_file(TIP_LINE)
+        trace = load_commands(path, plant, v_max=settings.v_max, duration=args.duration)
+        # tip commands: mapped to piston speeds along the tip path from the start now, so that a path the
+        # crane cannot follow is refused before anything is built or run
+        return resolve_tip_trace(trace, plant, plant.x0, plant.p0, settings.slot, settings.v_max), None
+    if has_tip(plant):
+        raise ValueError(f"--cycle {args.cycle} is given as piston speeds for the mass loads; allowed on the crane "
+                         f"({args.model}): --cycle tip or --commands FILE.csv")
     if args.cycle == "comparison":
         trace, problem = comparison_commands(plant)
     else:
@@ -63,17 +91,17 @@ def _progress(quiet: bool):
     return report
 
 
-def _baselines(args, plant, trace, run, params, problem, log):
+def _baselines(args, plant, trace, run, params, problem, log, rtol):
     from iehec_ocp.control.gains import load_gains
     from iehec_ocp.mpc.baselines import flow_sharing_on_commands, offline_optimum, thesis_on_commands
 
     out, offline = [], None
     if not args.no_baselines:
-        gains = load_gains(args.gains)
+        gains = load_gains(_gains_file(args, plant))
         x0 = run.result.x[0]
         log("baselines on the same commands and plant: thesis alternation + PI, flow-proportional sharing + PI")
-        out.append(thesis_on_commands(plant, trace, x0, params, gains=gains))
-        out.append(flow_sharing_on_commands(plant, trace, x0, params, gains=gains))
+        out.append(thesis_on_commands(plant, run.trace, x0, params, gains=gains, rtol=rtol))
+        out.append(flow_sharing_on_commands(plant, run.trace, x0, params, gains=gains, rtol=rtol))
     if args.offline:
         log(f"offline optimum of {problem.name} (the whole cycle known; minutes)")
         offline = offline_optimum(plant, problem)
@@ -94,6 +122,7 @@ def cmd_mpc(args) -> int:
         Exit status.
     """
     from iehec_ocp.apps.simulate_cli import write_simulation_outputs
+    from iehec_ocp.control.gains import load_gains
     from iehec_ocp.io.files import write_atomic
     from iehec_ocp.io.model_file import load_model
     from iehec_ocp.io.output_folder import OutputFolder
@@ -107,11 +136,9 @@ def cmd_mpc(args) -> int:
     settings = _settings(args)
     model = load_model(args.model)
     plant = model.system
-    load = plant.topology.load
-    if load is not None and load.kind == "crane":
-        raise ValueError(f"{args.model}: the receding-horizon controller supports mass loads only (its reduced model "
-                         f"is trimmed per cylinder); allowed: a model with mass loads, e.g. {DEFAULT_MODEL}")
     trace, problem = _trace(args, plant, settings)
+    gains = load_gains(_gains_file(args, plant))
+    rtol = min(1e-4, plant.topology.load.recommended_rtol) if plant.topology.load is not None else 1e-4
     if args.offline and problem is None:
         raise ValueError("--offline needs a cycle with targets known ahead; allowed: --cycle comparison")
     folder = OutputFolder(args.out, command="mpc")
@@ -125,11 +152,12 @@ def cmd_mpc(args) -> int:
     shadow = None if args.beside == "none" else MpcController(plant, settings.with_(solver=args.beside, budget=1e9),
                                                               model=reduced)
     log(f"reduced model and solver built in {time.perf_counter() - t0:.2f} s")
-    run = run_closed_loop(plant, ctl, trace, params=params, shadow=shadow, progress=_progress(args.quiet))
+    run = run_closed_loop(plant, ctl, trace, params=params, shadow=shadow, progress=_progress(args.quiet),
+                          gains=gains, rtol=rtol)
     summary = run_summary(run, min_dwell=settings.min_dwell)
     summary["shadow"] = args.beside
-    base, offline = _baselines(args, plant, trace, run, params, problem, log)
-    summary["baselines"] = [baseline_summary(b) for b in base]
+    base, offline = _baselines(args, plant, trace, run, params, problem, log, rtol)
+    summary["baselines"] = [baseline_summary(b, run.trace) for b in base]
     if offline is not None:
         summary["offline"] = {"energy_J": float(offline.verification.energy_iehec),
                               "targets_met": bool(offline.verification.targets_met)}
@@ -167,13 +195,14 @@ def add_mpc_parser(sub) -> None:
                                    "sharing on the same commands; write results, energy account, decisions, "
                                    "solve times, tracking errors and figures into --out.")
     s.add_argument("model", nargs="?", default=str(bundled_file(DEFAULT_MODEL)),
-                   help=f"model file (TOML, mass loads); default: the bundled {DEFAULT_MODEL}")
+                   help=f"model file (TOML, mass loads or the crane); default: the bundled {DEFAULT_MODEL}")
     g = s.add_mutually_exclusive_group(required=True)
-    g.add_argument("--commands", metavar="FILE", help="CSV: column t [s] and <cylinder>.v_ref [m/s], each row "
-                                                      "held until the next")
-    g.add_argument("--cycle", choices=["comparison", "operator"],
+    g.add_argument("--commands", metavar="FILE", help="CSV: column t [s] and <cylinder>.v_ref [m/s] (or, for the "
+                                                      "crane, tip.vx and tip.vz [m/s]), each row held until the next")
+    g.add_argument("--cycle", choices=["comparison", "operator", "tip"],
                    help="built-in commands: comparison (the 10 s comparison cycle as velocity commands) or "
-                        "operator (a seeded 30 s operator trace, --seed)")
+                        "operator (a seeded 30 s operator trace, --seed), mass loads; tip (the crane: the "
+                        f"joystick line of thesis section 5.5, {TIP_LINE})")
     s.add_argument("--seed", type=int, default=0, help="seed of --cycle operator (default 0)")
     s.add_argument("--duration", type=number_option("a number of seconds > 0", 0.0), metavar="S",
                    help="length of the run [s] (default: the commands' last row, the cycle's length)")
@@ -195,7 +224,8 @@ def add_mpc_parser(sub) -> None:
                                                           "default: the current command held over the horizon")
     s.add_argument("--no-baselines", action="store_true", help="skip the baselines")
     s.add_argument("--offline", action="store_true", help="also the offline optimum (--cycle comparison; minutes)")
-    gains_option(s, "velocity-PI gains of the fallback and the baselines")
+    gains_option(s, f"velocity-PI gains of the fallback and the baselines; a crane model: {CRANE_GAINS}")
+    s.set_defaults(gains=None)  # the model's: the crane-tuned gains for the crane (CRANE_GAINS), else the thesis's
     s.add_argument("--out", default="out/mpc", type=output_folder_option, metavar="DIR",
                    help="output folder, replaced whole when the run completes (default: out/mpc)")
     s.add_argument("--format", default="csv,npz", choices=["csv", "npz", "csv,npz", "npz,csv"], metavar="LIST",

@@ -14,7 +14,9 @@ import math
 import numpy as np
 
 from iehec_ocp.mpc.baselines import BaselineRun
+from iehec_ocp.mpc.commands import CommandTrace
 from iehec_ocp.mpc.loop import ClosedLoopRun
+from iehec_ocp.mpc.tip_commands import tip_tracking
 
 __all__ = ["time_stats", "run_summary", "baseline_summary", "decisions_csv", "summary_table"]
 
@@ -73,6 +75,9 @@ def run_summary(run: ClosedLoopRun, *, min_dwell: float | None = None) -> dict:
         "iterations": time_stats(np.array([d.iterations for d in run.decisions], float)),
         "aborted": run.aborted,
     }
+    if run.trace.tip is not None:
+        out["tip_m"] = tip_tracking(run.result, run.trace.tip)
+        out["tip_unmapped"] = run.tip_unmapped
     if run.shadow_times.size:
         out["shadow_solve_time_s"] = time_stats(run.shadow_times)
     if min_dwell is not None and math.isfinite(slot):
@@ -80,13 +85,15 @@ def run_summary(run: ClosedLoopRun, *, min_dwell: float | None = None) -> dict:
     return out
 
 
-def baseline_summary(run: BaselineRun) -> dict:
+def baseline_summary(run: BaselineRun, trace: CommandTrace | None = None) -> dict:
     """Energy, tracking and switches of a baseline run.
 
     Parameters
     ----------
     run : BaselineRun
         The baseline.
+    trace : CommandTrace, optional
+        Its commands: with tip commands also the tip's distance from their path (``tip_m``).
 
     Returns
     -------
@@ -94,9 +101,12 @@ def baseline_summary(run: BaselineRun) -> dict:
         JSON-ready.
     """
     cyls = run.cylinders or tuple(f"cylinder {k}" for k in range(run.positions.shape[1]))
-    return {"name": run.name, "energy_J": float(run.energy), "switches": int(run.switches),
-            "tracking_m": _tracking(run.tracking(), cyls),
-            "final_error_m": {n: float(run.positions[-1, k] - run.reference[-1, k]) for k, n in enumerate(cyls)}}
+    out = {"name": run.name, "energy_J": float(run.energy), "switches": int(run.switches),
+           "tracking_m": _tracking(run.tracking(), cyls),
+           "final_error_m": {n: float(run.positions[-1, k] - run.reference[-1, k]) for k, n in enumerate(cyls)}}
+    if trace is not None and trace.tip is not None:
+        out["tip_m"] = tip_tracking(run.result, trace.tip)
+    return out
 
 
 def decisions_csv(run: ClosedLoopRun) -> str:
@@ -150,6 +160,10 @@ def summary_table(summary: dict) -> str:
         trk = "".join(f" {1e3 * s['tracking_m'][c]['rms']:>10.2f}/{1e3 * s['tracking_m'][c]['max']:<11.2f}"
                       for c in cyls)
         lines.append(f"{name:<34} {s['energy_J']:>11.1f} {s['energy_J'] / e0:>6.2f}" + trk)
+    tips = [(name, s["tip_m"]) for name, s in rows if "tip_m" in s]
+    for name, tm in tips:
+        lines.append(f"  tip distance from the commanded path, {name}: rms {1e3 * tm['rms']:.1f} mm, max "
+                     f"{1e3 * tm['max']:.1f} mm, final {1e3 * tm['final']:.1f} mm")
     if "offline" in summary:
         off = summary["offline"]["energy_J"]
         lines.append(f"{'offline optimum (cycle known)':<34} {off:>11.1f} {off / e0:>6.2f}")

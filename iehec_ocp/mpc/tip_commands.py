@@ -31,7 +31,7 @@ from iehec_ocp.ocp.signals import signal_function
 from iehec_ocp.ocp.tip_targets import TIP_OUTPUTS, tip_jacobian
 
 __all__ = ["TipCommands", "TIP_COLUMNS", "SINGULAR_SINE", "tip_commands_from_schedule", "resolve_tip_commands",
-           "piston_speeds", "has_tip"]
+           "piston_speeds", "has_tip", "tip_tracking"]
 
 #: Tip-velocity columns of a crane command file [m/s] (base frame, z up).
 TIP_COLUMNS = ("tip.vx", "tip.vz")
@@ -248,3 +248,32 @@ def resolve_tip_commands(plant: SystemModel, tip: TipCommands, x0: np.ndarray, p
                             key=f"{tip.row(grid[k])}, columns {', '.join(TIP_COLUMNS)}",
                             value=float(np.hypot(*tip.at(grid[k]))), allowed=f"piston speeds within +-{v_max:g} m/s")
     return grid, vel
+
+
+def tip_tracking(result, tip: TipCommands) -> dict[str, float]:
+    """Distance of the simulated tip from the commanded tip path (the commands integrated from its start).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run of a model with the tip outputs (the plant or a closed loop around it).
+    tip : TipCommands
+        The commands.
+
+    Returns
+    -------
+    dict
+        ``rms``, ``max`` and ``final`` distance [m] (RMS uniform in time, trapezoidal).
+    """
+    t = np.asarray(result.t, float)
+    tip_now = np.column_stack([np.asarray(result[n], float) for n in TIP_OUTPUTS])
+    edges = np.union1d(t, tip.times[tip.times <= t[-1]])
+    path = np.vstack([np.zeros(2), np.cumsum([tip.at(a) * (b - a) for a, b in zip(edges[:-1], edges[1:],
+                                                                                   strict=True)], axis=0)])
+    ref = tip_now[0] + np.column_stack([np.interp(t, edges, path[:, j]) for j in range(2)])
+    e = np.hypot(*(tip_now - ref).T)
+    w = np.zeros_like(t)
+    w[:-1] += np.diff(t) / 2
+    w[1:] += np.diff(t) / 2
+    return {"rms": float(np.sqrt(np.sum(w * e**2) / max(float(w.sum()), 1e-12))), "max": float(e.max()),
+            "final": float(e[-1])}
