@@ -63,10 +63,38 @@ def test_bad_inputs_exit_2_and_leave_out_alone(tmp_path, capsys, text, args, wor
     assert list(out.iterdir()) == []
 
 
-def test_crane_model_refused_clearly(tmp_path, capsys):
-    crane = str(bundled_file("models/iehec_crane.toml"))
-    assert main(["mpc", crane, "--cycle", "comparison", "--out", str(tmp_path / "c")]) == 2
-    assert "mass loads only" in capsys.readouterr().err
+CRANE = str(bundled_file("models/iehec_crane.toml"))
+
+
+@pytest.mark.parametrize("model, text, args, words", [
+    (MODEL, "t,tip.vx,tip.vz\n0,0.1,0\n1,0,0\n", [], ["cmd.csv", "'tip.vx'", "iehec_mass has none"]),
+    (CRANE, "t,lift.v_ref,tip.vx\n0,0.01,0.1\n1,0,0\n", [], ["cmd.csv", "mixed", "lift.v_ref, tip.vx"]),
+    # from the start pose (the lift on its retracted stop) a tip straight out needs the lift below its stop
+    (CRANE, "t,tip.vx,tip.vz\n0,0.6,0\n20,0,0\n", [], ["cmd.csv", "cannot follow", "lift", "beyond its stroke"]),
+    (CRANE, "t,tip.vx,tip.vz\n0,1.64,1.15\n0.5,0,0\n", [], ["cmd.csv", "beyond the speed limit", "tilt piston"]),
+    (CRANE, None, ["--cycle", "comparison"], ["--cycle comparison", "--cycle tip"]),
+    (MODEL, None, ["--cycle", "tip"], ["--cycle tip", "no tip"]),
+])
+def test_bad_crane_inputs_exit_2_and_leave_out_alone(tmp_path, capsys, model, text, args, words):
+    out = tmp_path / "kept"
+    out.mkdir()
+    given = ["--commands", _commands(tmp_path, text)] if text else []
+    assert main(["mpc", model, *given, "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("iehec-ocp mpc: error:"), err
+    for w in words:
+        assert w in err[0], err[0]
+    assert list(out.iterdir()) == []
+
+
+def test_crane_tip_cycle_runs_with_the_crane_gains(tmp_path):
+    out = tmp_path / "crane"
+    assert main(["mpc", CRANE, "--cycle", "tip", "--duration", "1", "--budget", "10", "--no-figures", "--quiet",
+                 "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["slots"] == 10 and s["fallbacks"] == 0 and s["tip_unmapped"] == 0
+    assert s["tip_m"]["rms"] < 0.05 and all("tip_m" in b for b in s["baselines"])
+    assert "tip distance from the commanded path" in (out / "summary.txt").read_text()
 
 
 def test_ctrl_c_mid_run_is_exit_130_and_out_untouched(tmp_path):
