@@ -124,14 +124,14 @@ def test_closed_loop_follows_the_tip_line(plant, reduced):
     assert np.all(np.count_nonzero(cmd > 0, axis=1) <= 1)  # one cylinder's valves at a time
     assert {1, 2} <= set(run.modes.tolist())
     err = run.tracking()
-    # strokes: the lift moves 21 mm, the tilt -28 mm in these 3 s; measured RMS 2.1 / 2.0 mm, max 5.8 / 4.6 mm
-    # (a 50 ms dwell: 1.0 / 1.5, 2.5 / 3.9 mm); bounds 1.5 x those
-    assert np.all(err["rms"] < 3.5e-3) and np.all(err["max"] < 9e-3), err
+    # strokes: the lift moves 21 mm, the tilt -28 mm in these 3 s; measured RMS 1.6 / 2.1 mm, max 4.6 / 5.4 mm
+    # (a 50 ms dwell: 1.1 / 1.4, 3.1 / 3.9 mm); bounds 1.5 x those
+    assert np.all(err["rms"] < 3.2e-3) and np.all(err["max"] < 8.5e-3), err
     tip = tip_tracking(run.result, run.trace.tip)
     # the tip moves 0.43 m.  1 mm of lift stroke moves it 23 mm (the Jacobian's column at the start pose), so
     # its error is the lift's magnified: a 200 ms dwell leaves the lift unserved for 0.2 s and more at 8 mm/s,
-    # 1.6 mm of stroke, 37 mm at the tip.  Measured RMS 41 mm, max 115 mm (a 50 ms dwell: 20 / 50 mm); bounds
+    # 1.6 mm of stroke, 37 mm at the tip.  Measured RMS 30 mm, max 92 mm (a 50 ms dwell: 21 / 61 mm); bounds
     # 1.5 x those
-    assert tip["rms"] < 0.06 and tip["max"] < 0.17, tip
+    assert tip["rms"] < 0.045 and tip["max"] < 0.14, tip
     tips = np.column_stack([run.result[n] for n in TIP_OUTPUTS])
     assert np.hypot(*(tips[-1] - tips[0])) > 0.35

@@ -85,8 +85,13 @@ class MpcSettings:
         Check the CIA proposal against staying in the last mode (step 3 of the module docstring).
     lag_compensation : bool
         Correct the speed reference for the shaft's lag.
-    estimator : bool
-        Correct the applied speed by the :class:`SlotEstimator`.
+    estimator : bool or None
+        Correct the applied speed by the :class:`SlotEstimator`; None (default): for loads whose force
+        does not depend on the pose (mass loads), not for the crane.  The estimator learns a repeatable
+        shortfall (the valve transition at a switch); the crane's boom swings through its lightly damped
+        modes after every switch, so a slot's residual depends on the swing's phase and correcting by it
+        drives the swing (measured on the bundled tip line, 11.5 s: with it 4379 J, stroke RMS 3.5 / 2.0 mm,
+        tip RMS 73 mm; without 1311 J, 1.5 / 1.5 mm, 29 mm).
     preview : bool
         The future commands are known (a planned cycle); default: the current command is held over
         the horizon (an operator's joystick).
@@ -106,7 +111,7 @@ class MpcSettings:
     budget: float | None = None
     refine: bool = False
     lag_compensation: bool = True
-    estimator: bool = True
+    estimator: bool | None = None
     preview: bool = False
 
     @property
@@ -265,6 +270,7 @@ class MpcController:
         self.model = model or build_reduced_model(plant, p, v_max=s.v_max, p_min=s.p_min,
                                                   relief_margin=s.relief_margin)
         self.nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights)
+        self.estimate = (self.model.n_levels == 1) if s.estimator is None else bool(s.estimator)
         self.fixed_nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights, fixed_first=True) if s.refine else None
         self.modes: tuple[Mode, ...] = build_modes(iehec_topology(plant, p), "two")
         self.nlp.solver(s.solver, max_iter=s.max_iter, jit=s.jit)  # build now, not in the first step
@@ -410,7 +416,7 @@ class MpcController:
         if mode > 0 and chosen is relaxed:  # no fixed solve succeeded: the relaxed speed while connected
             speed = float(np.clip(speed, lo, hi))
         applied = speed
-        if mode > 0 and s.estimator:
+        if mode > 0 and self.estimate:
             corr = self.estimator.correction(mode - 1, speed, mode != self.last_mode)
             applied = float(np.clip(speed + corr / s.slot, lo, hi))
         r1, r2, tb = self._omega_ref(mode, applied, omega)
