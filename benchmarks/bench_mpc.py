@@ -56,6 +56,8 @@ def _controllers(plant, params, settings, shadow: bool):
     model = build_reduced_model(plant, params, v_max=settings.v_max, p_min=settings.p_min,
                                 relief_margin=settings.relief_margin)
     ctl = MpcController(plant, settings, params=params, model=model)
+    if settings.realtime_cap:
+        print(f"   iteration cap {ctl.max_iter} per solve ({1e3 * ctl.t_iter:.2f} ms per iteration at start-up)")
     ip = MpcController(plant, settings.with_(solver="ipopt", budget=1e9), params=params, model=model) if shadow \
         else None
     return ctl, ip
@@ -174,9 +176,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--skip-offline", action="store_true")
     ap.add_argument("--skip-mismatch", action="store_true")
+    ap.add_argument("--realtime-cap", action="store_true",
+                    help="cap each solve's iterations at 45 %% of the budget at the measured per-iteration time")
     a = ap.parse_args()
     plant = load_model(bundled_file(DEFAULT_MODEL)).system
-    settings = MpcSettings(jit=True)  # the horizon NLP compiled to C (gcc -O1)
+    settings = MpcSettings(jit=True, realtime_cap=a.realtime_cap)  # the horizon NLP compiled to C (gcc -O1)
     print(f"plant {plant.name}: {plant.nx} states, cylinders {iehec_topology(plant).names}; slot "
           f"{settings.slot * 1e3:.0f} ms, horizon {settings.horizon:g} s, fatrop (IPOPT beside it), both compiled")
     print(f"load average at the start (1, 5, 15 min): {np.round(os.getloadavg(), 2)} on {os.cpu_count()} cores")

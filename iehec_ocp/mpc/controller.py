@@ -46,12 +46,16 @@ from iehec_ocp.mpc.reduced import ReducedModel, build_reduced_model
 from iehec_ocp.ocp.cia import cia_branch_and_bound
 from iehec_ocp.ocp.modes import Mode, build_modes
 
-__all__ = ["MpcSettings", "Decision", "MpcController", "SlotEstimator", "WARM_BLEND"]
+__all__ = ["MpcSettings", "Decision", "MpcController", "SlotEstimator", "WARM_BLEND", "CAP_FRACTION"]
 
 #: Weight of the shifted previous solution in the initial point (the rest: the consistent guess from the
 #: references).  Measured on the comparison cycle (fatrop, 33 steps): 0.5 needs a median of 20 iterations
 #: (max 27), the shifted solution alone 32 (max 37), the consistent guess alone 22 (max 33).
 WARM_BLEND = 0.5
+#: Share of a step's budget one capped solve may take (``MpcSettings.realtime_cap``): a retry from the
+#: consistent guess runs only after a first solve within 40 % of the budget, so two solves stay within
+#: 85 % of it and the rest is left for the rounding and the bookkeeping.
+CAP_FRACTION = 0.45
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,11 @@ class MpcSettings:
     preview : bool
         The future commands are known (a planned cycle); default: the current command is held over
         the horizon (an operator's joystick).
+    realtime_cap : bool
+        Cap the iterations of a solve at what fits :data:`CAP_FRACTION` of the budget at the per-iteration
+        time measured at start-up (:meth:`MpcController.calibrate`), as a real-time iteration scheme
+        bounds its work; at the cap the last iterate is used when it satisfies every constraint
+        (``accept_feasible``).
     """
 
     slot: float = 0.1
@@ -113,6 +122,7 @@ class MpcSettings:
     lag_compensation: bool = True
     estimator: bool | None = None
     preview: bool = False
+    realtime_cap: bool = False
 
     @property
     def n_slots(self) -> int:
@@ -273,10 +283,44 @@ class MpcController:
         self.estimate = (self.model.n_levels == 1) if s.estimator is None else bool(s.estimator)
         self.fixed_nlp = HorizonNlp(self.model, s.n_slots, s.slot, s.weights, fixed_first=True) if s.refine else None
         self.modes: tuple[Mode, ...] = build_modes(iehec_topology(plant, p), "two")
+        self.max_iter, self.t_iter = s.max_iter, math.nan
         self.nlp.solver(s.solver, max_iter=s.max_iter, jit=s.jit)  # build now, not in the first step
+        if s.realtime_cap:
+            self.t_iter = self.calibrate()
+            budget = s.budget if s.budget is not None else s.slot
+            self.max_iter = int(min(s.max_iter, max(5, math.floor(CAP_FRACTION * budget / self.t_iter))))
+            self.nlp.solver(s.solver, max_iter=self.max_iter, jit=s.jit)
         if self.fixed_nlp is not None:
-            self.fixed_nlp.solver(s.solver, max_iter=s.max_iter, jit=s.jit)
+            self.fixed_nlp.solver(s.solver, max_iter=self.max_iter, jit=s.jit)
         self.reset()
+
+    def calibrate(self, repeats: int = 3) -> float:
+        """The time of one iteration of the horizon solver on this machine [s] (for ``realtime_cap``).
+
+        The largest wall time per iteration of ``repeats`` cold solves of a problem from rest at
+        mid-stroke with every cylinder's reference moving at a third of the speed limit (set-up and
+        the function evaluations of the solver included).
+
+        Parameters
+        ----------
+        repeats : int
+            Solves timed.
+
+        Returns
+        -------
+        float
+            Seconds per iteration.
+        """
+        s, nlp = self.settings, self.nlp
+        mid = np.array([0.5 * c.stroke for c in iehec_topology(self.plant, self.params).cylinders])
+        x0 = nlp.state(mid, 1.0, 0)
+        refs = mid + np.outer(s.slot * np.arange(1, nlp.N + 1), np.full(nlp.nc, s.v_max / 3))
+        per = []
+        for _ in range(repeats):
+            sol = nlp.solve(nlp.parameters(x0, refs), nlp.initial_guess(x0, refs), solver=s.solver,
+                            max_iter=s.max_iter, jit=s.jit)
+            per.append(sol.wall / max(sol.iterations, 1))
+        return float(max(per))
 
     @property
     def n_modes(self) -> int:
@@ -389,12 +433,12 @@ class MpcController:
         # warm start: the previous solution shifted by one slot, half-way to the consistent guess (an
         # interior-point method started on the shifted solution's active bounds needs ~50 % more iterations)
         z0 = cold if self._z is None else WARM_BLEND * nlp.shifted(self._z, x0) + (1.0 - WARM_BLEND) * cold
-        relaxed = nlp.solve(p, z0, solver=s.solver, max_iter=s.max_iter, jit=s.jit)
+        relaxed = nlp.solve(p, z0, solver=s.solver, max_iter=self.max_iter, jit=s.jit)
         iters = relaxed.iterations
         usable = relaxed.success or (s.accept_feasible and relaxed.feasible)
         budget = s.budget if s.budget is not None else s.slot
         if not usable and self._z is not None and relaxed.wall < 0.4 * budget:  # retry from the consistent guess
-            relaxed = nlp.solve(p, cold, solver=s.solver, max_iter=s.max_iter, jit=s.jit)
+            relaxed = nlp.solve(p, cold, solver=s.solver, max_iter=self.max_iter, jit=s.jit)
             iters += relaxed.iterations
             usable = relaxed.success or (s.accept_feasible and relaxed.feasible)
         if not usable:
@@ -440,7 +484,7 @@ class MpcController:
         from the relaxed solution."""
         nlp = self.fixed_nlp
         p = nlp.parameters(x0, references, first_mode=mode, schedule=self._schedule)
-        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.settings.max_iter,
+        return nlp.solve(p, relaxed.primal, solver=self.settings.solver, max_iter=self.max_iter,
                          jit=self.settings.jit)
 
     def _omega_ref(self, mode: int, speed: float, omega: float) -> tuple[float, float, float]:
