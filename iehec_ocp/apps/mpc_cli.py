@@ -1,5 +1,7 @@
-"""``iehec-ocp mpc MODEL --commands FILE.csv | --cycle comparison``: the receding-horizon controller in
-closed loop on the full model, beside its baselines on the same commands.
+"""``iehec-ocp mpc MODEL --commands FILE.csv | --cycle comparison|operator|tip``: the receding-horizon
+controller in closed loop on the full model, beside its baselines on the same commands.  Mass loads take
+piston-velocity commands; the crane also tip-velocity commands (``tip.vx``, ``tip.vz``; ``--cycle tip``),
+with the crane-tuned PI gains for its fallback and baselines unless ``--gains`` is given.
 
 Writes into ``--out`` (replaced whole when the run completed, :mod:`iehec_ocp.io.output_folder`): the
 full model's results (``results.csv``/``.npz``, like ``simulate``), ``energy.csv``/``energy.txt``,

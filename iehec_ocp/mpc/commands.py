@@ -3,8 +3,10 @@ integrate to.
 
 A command file is a CSV with a column ``t`` [s] (the first row at ``t = 0``) and one column
 ``<cylinder>.v_ref`` [m/s] per commanded cylinder (a cylinder without a column is commanded to rest);
-each row holds until the next one, the last until the end of the run.  Errors name the file, the row
-and column, the value and what is allowed (:class:`~iehec_ocp.io.schedule.ScheduleError`).
+each row holds until the next one, the last until the end of the run.  A crane command file may give
+the tip velocity ``tip.vx``, ``tip.vz`` [m/s] instead (not mixed with piston columns), mapped to piston
+speeds along the tip path by :func:`resolve_tip_trace` (:mod:`~iehec_ocp.mpc.tip_commands`).  Errors name
+the file, the row and column, the value and what is allowed (:class:`~iehec_ocp.io.schedule.ScheduleError`).
 
 The reference positions are the commands integrated from the measured start positions and clipped to
 the stroke (the operator cannot ask for a position beyond an end stop): ``r(t) = clip(r(t0) +
@@ -28,7 +30,13 @@ from iehec_ocp.io.errors import did_you_mean
 from iehec_ocp.io.schedule import Schedule, ScheduleError
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import iehec_topology
-from iehec_ocp.mpc.tip_commands import TIP_COLUMNS, TipCommands, resolve_tip_commands, tip_commands_from_schedule
+from iehec_ocp.mpc.tip_commands import (
+    TIP_COLUMNS,
+    TipCommands,
+    held_row,
+    resolve_tip_commands,
+    tip_commands_from_schedule,
+)
 from iehec_ocp.ocp.baselines import straight_paths
 from iehec_ocp.ocp.problem import OcpProblem, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions
@@ -88,8 +96,7 @@ class CommandTrace:
         ndarray (n_cyl,)
             Piston-velocity commands [m/s].
         """
-        k = max(int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1, 0)
-        return self.velocities[k].copy()
+        return self.velocities[held_row(self.times, t)].copy()
 
     def schedule(self, scale: float = 1.0) -> Schedule:
         """The commands as a schedule of ``<cylinder>.v_ref`` inputs, times ``scale`` (the velocity PI's input).

@@ -24,8 +24,13 @@ minus the charge relief ``S`` (Eq. 3.9) evaluated on the model's outputs along t
 characteristic.  Cubic B-splines through the points (``casadi.interpolant``) are the controller model:
 with mode weights ``w_m`` and the speeds ``v_k`` while connected, ``dx_k/dt = w_k v_k`` and the electric
 power is ``sum_k w_k max(P_k(v_k) / eta_pump, eta_regen P_k(v_k))`` (the 0.90 / 0.86 rule).  Every number
-comes from the model and its parameter vector; :mod:`~iehec_ocp.mpc.verification` replays slots on the
-full model.
+comes from the model and its parameter vector.
+
+A load whose force on a cylinder depends on the pose (the crane, :mod:`~iehec_ocp.mpc.load_levels`) gets
+these maps at :data:`LOAD_LEVELS` poses per cylinder whose static loads span its range over the stroke
+box; the controller blends them linearly in the load measured at each step
+(:meth:`ReducedModel.schedule`).  tests/test_mpc_crane.py checks the blend against trims of the full
+crane at other poses.
 """
 
 from __future__ import annotations

@@ -31,13 +31,31 @@ from iehec_ocp.ocp.signals import signal_function
 from iehec_ocp.ocp.tip_targets import TIP_OUTPUTS, tip_jacobian
 
 __all__ = ["TipCommands", "TIP_COLUMNS", "SINGULAR_SINE", "tip_commands_from_schedule", "resolve_tip_commands",
-           "piston_speeds", "has_tip", "tip_tracking"]
+           "piston_speeds", "has_tip", "tip_tracking", "held_row"]
 
 #: Tip-velocity columns of a crane command file [m/s] (base frame, z up).
 TIP_COLUMNS = ("tip.vx", "tip.vz")
 #: Smallest ``|sin|`` of the angle between the tip's directions of motion per stroke (the columns of its
 #: Jacobian) at which tip commands are mapped: the load's tip-target band (about 3 deg).
 SINGULAR_SINE = 0.05
+
+
+def held_row(times: np.ndarray, t: float) -> int:
+    """The row of commands held between rows that is in force at ``t``: the last with ``times <= t``.
+
+    Parameters
+    ----------
+    times : ndarray
+        Increasing row times [s].
+    t : float
+        Time [s] (a row starting within 1e-12 s of it counts as started).
+
+    Returns
+    -------
+    int
+        The row index (0 before the first row).
+    """
+    return max(int(np.searchsorted(times, t + 1e-12, side="right")) - 1, 0)
 
 
 @dataclass(frozen=True)
@@ -74,8 +92,7 @@ class TipCommands:
         ndarray (2,)
             ``(vx, vz)`` [m/s].
         """
-        k = max(int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1, 0)
-        return self.velocities[k].copy()
+        return self.velocities[held_row(self.times, t)].copy()
 
     def row(self, t: float) -> str:
         """The name of the row in force at ``t`` (for messages).
@@ -90,7 +107,7 @@ class TipCommands:
         str
             E.g. ``"line 4"``.
         """
-        return self.rows[max(int(np.searchsorted(self.times, t + 1e-12, side="right")) - 1, 0)]
+        return self.rows[held_row(self.times, t)]
 
 
 def has_tip(plant: SystemModel) -> bool:
