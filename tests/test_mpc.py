@@ -6,6 +6,8 @@ full circuit model (mass loads).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -14,7 +16,7 @@ from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import ScheduleError
 from iehec_ocp.model.topology import iehec_topology
 from iehec_ocp.mpc.commands import CommandTrace, load_commands
-from iehec_ocp.mpc.controller import MpcController, MpcSettings
+from iehec_ocp.mpc.controller import CAP_FRACTION, MpcController, MpcSettings
 from iehec_ocp.mpc.loop import run_closed_loop
 
 #: A 200 ms dwell (two slots); a generous time budget: the shared test machine's timing must not decide
@@ -74,6 +76,15 @@ def test_closed_loop_tracks(short_run):
     st = run.solve_times
     assert st.size == 20 and np.all(np.isfinite(st)) and np.all(st > 0)
     assert run.energy > 0
+
+
+def test_realtime_cap_bounds_each_solve_by_the_measured_iteration_time(plant, controller):
+    capped = MpcController(plant, SETTINGS.with_(realtime_cap=True, budget=0.1), model=controller.model)
+    assert 0 < capped.t_iter < 0.01  # about 1.5 ms per iteration (not compiled) on the 2 shared cores
+    assert capped.max_iter == min(SETTINGS.max_iter, max(5, math.floor(CAP_FRACTION * 0.1 / capped.t_iter)))
+    run = run_closed_loop(plant, capped, _trace(plant, 1.0))
+    assert run.aborted == "" and len(run.decisions) == 10
+    assert all(d.iterations <= 2 * capped.max_iter for d in run.decisions)  # a solve and at most one retry
 
 
 def test_forced_solver_failure_falls_back_and_completes(plant, controller):

@@ -297,9 +297,11 @@ class MpcController:
     def calibrate(self, repeats: int = 3) -> float:
         """The time of one iteration of the horizon solver on this machine [s] (for ``realtime_cap``).
 
-        The largest wall time per iteration of ``repeats`` cold solves of a problem from rest at
+        The largest process (CPU) time per iteration of ``repeats`` cold solves of a problem from rest at
         mid-stroke with every cylinder's reference moving at a third of the speed limit (set-up and
-        the function evaluations of the solver included).
+        the function evaluations of the solver included).  CPU, not wall time: on a shared machine the
+        wall time per iteration measured at start-up varied by 1.8 x between two controllers built a
+        minute apart (0.76 and 1.36 ms, benchmarks/bench_mpc.py), which made the cap a lottery.
 
         Parameters
         ----------
@@ -317,9 +319,10 @@ class MpcController:
         refs = mid + np.outer(s.slot * np.arange(1, nlp.N + 1), np.full(nlp.nc, s.v_max / 3))
         per = []
         for _ in range(repeats):
+            c0 = time.process_time()
             sol = nlp.solve(nlp.parameters(x0, refs), nlp.initial_guess(x0, refs), solver=s.solver,
                             max_iter=s.max_iter, jit=s.jit)
-            per.append(sol.wall / max(sol.iterations, 1))
+            per.append((time.process_time() - c0) / max(sol.iterations, 1))
         return float(max(per))
 
     @property
