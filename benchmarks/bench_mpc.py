@@ -139,6 +139,11 @@ def operator(plant, settings, n: int, duration: float, fatrop_t: list, ipopt_t: 
         if np.any(rms_t > 0.05):
             print(f"   note: the thesis alternation + PI did not follow {tr.name} (RMS > 50 mm: the commands need more "
                   f"than half the time for one cylinder), so it spent less energy on a smaller motion")
+        pc = th.result.x[:, plant.state(f"{plant.topology.hydraulics.charge_nodes[0]}.p")]
+        if pc.min() < 0.0:  # below atmospheric (gauge): the charge line emptied, the suction line cavitates
+            print(f"   note: in the thesis alternation + PI the charge line emptied at t = "
+                  f"{th.result.t[np.argmax(pc < 0.0)]:.1f} s (down to {pc.min() / 1e5:.1f} bar gauge): beyond the "
+                  f"model's valid range from there, its energy is no comparison")
         ok &= _check(f"{tr.name}: >= 30 % less energy", ratios[-1] <= 0.70)
         ok &= _check(f"{tr.name}: tracking RMS no worse (every cylinder)", bool(np.all(rms_m <= rms_t)))
     print(f"   energy MPC / thesis: mean {np.mean(ratios):.3f}, worst {np.max(ratios):.3f}")

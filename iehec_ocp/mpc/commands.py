@@ -40,6 +40,7 @@ from iehec_ocp.mpc.tip_commands import (
 from iehec_ocp.ocp.baselines import straight_paths
 from iehec_ocp.ocp.problem import OcpProblem, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions
+from iehec_ocp.tuning.feed_limits import feed_limits
 
 __all__ = ["CommandTrace", "load_commands", "commands_from_schedule", "comparison_commands", "operator_traces",
            "references", "resolve_tip_trace", "COMPARISON_PROBLEM", "TIP_COLUMNS"]
@@ -357,7 +358,8 @@ def _kept_inside(v: np.ndarray, dt: float, start: float, lo: float, hi: float) -
 
 def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: float = 30.0,
                     caps: Mapping[str, tuple[float, float]] | None = None, share: float = 0.85,
-                    dt: float = 0.05, start: Mapping[str, float] | None = None) -> list[CommandTrace]:
+                    dt: float = 0.05, start: Mapping[str, float] | None = None,
+                    feed: float | None = 1.0) -> list[CommandTrace]:
     """A seeded family of operator command traces (both cylinders commanded at once).
 
     Parameters
@@ -376,6 +378,12 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         scaled down (one pump serves both).
     share : float
         Largest combined time share.
+    feed : float
+        Largest share of the boost pump's flow the extending cylinders may draw together
+        (:func:`~iehec_ocp.tuning.feed_limits.feed_limits`): an extension takes its rod's volume
+        ``(A_A - A_B) v`` from the charge line, which in steady state only the boost pump feeds (Eq. 3.9),
+        so ``sum_k (A_A - A_B)_k max(v_k, 0) <= feed Q_boost`` (both scaled down where it is exceeded;
+        the lift alone: 0.068 m/s).  Speeds beyond it cannot be sustained by the circuit.
     dt : float
         Row spacing of the traces [s] (20 Hz: a joystick's sample rate).
     start : mapping, optional
@@ -387,6 +395,9 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         ``n`` traces, each with its start positions.
     """
     topo = iehec_topology(plant)
+    limits = [f for f in feed_limits(plant) if f.extends]
+    rod = np.array([next(f.area_difference for f in limits if f.cylinder == c.name) for c in topo.cylinders])
+    q_boost = limits[0].q_boost
     rng = np.random.default_rng(seed)
     x0 = {c.name: float((start or {}).get(c.name, 0.5 * c.stroke)) for c in topo.cylinders}
     caps = dict(caps or {})
@@ -402,6 +413,9 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         need = sum(np.where(vel[:, k] >= 0, vel[:, k] / caps.get(c.name, (-0.12, 0.12))[1],
                             vel[:, k] / caps.get(c.name, (-0.12, 0.12))[0]) for k, c in enumerate(topo.cylinders))
         vel *= np.minimum(1.0, share / np.maximum(need, 1e-12))[:, None]
+        if feed is not None:  # the charge line's steady feed: the boost pump's flow (Eq. 3.9)
+            draw = np.clip(vel, 0.0, None) @ rod
+            vel *= np.minimum(1.0, feed * q_boost / np.maximum(draw, 1e-15))[:, None]
         for k, c in enumerate(topo.cylinders):  # the operator stops at 5 % / 95 % of the stroke
             vel[:, k] = _kept_inside(vel[:, k], dt, x0[c.name], 0.05 * c.stroke, 0.95 * c.stroke)
         times = np.arange(vel.shape[0]) * dt
