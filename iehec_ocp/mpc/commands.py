@@ -378,16 +378,16 @@ def operator_traces(plant: SystemModel, seed: int = 0, n: int = 5, *, duration: 
         scaled down (one pump serves both).
     share : float
         Largest combined time share.
-    feed : float
-        Largest share of the boost pump's flow the extending cylinders may draw together
-        (:func:`~iehec_ocp.tuning.feed_limits.feed_limits`): an extension takes its rod's volume
-        ``(A_A - A_B) v`` from the charge line, which in steady state only the boost pump feeds (Eq. 3.9),
-        so ``sum_k (A_A - A_B)_k max(v_k, 0) <= feed Q_boost`` (both scaled down where it is exceeded;
-        the lift alone: 0.068 m/s).  Speeds beyond it cannot be sustained by the circuit.
     dt : float
         Row spacing of the traces [s] (20 Hz: a joystick's sample rate).
     start : mapping, optional
         Cylinder -> start position [m] (default: mid-stroke); stored in each trace's ``start``.
+    feed : float or None
+        Largest share of the boost pump's flow the extending cylinders may draw together
+        (:func:`~iehec_ocp.tuning.feed_limits.feed_limits`): an extension takes its rod's volume
+        ``(A_A - A_B) v`` from the charge line, which in steady state only the boost pump feeds (Eq. 3.9),
+        so ``sum_k (A_A - A_B)_k max(v_k, 0) <= feed Q_boost`` (both scaled down where it is exceeded;
+        the lift alone: 0.068 m/s).  Speeds beyond it cannot be sustained by the circuit.  None: no cap.
 
     Returns
     -------
