@@ -394,7 +394,9 @@ def _cylinder_map(plant: SystemModel, k: int, params: np.ndarray, hold: dict, v_
     v = np.array([s for s, _ in pts])  # the piston speed the trim moves at (a state of a mass load only)
     pts = [op for _, op in pts]
     om = np.array([op.input(f"{topo.pump}.omega_ref") for op in pts])
-    nodes = main_nodes(plant)
+    # the bounds of the offline problem on the nodes this mode moves: both lines and the connected cylinder's
+    # chambers (the others' closed chambers hold whatever the trim's guess left there, independent of v)
+    nodes = [n for n in main_nodes(plant) if n in (topo.line1, topo.line2, c.chamber_A, c.chamber_B)]
     valves = charge_valves(plant)
     ph, hi, lo, qc = [], [], [], []
     for op in pts:
