@@ -7,6 +7,12 @@
   (:func:`~iehec_ocp.control.joystick.flow_duties`): in every valve period each cylinder is connected
   for a duty proportional to the flow it needs (``a_i |v_i|``, at least 15 %), the first cylinder first,
   its velocity reference the command over its duty, the same PI;
+
+  in both the velocity reference is saturated at the piston speed limit ``v_max`` (0.15 m/s): the
+  thesis's references stay below it ("the maximum velocity of both cylinders are limited to 0.15 m/s",
+  section 7.1; spec section 3), so a command the share cannot deliver is followed at the limit, not
+  asked of the PI beyond it (a reference beyond the limit saturates the shaft at ``n_max`` and drives the
+  lift down at ~160 bar through the valves' throttling);
 * the offline optimum (``iehec-ocp optimize``) where the whole cycle is known: the comparison cycle's
   problem file (:func:`offline_optimum`).
 
@@ -108,6 +114,9 @@ def evaluate_run(name: str, result: SimulationResult, plant: SystemModel, trace:
     return BaselineRun(name, result, energy_account(result).electric.get("iehec", 0.0), P, R, switches, topo.names)
 
 
+V_MAX = 0.15  # piston speed limit [m/s] (thesis section 7.1; spec section 2, "limits"), as MpcSettings.v_max
+
+
 def _pi_run(plant: SystemModel, trace: CommandTrace, valves: Schedule, refs: Schedule, x0: np.ndarray,
             params: np.ndarray, gains: PIGains | None, rtol: float, dt_out: float) -> SimulationResult:
     loop = close_velocity_loop(plant, gains or load_gains(DEFAULT_GAINS))
@@ -117,8 +126,8 @@ def _pi_run(plant: SystemModel, trace: CommandTrace, valves: Schedule, refs: Sch
 
 
 def thesis_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, params: np.ndarray, *,
-                       gains: PIGains | None = None, period: float = 0.1, rtol: float = 1e-4,
-                       dt_out: float = 2e-3) -> BaselineRun:
+                       gains: PIGains | None = None, period: float = 0.1, v_max: float | None = V_MAX,
+                       rtol: float = 1e-4, dt_out: float = 2e-3) -> BaselineRun:
     """The thesis's alternation every ``period`` with the velocity PI (module docstring).
 
     Parameters
@@ -135,6 +144,9 @@ def thesis_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, 
         Velocity-PI gains (default ``design/thesis_pi.toml``).
     period : float
         Valve period [s].
+    v_max : float or None
+        Saturation of the velocity references [m/s] (the piston speed limit; None: the doubled commands
+        unsaturated, the baseline before the limit was applied).
     rtol : float
         Integration tolerance.
     dt_out : float
@@ -148,14 +160,14 @@ def thesis_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, 
     topo = iehec_topology(plant, params)
     n = len(topo.cylinders)
     times, modes = alternating_modes(trace.duration, period, n)
-    res = _pi_run(plant, trace, mode_schedule(topo, times, modes), trace.schedule(scale=float(n)), x0, params, gains,
-                  rtol, dt_out)
+    res = _pi_run(plant, trace, mode_schedule(topo, times, modes), trace.schedule(scale=float(n), limit=v_max), x0,
+                  params, gains, rtol, dt_out)
     return evaluate_run("thesis alternation + PI", res, plant, trace, params, len(times) - 1)
 
 
 def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.ndarray, params: np.ndarray, *,
                              gains: PIGains | None = None, period: float = 0.1, min_duty: float = 0.15,
-                             rtol: float = 1e-4, dt_out: float = 2e-3) -> BaselineRun:
+                             v_max: float | None = V_MAX, rtol: float = 1e-4, dt_out: float = 2e-3) -> BaselineRun:
     """The joystick controller's flow-proportional time sharing with the velocity PI (module docstring).
 
     Parameters
@@ -174,6 +186,8 @@ def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.nda
         Valve period [s].
     min_duty : float
         Smallest duty of a commanded cylinder.
+    v_max : float or None
+        Saturation of the velocity references [m/s] (the piston speed limit; None: unsaturated).
     rtol : float
         Integration tolerance.
     dt_out : float
@@ -198,7 +212,7 @@ def flow_sharing_on_commands(plant: SystemModel, trace: CommandTrace, x0: np.nda
             start += d[k] * period
         t_r.append(t)
         rows.append(v / d)
-    rows = np.array(rows)
+    rows = np.array(rows) if v_max is None else np.clip(rows, -v_max, v_max)
     refs = Schedule(np.array(t_r), {f"{c.name}.v_ref": rows[:, k] for k, c in enumerate(topo.cylinders)})
     res = _pi_run(plant, trace, mode_schedule(topo, np.array(t_v), np.array(m_v)), refs, x0, params, gains, rtol,
                   dt_out)

@@ -99,20 +99,23 @@ class CommandTrace:
         """
         return self.velocities[held_row(self.times, t)].copy()
 
-    def schedule(self, scale: float = 1.0) -> Schedule:
+    def schedule(self, scale: float = 1.0, limit: float | None = None) -> Schedule:
         """The commands as a schedule of ``<cylinder>.v_ref`` inputs, times ``scale`` (the velocity PI's input).
 
         Parameters
         ----------
         scale : float
             Factor on every command.
+        limit : float, optional
+            Saturation of the scaled commands at ``+-limit`` [m/s] (the piston speed limit; None: none).
 
         Returns
         -------
         Schedule
             Columns ``<cylinder>.v_ref`` [m/s].
         """
-        return Schedule(self.times, {f"{c}.v_ref": scale * self.velocities[:, k] for k, c in enumerate(self.cylinders)})
+        v = scale * self.velocities if limit is None else np.clip(scale * self.velocities, -limit, limit)
+        return Schedule(self.times, {f"{c}.v_ref": v[:, k] for k, c in enumerate(self.cylinders)})
 
 
 def _check_speeds(sched: Schedule, v_max: float, path) -> None:

@@ -6,11 +6,12 @@ the stroke) and decides a mode and a shaft-speed reference; the full model
 (:class:`~iehec_ocp.simulation.simulator.Simulator`: valve signal dynamics, every volume) is then
 integrated over the slot with those inputs.  A fallback decision runs the slot on the thesis's
 alternation (the next cylinder in turn) with the velocity PI closed around the plant
-(:func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`, references ``n_cyl`` times the commands,
-its integrators carried over fallback slots).  The slots are joined into one
-:class:`~iehec_ocp.simulation.simulator.SimulationResult` of the plant (the quadratures, so the energy
-account, are exact).  Decisions are applied at the start of the slot they were computed for (the
-computation delay is not simulated; the benchmark reports it against the slot).
+(:func:`~iehec_ocp.control.velocity_pi.close_velocity_loop`, references ``n_cyl`` times the commands
+saturated at the piston speed limit as in the baselines, its integrators carried over fallback slots).
+The slots are joined into one :class:`~iehec_ocp.simulation.simulator.SimulationResult` of the plant
+(the quadratures, so the energy account, are exact).  Decisions are applied at the start of the slot
+they were computed for (the computation delay is not simulated; the benchmark reports it against the
+slot).
 """
 
 from __future__ import annotations
@@ -226,8 +227,8 @@ class _Plant:
     """The full model integrated slot by slot, open loop or with the fallback's velocity PI."""
 
     def __init__(self, plant: SystemModel, params: np.ndarray, gains: PIGains, rtol: float | None,
-                 dt_out: float):
-        self.plant, self.params = plant, params
+                 dt_out: float, v_max: float):
+        self.plant, self.params, self.v_max = plant, params, v_max
         self.topo = iehec_topology(plant, params)
         self.sim = Simulator(plant, rtol=rtol, atol=rtol, dt_out=dt_out)
         self.loop = close_velocity_loop(plant, gains)
@@ -256,7 +257,9 @@ class _Plant:
 
     def with_pi(self, t: float, h: float, x: np.ndarray, mode: int, v_cmd: np.ndarray):
         n = len(self.topo.cylinders)
-        refs = {f"{c.name}.v_ref": n * float(v) for c, v in zip(self.topo.cylinders, v_cmd, strict=True)}
+        # the alternation's reference (n x the command) saturated at the speed limit, as the baselines' (thesis 7.1)
+        refs = {f"{c.name}.v_ref": float(np.clip(n * v, -self.v_max, self.v_max))
+                for c, v in zip(self.topo.cylinders, v_cmd, strict=True)}
         sched = Schedule.constant({**refs, **self.valves(mode)}, t0=t)
         r = self.loop_sim.run(sched, h, x0=np.concatenate([x, self.xi]), params=self.params, validate=False)
         self.xi = r.x[-1, self.plant.nx:].copy()
@@ -319,7 +322,7 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     start = np.asarray(pos_fn(x)).ravel()
     grid = np.arange(0.0, (K + N + 1) * h + 1e-9, h / 10)
     R = references(trace, start, grid, lo, hi)
-    sim = _Plant(plant, pp, gains or load_gains(DEFAULT_GAINS), rtol, dt_out)
+    sim = _Plant(plant, pp, gains or load_gains(DEFAULT_GAINS), rtol, dt_out, controller.settings.v_max)
     controller.reset(0)
     parts, decisions, modes, shadow_t, shadow_c, aborted, unmapped = [], [], [], [], [], "", 0
     q_off = np.zeros(len(plant.quadrature_names))
