@@ -144,10 +144,27 @@ def operator(plant, settings, n: int, duration: float, fatrop_t: list, ipopt_t: 
             print(f"   note: in the thesis alternation + PI the charge line emptied at t = "
                   f"{th.result.t[np.argmax(pc < 0.0)]:.1f} s (down to {pc.min() / 1e5:.1f} bar gauge): beyond the "
                   f"model's valid range from there, its energy is no comparison")
+        _vapour_note(plant, th)
         ok &= _check(f"{tr.name}: >= 30 % less energy", ratios[-1] <= 0.70)
         ok &= _check(f"{tr.name}: tracking RMS no worse (every cylinder)", bool(np.all(rms_m <= rms_t)))
     print(f"   energy MPC / thesis: mean {np.mean(ratios):.3f}, worst {np.max(ratios):.3f}")
     return ok
+
+
+def _vapour_note(plant, run) -> None:
+    """A note when a line or chamber of a baseline run reached the model's vapour floor.
+
+    Below about 0.1 bar absolute the model's bulk modulus collapses (``model.fluid``'s cavitation floor):
+    a chamber held there takes oil without its pressure rising, so a run that stays there is beyond the
+    model's valid range.
+    """
+    topo = iehec_topology(plant)
+    nodes = [topo.line1, topo.line2] + [n for c in topo.cylinders for n in (c.chamber_A, c.chamber_B)]
+    p_min = {n: float(run.result.x[:, plant.state(f"{n}.p")].min()) for n in nodes}
+    low = {n: p for n, p in p_min.items() if p < -0.9e5}  # gauge; the tank is at 1.013 bar absolute
+    if low:
+        print("   note: in the thesis alternation + PI " + ", ".join(f"{n} reached {p / 1e5:.2f} bar gauge"
+                                                            for n, p in low.items()) + " (the vapour floor)")
 
 
 def mismatch(plant, settings, matched: dict) -> bool:
