@@ -39,6 +39,12 @@ class MechanicsEquations:
         required; only differences are used).
     external_power : expression
         Power delivered to the load by external inputs [W].
+    mass_matrix : expression or None
+        The mass matrix ``M(q)`` (n x n) of Lagrange's equations ``M(q) qdd = Q``, when the
+        load's rate derivatives are ``solve(M, Q)``: the implicit form for the optimiser.
+    generalized_forces : dict
+        Rate-state name -> the entry of ``Q`` of its row of ``mass_matrix`` (in row order), so that
+        ``derivatives[rate] = solve(M, Q)``.
     """
 
     derivatives: dict[str, Any] = field(default_factory=dict)
@@ -46,6 +52,8 @@ class MechanicsEquations:
     kinetic: Any = 0.0
     potential: Any = 0.0
     external_power: Any = 0.0
+    mass_matrix: Any = None
+    generalized_forces: dict[str, Any] = field(default_factory=dict)
 
 
 class MechanicalLoad:

@@ -24,10 +24,15 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import Topology
 from iehec_ocp.model.units import split_key
 
-__all__ = ["Circuit", "NetlistError", "TANK", "FLUID_KEYS"]
+__all__ = ["Circuit", "NetlistError", "TANK", "FLUID_KEYS", "MASS_MATRIX", "MASS_FORCE"]
 
 #: The reservoir node (0 bar gauge, no state).
 TANK = "tank"
+
+#: Output prefixes of a load's implicit equations of motion ``M(q) qdd = Q``: ``load.mass_matrix.<i><j>``
+#: (1-based rows and columns) and ``load.generalized_force.<rate state>`` (rows in output order).
+MASS_MATRIX = "load.mass_matrix."
+MASS_FORCE = "load.generalized_force."
 
 #: Fluid parameters (SI names) every circuit has.
 FLUID_KEYS = ("rho", "beta_e", "p_atm", "p_cav", "dp_lin")
@@ -286,6 +291,14 @@ class _Assembly:
             for k, v in meq.outputs.items():
                 self.outputs[f"load.{k}"] = v
             self.kinetic, self.potential, self.p_ext = meq.kinetic, meq.potential, meq.external_power
+            if meq.mass_matrix is not None:  # M(q) qdd = Q: the implicit form (outputs, row order of Q)
+                rates = list(meq.generalized_forces)
+                for i, rate in enumerate(rates):
+                    self.outputs[f"{MASS_FORCE}{rate}"] = meq.generalized_forces[rate]
+                    self.units[f"{MASS_FORCE}{rate}"] = "N m"
+                    for j in range(len(rates)):
+                        self.outputs[f"{MASS_MATRIX}{i + 1}{j + 1}"] = meq.mass_matrix[i, j]
+                        self.units[f"{MASS_MATRIX}{i + 1}{j + 1}"] = "kg m^2"
 
     def accounts(self) -> None:
         """Energy and volume rates (integrated by the simulator as quadratures)."""

@@ -174,12 +174,17 @@ class CollocationNlp(TranscribedNlp):
         """Collocation equations ``sum_r C[r, j] Z_r = h_e G(Z_j, w, om)`` at every point j of every element."""
         nx, K, d, C = self.model.nx, self.K, self.d, self.C
         Gm = self.dynamics.G.map(K, "thread", 2)
+        implicit = self.dynamics.defect  # M(q) qdd = Q rows for the load's rates (None: explicit)
+        Dm = implicit.map(K, "thread", 2) if implicit is not None else None
         Zstart = ca.horzcat(ca.repmat(ca.DM(self.x0 / self.nom), 1, 1), self.Zc[d - 1][:, : K - 1])
         for j in range(d):
             der = C[0, j] * Zstart
             for r in range(d):
                 der = der + C[r + 1, j] * self.Zc[r]
-            self._add_rows(der - ca.repmat(self.He, nx, 1) * Gm(self.Zc[j], Wk, Omk), 0.0, 0.0, "dynamics")
+            if Dm is not None:
+                self._add_rows(Dm(self.Zc[j], Wk, Omk, der, self.He), 0.0, 0.0, "dynamics")
+            else:
+                self._add_rows(der - ca.repmat(self.He, nx, 1) * Gm(self.Zc[j], Wk, Omk), 0.0, 0.0, "dynamics")
 
     def _epigraph_rows(self):
         """Slack ``s >= P_h / eta_pump``, ``s >= P_h eta_regen`` (0.90 / 0.86 rule); returns the energy [J]."""

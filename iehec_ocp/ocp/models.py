@@ -15,6 +15,13 @@ dynamics on a slot are
     ``sum_m w[m] = 1``, ``w >= 0``,
 
 the same for every transcription (:class:`ConvexifiedModel`).
+
+Implicit mechanics (``[solver] mass_matrix = "implicit"``): a load whose rates obey Lagrange's
+equations ``M(q) qdd = Q`` (the crane; :data:`~iehec_ocp.model.netlist.MASS_MATRIX` outputs) gets
+the defects of its rate states as ``M(q) (h qdd_colloc) - h Q``, scaled by ``M_ii(q0) nominal_i``,
+instead of ``h qdd_colloc - h solve(M, Q)``: the same zeros, a polynomial instead of a rational
+function of the joint angles.  ``Q`` is convexified over the modes as ``f`` is, and ``M`` does not
+depend on the inputs, so ``M qdd = sum_m w_m Q_m`` is the convexified ``qdd = sum_m w_m solve(M, Q_m)``.
 """
 
 from __future__ import annotations
@@ -24,11 +31,13 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
+from iehec_ocp.model.netlist import MASS_FORCE, MASS_MATRIX
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import IehecTopology, iehec_topology
 from iehec_ocp.ocp.modes import Mode
 
-__all__ = ["quasi_static_valves", "optimiser_model", "relief_setting", "electric_power", "ConvexifiedModel"]
+__all__ = ["quasi_static_valves", "optimiser_model", "relief_setting", "electric_power", "mass_matrix_rows",
+           "ConvexifiedModel"]
 
 
 def quasi_static_valves(plant: SystemModel, topology: IehecTopology | None = None) -> SystemModel:
@@ -109,6 +118,32 @@ def relief_setting(model: SystemModel, params: np.ndarray | None = None) -> floa
     return float(model.topology.at(p).hydraulics.relief_setting)
 
 
+def mass_matrix_rows(model: SystemModel) -> tuple[list[int], ca.SX, ca.SX] | None:
+    """The load's implicit equations of motion ``M(q) qdd = Q``, from the model's outputs.
+
+    Parameters
+    ----------
+    model : SystemModel
+        The circuit (its ``load.mass_matrix.<i><j>`` and ``load.generalized_force.<rate>`` outputs).
+
+    Returns
+    -------
+    (list of int, casadi.SX, casadi.SX) or None
+        The rate states' indices (in the rows' order), ``M`` (n x n) and ``Q`` (n,) as expressions of
+        ``x``, ``u``, ``p``; None when the load has no mass matrix (the mass loads).
+    """
+    rates = [n[len(MASS_FORCE):] for n in model.output_names if n.startswith(MASS_FORCE)]
+    if not rates:
+        return None
+    n = len(rates)
+    M = ca.SX(n, n)
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = model.output_expr(f"{MASS_MATRIX}{i + 1}{j + 1}")
+    Q = ca.vertcat(*[model.output_expr(MASS_FORCE + r) for r in rates])
+    return [model.state(r) for r in rates], M, Q
+
+
 def electric_power(p_h: np.ndarray, eta_pump: float, eta_regen: float) -> np.ndarray:
     """Electric power of the IEHEC by the 0.90 / 0.86 rule (spec section 1).
 
@@ -154,6 +189,10 @@ class ConvexifiedModel:
     Ph : casadi.Function
         ``Ph(z) -> P_h`` [kW], the pump's hydraulic power ``(p1 - p2) Q_p``
         (Eq. 3.2; a function of the states only).
+    defect : casadi.Function or None
+        With implicit mechanics: ``defect(z, w, om, dz, h) -> rows``, the collocation defects of
+        ``dz = h zdot`` (scaled states): ``dz - h G`` except the rate rows, which are
+        ``(M(q) nominal_r dz_r - h Q) / (M_rr(x0) nominal_r)``.  None: the explicit form only.
     """
 
     model: SystemModel
@@ -165,10 +204,11 @@ class ConvexifiedModel:
     pump: str
     G: ca.Function
     Ph: ca.Function
+    defect: ca.Function | None = None
 
     @classmethod
     def build(cls, model: SystemModel, modes: tuple[Mode, ...], params: np.ndarray,
-              topology: IehecTopology) -> ConvexifiedModel:
+              topology: IehecTopology, *, implicit: bool = False) -> ConvexifiedModel:
         """Build the functions at the parameter vector ``params`` (``topology`` evaluated there).
 
         Parameters
@@ -181,6 +221,13 @@ class ConvexifiedModel:
             Parameter vector of ``model``.
         topology : IehecTopology
             The IEHEC roles evaluated at ``params``.
+        implicit : bool, optional
+            Build :attr:`defect` with the implicit mechanics (when the load has a mass matrix).
+
+        Returns
+        -------
+        ConvexifiedModel
+            The functions.
         """
         params = np.asarray(params, float)
         nx, M = model.nx, len(modes)
@@ -191,19 +238,24 @@ class ConvexifiedModel:
         om = ca.SX.sym("om")  # omega_ref / n_max
         xs = z * nom
         xdot_p = ca.substitute(model.xdot, ca.vertcat(model.x, model.p), ca.vertcat(xs, ca.DM(params)))
-        rhs = ca.SX.zeros(nx)
+        rows = mass_matrix_rows(model) if implicit else None
+        q_p = ca.substitute(rows[2], ca.vertcat(model.x, model.p), ca.vertcat(xs, ca.DM(params))) if rows else None
+        rhs, force = ca.SX.zeros(nx), 0
         om_index = model.input(f"{topology.pump}.omega_ref")
         for m, mode in enumerate(modes):
             u_m = ca.SX(ca.DM(model.inputs_with({f"{topology.pump}.omega_ref": 0.0, **mode.commands})))
             u_m[om_index] = om * n_max
             rhs += w[m] * ca.substitute(xdot_p, model.u, u_m)  # outer convexification: sum_m w_m f(x, u_m, p)
+            if rows:
+                force = force + w[m] * ca.substitute(q_p, model.u, u_m)  # sum_m w_m Q(x, u_m, p)
         G = ca.Function("G", [z, w, om], [rhs / nom])
+        defect = _implicit_defect(model, rows, force, z, w, om, rhs / nom, params) if rows else None
         ph = ca.substitute(model.output_expr(f"{topology.pump}.P_hyd"), ca.vertcat(model.x, model.p),
                            ca.vertcat(xs, ca.DM(params)))
         ph = ca.substitute(ph, model.u, ca.DM(model.u0))  # P_h = (p1 - p2) Q_p depends on the states only
         Ph = ca.Function("Ph", [z], [ph / 1e3])  # kW
         return cls(model, params, nom, float(n_max), float(topology.eta_pump), float(topology.eta_regen),
-                   topology.pump, G, Ph)
+                   topology.pump, G, Ph, defect)
 
     def hydraulic_power(self, X: np.ndarray) -> np.ndarray:
         """``P_h`` [W] at the states ``X`` (SI, one column per point).
@@ -240,3 +292,19 @@ class ConvexifiedModel:
             Electric power [W], shape (points,).
         """
         return electric_power(self.hydraulic_power(X), self.eta_pump, self.eta_regen)
+
+
+def _implicit_defect(model: SystemModel, rows, force, z, w, om, zdot, params: np.ndarray) -> ca.Function:
+    """``defect(z, w, om, dz, h)``: ``dz - h zdot``; the rate rows ``M(q) nominal dz - h Q`` (Lagrange), scaled."""
+    rates, M_expr, _ = rows
+    nom = np.asarray(model.state_nominal, float)
+    M_p = ca.substitute(M_expr, ca.vertcat(model.x, model.p), ca.vertcat(z * nom, ca.DM(params)))
+    M_p = ca.substitute(M_p, model.u, ca.DM(model.u0))  # M(q): no input enters the mass matrix
+    M0 = np.asarray(ca.Function("M0", [z], [M_p])(model.x0 / nom), float)
+    scale = np.array([M0[i, i] * nom[r] for i, r in enumerate(rates)])  # J dz ~ M_rr nominal_r
+    dz, h = ca.SX.sym("dz", model.nx), ca.SX.sym("h")
+    out = dz - h * zdot
+    lagrange = (ca.mtimes(M_p, dz[rates] * nom[rates]) - h * force) / scale  # M qdd = Q on the element
+    for i, r in enumerate(rates):
+        out[r] = lagrange[i]
+    return ca.Function("defect", [z, w, om, dz, h], [out])

@@ -113,7 +113,8 @@ class TranscribedNlp:
         self.x0 = np.asarray(x0, float)
         self.topology = iehec_topology(model, self.params)
         self.N, self.M = problem.n_slots, len(modes)
-        self.dynamics = ConvexifiedModel.build(model, modes, self.params, self.topology)
+        self.dynamics = ConvexifiedModel.build(model, modes, self.params, self.topology,
+                                               implicit=problem.mass_matrix == "implicit")
         self.nom, self.n_max = self.dynamics.nominal, self.dynamics.n_max
         self.eta = (self.dynamics.eta_pump, self.dynamics.eta_regen)  # the 0.90 / 0.86 rule at the parameters
         self.p_max = relief_setting(model, self.params) - problem.relief_margin

@@ -30,6 +30,7 @@ A problem file is a TOML document::
     switch_search = 0          # fixed-mode re-solves allowed for moving switches by one slot
     starts = ["thesis", "sequential"]  # warm starts of the relaxation (solved in parallel, best kept)
     transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
+    mass_matrix = "explicit"   # or "implicit": a load's M(q) qdd = Q as collocation defects (the crane)
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -78,7 +79,7 @@ from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
 __all__ = ["ProblemError", "Target", "TipTarget", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS",
-           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES"]
+           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES", "MASS_MATRIX_FORMS"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
@@ -92,6 +93,9 @@ STARTS = ("thesis", "sequential", "smooth")
 DEFAULT_STARTS = ("thesis", "sequential")
 #: Allowed values of ``[solver] transcription`` (:func:`iehec_ocp.ocp.ocp.transcription_for`).
 TRANSCRIPTION_NAMES = ("collocation", "shooting")
+#: Allowed values of ``[solver] mass_matrix``: the load's mass matrix solved in closed form in the
+#: equations of motion, or its Lagrange equations ``M(q) qdd = Q`` as collocation defects.
+MASS_MATRIX_FORMS = ("explicit", "implicit")
 
 
 class ProblemError(InputFileError):
@@ -198,6 +202,8 @@ class OcpProblem:
         Warm starts of the relaxation, from :data:`STARTS`.
     transcription : str
         One of :data:`TRANSCRIPTION_NAMES`.
+    mass_matrix : str
+        One of :data:`MASS_MATRIX_FORMS` (collocation only; loads without a mass matrix ignore it).
     conventional_model : pathlib.Path or None
         The valve-controlled baseline's model file.
     initial : dict
@@ -241,6 +247,7 @@ class OcpProblem:
     switch_search: int = 0
     starts: tuple[str, ...] = DEFAULT_STARTS
     transcription: str = "collocation"
+    mass_matrix: str = "explicit"
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
@@ -320,6 +327,7 @@ class _Solver(SpecModel):
     switch_search: int | None = Field(None, ge=0)
     starts: list[Literal[STARTS]] | None = Field(None, min_length=1)
     transcription: Literal[TRANSCRIPTION_NAMES] | None = None
+    mass_matrix: Literal[MASS_MATRIX_FORMS] | None = None
 
 
 class _TargetTable(SpecModel):
@@ -442,6 +450,7 @@ def validate_problem(prob: OcpProblem) -> None:
         _choice(prob, f"[solver] starts #{k + 1}", st, STARTS)
     _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
     _choice(prob, "[solver] transcription", prob.transcription, TRANSCRIPTION_NAMES)
+    _choice(prob, "[solver] mass_matrix", prob.mass_matrix, MASS_MATRIX_FORMS)
     if not prob.targets and not prob.tip_targets:
         raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
     for t in prob.tip_targets:

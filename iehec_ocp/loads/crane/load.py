@@ -204,7 +204,8 @@ class CraneLoad(MechanicalLoad):
             f_tip = ca.vertcat(0.0, 0.0)
         tau_tip = ca.mtimes(J_tip.T, f_tip)  # virtual work of the tip force
         damp = ca.vertcat(bodies.damping[0] * w1, bodies.damping[1] * w2)
-        qdd = ca.solve(M, tau_cyl + tau_tip - cqd - G - damp)  # M qdd + C qd + G = tau
+        force = tau_cyl + tau_tip - cqd - G - damp
+        qdd = ca.solve(M, force)  # M qdd + C qd + G = tau
         tip = eom.tip if isinstance(eom.tip, ca.SX | ca.MX) else ca.SX(eom.tip)
         eq = MechanicsEquations()
         eq.derivatives = {_S + "theta1": w1, _S + "theta2": w2,
@@ -221,6 +222,8 @@ class CraneLoad(MechanicalLoad):
         eq.kinetic = eom.T
         eq.potential = eom.V
         eq.external_power = ca.dot(f_tip, ca.mtimes(J_tip, qd))
+        eq.mass_matrix = M  # the implicit form M qdd = Q for the optimiser's collocation
+        eq.generalized_forces = {_S + "omega1": force[0], _S + "omega2": force[1]}
         return eq
 
     def payload_parameter(self, slot: str) -> str | None:
