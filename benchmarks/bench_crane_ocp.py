@@ -1,6 +1,9 @@
 """Benchmark of energy-optimal switching on the log crane (issue 12), printed in one run.
 
-``python benchmarks/bench_crane_ocp.py [--cycles crane_comparison crane_tip_path]``
+``python benchmarks/bench_crane_ocp.py [--cycles crane_comparison crane_tip_path] [--mass-matrix implicit]``
+
+``--mass-matrix`` overrides the problem files' ``[solver] mass_matrix`` (``explicit``: the crane's
+closed-form ``solve(M, Q)``, the default; ``implicit``: ``M(q) qdd = Q`` as collocation defects).
 
 For each crane cycle (``design/ocp_<cycle>.toml``, 250 kg log), on the full crane model at its
 recommended tolerances (rtol 1e-6, atol 1e-7):
@@ -32,7 +35,7 @@ from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.pipeline import reference_schedules
-from iehec_ocp.ocp.problem import load_problem
+from iehec_ocp.ocp.problem import MASS_MATRIX_FORMS, load_problem
 from iehec_ocp.ocp.solve import OcpError
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.joystick_cycles import joystick_simulation, path_tracking_error
@@ -63,13 +66,28 @@ def joystick_reference(ocp: Ocp) -> dict:
             "path_error": err, "duration": cycle.duration, "length": far}
 
 
-def bench_cycle(name: str) -> dict:
-    """References and the optimiser on ``design/ocp_<name>.toml`` (or a problem file); the issue's checks printed."""
+def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
+    """References and the optimiser on ``design/ocp_<name>.toml`` (or a problem file); the issue's checks printed.
+
+    Parameters
+    ----------
+    name : str
+        A cycle name (``design/ocp_<name>.toml``) or a problem file.
+    mass_matrix : str, optional
+        Overrides the problem's ``[solver] mass_matrix``.
+
+    Returns
+    -------
+    dict
+        Name, wall time, verified energy and the checks (or what failed).
+    """
     prob = load_problem(name if name.endswith(".toml") else ROOT / "design" / f"ocp_{name}.toml")
+    if mass_matrix is not None:
+        prob = prob.with_(mass_matrix=mass_matrix)
     plant = load_model(prob.model).system
     conventional = load_model(prob.conventional_model).system if prob.conventional_model else None
     print(f"== {name}: {prob.horizon:g} s, {prob.n_slots} slots, payload {prob.payload} kg, gains "
-          f"{Path(prob.gains).name if prob.gains else 'default'}", flush=True)
+          f"{Path(prob.gains).name if prob.gains else 'default'}, mass matrix {prob.mass_matrix}", flush=True)
     ocp = Ocp(plant, prob, conventional=conventional, gains=load_gains(prob.gains) if prob.gains else None)
     for t in ocp.problem.targets:
         print(f"   target {t.cylinder} = {t.position * 1e3:.1f} mm at {t.time:g} s "
@@ -135,9 +153,11 @@ def main() -> None:
     """Command line (module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", nargs="+", default=["crane_comparison", "crane_tip_path"])
+    ap.add_argument("--mass-matrix", choices=MASS_MATRIX_FORMS, default=None,
+                    help="override the problem files' [solver] mass_matrix")
     args = ap.parse_args()
     for name in args.cycles:
-        bench_cycle(name)
+        bench_cycle(name, args.mass_matrix)
 
 
 if __name__ == "__main__":

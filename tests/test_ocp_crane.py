@@ -16,6 +16,7 @@ import pytest
 
 from iehec_ocp.apps.ocp_figures import ocp_figures
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp import pipeline
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
 from iehec_ocp.ocp.ocp import Ocp
@@ -23,7 +24,7 @@ from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
 from iehec_ocp.ocp.verification import verify_schedule
-from iehec_ocp.simulation.simulator import SimulationError
+from iehec_ocp.simulation.simulator import SimulationError, Simulator
 
 from .conftest import ROOT
 
@@ -239,3 +240,24 @@ def test_a_failed_correction_trial_keeps_the_uncorrected_schedule(tiny, monkeypa
     assert ver is missed and corr is None
     assert np.array_equal(omega, sol.integer.omega_ref)
     assert any("correction stopped" in m and "left its stroke" in m for m in logs)
+
+
+def test_settled_start_holds_the_crane_at_rest(crane, tmp_path):
+    """``[problem] settled = true``: the holding chambers (lift A, tilt B: gravity pushes the lift in and
+    pulls the tilt out) hold the booms; the full model with closed valves stays at rest, where the
+    model file's 20 bar start drops the jib onto its trapped oil (tilt_B.p below 3 bar within 20 ms)."""
+    start = crane.initial_value("tilt.x")
+    targets = TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}")
+    plain = Ocp(crane, _problem(tmp_path, targets))
+    settled = Ocp(crane, _problem(tmp_path, targets).with_(settled=True))
+    changed = {crane.state_names[i] for i in np.flatnonzero(settled.x0 != plain.x0)}
+    assert changed == {"lift_A.p", "tilt_B.p"}
+    assert settled.x0[crane.state("lift_A.p")] > plain.x0[crane.state("lift_A.p")]
+    closed = {n: 0.0 for n in crane.input_names if n.endswith(".U_in")}
+    closed[f"{plain.topology.pump}.omega_ref"] = 0.0
+    sched = Schedule(np.array([0.0]), {n: np.array([v]) for n, v in closed.items()})
+    runs = [Simulator(crane, rtol=1e-6, atol=1e-7, dt_out=1e-3).run(sched, 0.05, x0=o.x0, params=o.params)
+            for o in (plain, settled)]
+    assert runs[0]["tilt_B.p"].min() < 3e5
+    assert np.abs(runs[1]["crane.omega1"]).max() < 1e-9 and np.abs(runs[1]["crane.omega2"]).max() < 1e-9
+    assert np.ptp(runs[1]["tilt_B.p"]) < 1.0 and np.ptp(runs[1]["lift_A.p"]) < 1.0  # Pa

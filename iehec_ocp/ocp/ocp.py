@@ -26,6 +26,7 @@ from iehec_ocp.ocp.collocation import Collocation
 from iehec_ocp.ocp.feasibility import check_problem_feasibility
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, tightened
 from iehec_ocp.ocp.fixed_mode_steps import search_switches, solve_fixed_modes, solve_slot_grid
+from iehec_ocp.ocp.initial_rest import holding_state
 from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
@@ -209,6 +210,11 @@ class Ocp:
         #: the problem with its tip targets resolved into cylinder targets (inverse kinematics)
         self.problem = problem = resolve_tip_targets(problem, plant, self.params)
         self.topology = iehec_topology(plant, self.params)
+        if problem.settled:
+            try:
+                self.x0 = holding_state(plant, self.topology, self.params, self.x0)
+            except ValueError as exc:
+                raise ProblemError(str(exc), path=problem.source, key="[problem] settled", value=True) from None
         check_problem_feasibility(problem, plant, self.x0, self.params, self.topology)
         check_joint_limits(problem, plant, self.x0)
         self.modes = build_modes(self.topology, problem.valves)

@@ -54,6 +54,7 @@ Crane keys (any load where they make sense)::
     [problem]
     gains = "velocity_pi_crane_tuned.toml"  # velocity-PI gains of the reference schedules
     payload_kg = 250.0         # the load's payload parameter(s) (the crane's log at the tip)
+    settled = true             # start with the holding chambers holding the load (ocp/initial_rest.py)
     [constraints]
     stroke_margin_mm = 2.0     # every cylinder this far from its end stops, from its first target on
     tip_speed_max = 0.6        # |tip velocity| [m/s]
@@ -225,6 +226,9 @@ class OcpProblem:
         Largest tip speed [m/s] (None: no limit).
     joint_limits : dict
         Cylinder -> (lower, upper) angle of the joint it drives [rad].
+    settled : bool
+        Start in the static equilibrium: each holding chamber at the pressure that holds the load
+        (:func:`~iehec_ocp.ocp.initial_rest.holding_state`); else the model's initial pressures.
     """
 
     name: str
@@ -264,6 +268,8 @@ class OcpProblem:
     tip_speed_max: float | None = None
     #: cylinder -> (lower, upper) angle of the joint it drives [rad]
     joint_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: start with the holding chambers at the pressures that hold the load (static equilibrium)
+    settled: bool = False
 
     @property
     def n_slots(self) -> int:
@@ -300,6 +306,7 @@ class _ProblemTable(SpecModel):
     slot: float = Field(gt=0, description="the slot length [s], > 0")
     gains: ExistingFile | None = None
     payload_kg: float | None = Field(None, ge=0)
+    settled: bool = False
 
 
 class _Constraints(SpecModel):
@@ -390,7 +397,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     prob = OcpProblem(name=p.name or path.stem, model=p.model, conventional_model=p.conventional_model,
                       horizon=p.horizon, slot=p.slot, targets=targets, initial=dict(spec.initial),
                       params=dict(spec.params), source=str(path), tip_targets=tips, gains=p.gains,
-                      payload=p.payload_kg, **kw)
+                      payload=p.payload_kg, settled=p.settled, **kw)
     validate_problem(prob)
     return prob
 
