@@ -19,28 +19,14 @@ from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 
 from .conftest import ROOT
+from .test_ocp_crane import CRANE, TILT_TARGET, TINY
 
-CRANE = ROOT / "models" / "iehec_crane.toml"
 
-TINY = """
-[problem]
-name = "crane_tiny"
-model = "MODEL"
-payload_kg = 250.0
-horizon = 0.4
-slot = 0.1
-[constraints]
-max_switches = 1
-[solver]
-elements_per_slot = 1
-max_iter = 300
-mass_matrix = "FORM"
-[[targets]]
-cylinder = "tilt"
-time = 0.4
-position_mm = POS
-tolerance_mm = 4.0
-"""
+def _text(form: str, pos_mm: float) -> str:
+    """The tiny crane problem of :mod:`tests.test_ocp_crane` with ``[solver] mass_matrix = form``."""
+    targets = TILT_TARGET.replace("POS", f"{pos_mm:.3f}")
+    return (TINY.replace("MODEL", str(CRANE)).replace("TARGETS", targets)
+            .replace("max_iter = 300", f'max_iter = 300\nmass_matrix = "{form}"'))
 
 
 @pytest.fixture(scope="module")
@@ -49,9 +35,8 @@ def crane():
 
 
 def _ocp(crane, tmp_path, form: str) -> Ocp:
-    pos = crane.initial_value("tilt.x") * 1e3 - 15.0
     path = tmp_path / f"tiny_{form}.toml"
-    path.write_text(TINY.replace("MODEL", str(CRANE)).replace("FORM", form).replace("POS", f"{pos:.3f}"))
+    path.write_text(_text(form, crane.initial_value("tilt.x") * 1e3 - 15.0))
     return Ocp(crane, load_problem(path))
 
 
@@ -112,6 +97,6 @@ def test_both_forms_have_the_same_relaxed_optimum_on_the_tiny_crane_problem(cran
 def test_unknown_mass_matrix_form_names_the_key(tmp_path):
     """A ``[solver] mass_matrix`` outside the choices gives a ProblemError naming key and choices."""
     path = tmp_path / "bad.toml"
-    path.write_text(TINY.replace("MODEL", str(CRANE)).replace("FORM", "symbolic").replace("POS", "700.0"))
+    path.write_text(_text("symbolic", 700.0))
     with pytest.raises(ProblemError, match=r"mass_matrix.*explicit.*implicit"):
         load_problem(path)
