@@ -30,6 +30,7 @@ A problem file is a TOML document::
     switch_search = 0          # fixed-mode re-solves allowed for moving switches by one slot
     starts = ["thesis", "sequential"]  # warm starts of the relaxation (solved in parallel, best kept)
     transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
+    mass_matrix = "explicit"   # or "implicit": a load's M(q) qdd = Q as collocation defects (the crane)
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -53,6 +54,7 @@ Crane keys (any load where they make sense)::
     [problem]
     gains = "velocity_pi_crane_tuned.toml"  # velocity-PI gains of the reference schedules
     payload_kg = 250.0         # the load's payload parameter(s) (the crane's log at the tip)
+    settled = true             # start with the holding chambers holding the load (ocp/initial_rest.py)
     [constraints]
     stroke_margin_mm = 2.0     # every cylinder this far from its end stops, from its first target on
     tip_speed_max = 0.6        # |tip velocity| [m/s]
@@ -78,7 +80,7 @@ from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
 __all__ = ["ProblemError", "Target", "TipTarget", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS",
-           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES"]
+           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES", "MASS_MATRIX_FORMS"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
@@ -92,6 +94,9 @@ STARTS = ("thesis", "sequential", "smooth")
 DEFAULT_STARTS = ("thesis", "sequential")
 #: Allowed values of ``[solver] transcription`` (:func:`iehec_ocp.ocp.ocp.transcription_for`).
 TRANSCRIPTION_NAMES = ("collocation", "shooting")
+#: Allowed values of ``[solver] mass_matrix``: the load's mass matrix solved in closed form in the
+#: equations of motion, or its Lagrange equations ``M(q) qdd = Q`` as collocation defects.
+MASS_MATRIX_FORMS = ("explicit", "implicit")
 
 
 class ProblemError(InputFileError):
@@ -198,6 +203,8 @@ class OcpProblem:
         Warm starts of the relaxation, from :data:`STARTS`.
     transcription : str
         One of :data:`TRANSCRIPTION_NAMES`.
+    mass_matrix : str
+        One of :data:`MASS_MATRIX_FORMS` (collocation only; loads without a mass matrix ignore it).
     conventional_model : pathlib.Path or None
         The valve-controlled baseline's model file.
     initial : dict
@@ -219,6 +226,9 @@ class OcpProblem:
         Largest tip speed [m/s] (None: no limit).
     joint_limits : dict
         Cylinder -> (lower, upper) angle of the joint it drives [rad].
+    settled : bool
+        Start in the static equilibrium: each holding chamber at the pressure that holds the load
+        (:func:`~iehec_ocp.ocp.initial_rest.holding_state`); else the model's initial pressures.
     """
 
     name: str
@@ -241,6 +251,7 @@ class OcpProblem:
     switch_search: int = 0
     starts: tuple[str, ...] = DEFAULT_STARTS
     transcription: str = "collocation"
+    mass_matrix: str = "explicit"
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
@@ -257,6 +268,8 @@ class OcpProblem:
     tip_speed_max: float | None = None
     #: cylinder -> (lower, upper) angle of the joint it drives [rad]
     joint_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: start with the holding chambers at the pressures that hold the load (static equilibrium)
+    settled: bool = False
 
     @property
     def n_slots(self) -> int:
@@ -293,6 +306,7 @@ class _ProblemTable(SpecModel):
     slot: float = Field(gt=0, description="the slot length [s], > 0")
     gains: ExistingFile | None = None
     payload_kg: float | None = Field(None, ge=0)
+    settled: bool = False
 
 
 class _Constraints(SpecModel):
@@ -320,6 +334,7 @@ class _Solver(SpecModel):
     switch_search: int | None = Field(None, ge=0)
     starts: list[Literal[STARTS]] | None = Field(None, min_length=1)
     transcription: Literal[TRANSCRIPTION_NAMES] | None = None
+    mass_matrix: Literal[MASS_MATRIX_FORMS] | None = None
 
 
 class _TargetTable(SpecModel):
@@ -382,7 +397,7 @@ def load_problem(path: str | Path) -> OcpProblem:
     prob = OcpProblem(name=p.name or path.stem, model=p.model, conventional_model=p.conventional_model,
                       horizon=p.horizon, slot=p.slot, targets=targets, initial=dict(spec.initial),
                       params=dict(spec.params), source=str(path), tip_targets=tips, gains=p.gains,
-                      payload=p.payload_kg, **kw)
+                      payload=p.payload_kg, settled=p.settled, **kw)
     validate_problem(prob)
     return prob
 
@@ -442,6 +457,7 @@ def validate_problem(prob: OcpProblem) -> None:
         _choice(prob, f"[solver] starts #{k + 1}", st, STARTS)
     _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
     _choice(prob, "[solver] transcription", prob.transcription, TRANSCRIPTION_NAMES)
+    _choice(prob, "[solver] mass_matrix", prob.mass_matrix, MASS_MATRIX_FORMS)
     if not prob.targets and not prob.tip_targets:
         raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
     for t in prob.tip_targets:
