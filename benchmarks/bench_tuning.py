@@ -30,7 +30,7 @@ from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.tuning.envelope_run import binding_corners, envelope_problem
 from iehec_ocp.tuning.envelope_spec import refine_options
-from iehec_ocp.tuning.robust import certify, gains_function, tune_envelope
+from iehec_ocp.tuning.robust import certify, folds_of, gains_function, tune_envelope
 from iehec_ocp.tuning.run import run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import load_tuning_spec
@@ -68,7 +68,7 @@ def tune(spec, t_baseline: float, schedule: bool) -> None:
     if spec.schedule is not None:
         t0 = time.perf_counter()
         _, sc = tune_schedule(problem, design.gains, options, spec.schedule.grid, corners=binding_corners(cert),
-                              progress=True)
+                              folds=folds_of(cert), progress=True)
         print(sc.table())
         print(f"== tuning time, schedule: {time.perf_counter() - t0:.1f} s")
 

@@ -147,6 +147,18 @@ class Certificate:
     n_solver_messages : int
         Solver warnings captured during the trims (KINSOL's, when Newton failed and it was tried next;
         the trim's own result decides, so they are counted, not printed).
+    folds : list of (EnvelopePoint, float)
+        The boundary search's folds of the stable steady state: the last stable point next to each and
+        the fold's load [kg] (:mod:`iehec_ocp.tuning.fold_band`).
+    edges : list of (EnvelopePoint, float)
+        The critical load band's edges inside the envelope and ``Ms`` there (``nan``: no stable steady
+        state); they are part of the certified envelope and of every search.
+    band : list of (EnvelopePoint, str)
+        Search points (nominal and at the corners) inside the critical load band with ``Ms`` above
+        their bound, excluded from the worst ``Ms`` as the envelope excludes the band, with the
+        reason (the fold's load and the ``Ms`` there).
+    fold_lines : int
+        Load lines the boundary search scanned.
     """
 
     gains: PIGains | GainSchedule
@@ -166,6 +178,10 @@ class Certificate:
     failures: list[EnvelopePoint] = field(default_factory=list)
     unstable: list[tuple[EnvelopePoint, float]] = field(default_factory=list)
     n_solver_messages: int = 0
+    folds: list[tuple[EnvelopePoint, float]] = field(default_factory=list)
+    edges: list[tuple[EnvelopePoint, float]] = field(default_factory=list)
+    band: list[tuple[EnvelopePoint, str]] = field(default_factory=list)
+    fold_lines: int = 0
 
     @property
     def certified(self) -> bool:
@@ -210,6 +226,8 @@ class Certificate:
         verdict = "CERTIFIED" if self.certified else "NOT CERTIFIED"
         if self.excluded:
             verdict += f" where the steady state is stable; {self.excluded} points without one excluded"
+        if self.envelope.fold_margin > 0:
+            verdict += f"; outside the critical load band ({100 * self.envelope.fold_margin:g} % of a fold's load)"
         lines = [f"certificate ({verdict}, tolerance {self.tolerance:g}): {self._gains_text()}",
                  self.envelope.describe()]
         if self.uncertainty is not None:
@@ -227,6 +245,7 @@ class Certificate:
             lines.append(f"  open-loop unstable at {len(self.unstable)} points (excluded from the worst Ms; no PI "
                          "loop can be certified there), e.g. "
                          + "; ".join(f"{p.label} ({g:.3g} 1/s)" for p, g in worst[:3]))
+        lines += self._band_lines()
         if self.corners:
             w = self.worst_corner
             ok = sum(c.ok(self.tolerance) for c in self.corners)
@@ -247,6 +266,22 @@ class Certificate:
                          f"corners {r.worst_corner:.4f}; {len(r.added)} added"
                          + (f" (worst: {r.added[0].label})" if r.added else ""))
         return "\n".join(lines)
+
+    def _band_lines(self) -> list[str]:
+        f = self.envelope.fold_margin
+        out = [f"boundary search: {self.fold_lines} load lines, {len(self.folds)} folds of the stable steady state"
+               + (f", e.g. {self.folds[0][0].label} (fold at {self.folds[0][1]:.2f} kg)" if self.folds else "")]
+        ok = [(p, v) for p, v in self.edges if not math.isnan(v)]
+        what = f"edges of the critical load band (loads {100 * f:g} % from a fold)" if f > 0 else \
+            "last stable points next to the folds (no band excluded)"
+        if ok:
+            p, v = max(ok, key=lambda e: e[1])
+            out.append(f"  {len(self.edges)} {what} evaluated: worst Ms {v:.4f} at {p.label}")
+        if self.band:
+            worst = max(self.band, key=lambda b: float(b[1].rsplit("Ms = ", 1)[-1].rstrip(")")))
+            out.append(f"  excluded (inside the critical load band, not certified): {len(self.band)} search points "
+                       f"above their bound, e.g. {worst[1]}")
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         """Plain values for a TOML/JSON file.
@@ -276,4 +311,8 @@ class Certificate:
                 "backoff": self.backoff, "cases": [summary(c) for c in self.cases],
                 "no_steady_state": [p.as_dict() for p in self.failures],
                 "open_loop_unstable": [{**p.as_dict(), "growth_rate": g} for p, g in self.unstable],
+                "fold_margin": self.envelope.fold_margin, "fold_lines": self.fold_lines,
+                "folds": [{**p.as_dict(), "fold_load": m} for p, m in self.folds],
+                "band_edges": [{**p.as_dict(), "Ms": v if math.isfinite(v) else str(v)} for p, v in self.edges],
+                "critical_load_band": [{**p.as_dict(), "reason": why} for p, why in self.band],
                 "design": [p.as_dict() for p in self.design]}

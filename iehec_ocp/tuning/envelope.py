@@ -27,7 +27,8 @@ from iehec_ocp.model.system import SystemModel
 from iehec_ocp.model.topology import CylinderRole, iehec_topology
 from iehec_ocp.tuning.feed_limits import FeedLimit, feed_limits
 
-__all__ = ["EnvelopeError", "InfeasiblePointError", "UnstablePlantError", "EnvelopePoint", "Envelope", "make_envelope",
+__all__ = ["EnvelopeError", "InfeasiblePointError", "UnstablePlantError", "CriticalLoadError", "EnvelopePoint",
+           "Envelope", "make_envelope",
            "envelope_plant", "payload_parameter"]
 
 Case = tuple[str, int]
@@ -45,6 +46,13 @@ class UnstablePlantError(InfeasiblePointError):
     """The steady state at an envelope point is itself unstable: no PI loop can be certified there.
 
     The message starts with ``open-loop unstable`` and gives the largest pole real part.
+    """
+
+
+class CriticalLoadError(InfeasiblePointError):
+    """A point within the critical load band: its load is within the envelope's ``fold_margin`` of a fold.
+
+    The message starts with ``critical load band`` and gives the fold's load and the ``Ms`` there.
     """
 
 
@@ -133,6 +141,11 @@ class Envelope:
         Stroke-fraction range of the held cylinders (a coordinate only for loads that couple them).
     limits : tuple of FeedLimit
         The circuit's feed limits the speed ranges were checked against.
+    fold_margin : float
+        The critical load band excluded from the envelope: loads within this fraction of the load
+        at a fold of the stable steady state (where it ceases to exist, or jumps to the other branch
+        of the PO check valves' critical load region), at the same speed, stroke and parameters
+        (0: none excluded).
     """
 
     speeds: Mapping[Case, tuple[float, float]]
@@ -140,6 +153,7 @@ class Envelope:
     masses: tuple[float, float]
     held_positions: tuple[float, float] | None = None
     limits: tuple[FeedLimit, ...] = field(default=(), compare=False)
+    fold_margin: float = 0.0
 
     @property
     def cases(self) -> tuple[Case, ...]:
@@ -264,7 +278,8 @@ class Envelope:
 def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: Sequence[int], speed_min: float,
                   speed_max: float | str, positions: tuple[float, float], masses: tuple[float, float],
                   held_positions: tuple[float, float] | None = None, feed_margin: float = 0.05,
-                  speed_cap: float = 0.15, params: Mapping[str, float] | None = None) -> Envelope:
+                  speed_cap: float = 0.15, params: Mapping[str, float] | None = None,
+                  fold_margin: float = 0.0) -> Envelope:
     """The envelope box, its speed ranges checked against the circuit's feed limits.
 
     Parameters
@@ -285,6 +300,8 @@ def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: 
         The machine's speed limit [m/s] (thesis: 0.15 m/s).
     params : mapping, optional
         Parameter overrides at which the limits are evaluated.
+    fold_margin : float
+        The critical load band excluded (:attr:`Envelope.fold_margin`), a fraction of the fold's load.
 
     Returns
     -------
@@ -316,7 +333,7 @@ def make_envelope(system: SystemModel, *, cylinders: Sequence[str], directions: 
     if bad:
         raise EnvelopeError(f"{system.name}: the envelope contains speeds the circuit cannot feed:\n  "
                             + "\n  ".join(bad) + "\n(lower speed_max, or set speed_max = \"limit\")")
-    return Envelope(speeds, tuple(positions), tuple(masses), held_positions, limits)
+    return Envelope(speeds, tuple(positions), tuple(masses), held_positions, limits, float(fold_margin))
 
 
 def payload_parameter(system: SystemModel, cylinder: str) -> str:

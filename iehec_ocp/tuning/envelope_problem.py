@@ -17,12 +17,14 @@ from iehec_ocp.control.gains import PIGains
 from iehec_ocp.io.solver_chatter import SolverChatter
 from iehec_ocp.model.system import SystemModel
 from iehec_ocp.tuning.envelope import (
+    CriticalLoadError,
     Envelope,
     EnvelopePoint,
     InfeasiblePointError,
     UnstablePlantError,
     envelope_plant,
 )
+from iehec_ocp.tuning.fold_search import nearest_folds
 from iehec_ocp.tuning.loop_response import LoopResponse
 from iehec_ocp.tuning.uncertainty import UncertaintyBox
 
@@ -63,6 +65,11 @@ class RefineOptions:
         Margin below the bound the back-off aims at (room for points a later search may find).
     seed : int
         Seed of the samples.
+    fold_lines, corner_fold_lines : int
+        Load lines of the boundary search (:mod:`iehec_ocp.tuning.fold_band`) per case at nominal
+        parameters, and per case and uncertainty corner (the certification: ``final_factor`` times).
+    fold_scan : int
+        Loads scanned per line before the bisections.
     """
 
     tolerance: float = 0.01
@@ -78,6 +85,9 @@ class RefineOptions:
     strict: bool = True
     backoff_margin: float = 0.002
     seed: int = 0
+    fold_lines: int = 8
+    corner_fold_lines: int = 1
+    fold_scan: int = 9
 
 
 class EnvelopeProblem:
@@ -112,6 +122,9 @@ class EnvelopeProblem:
         self.Ms_max, self.Ms_max_uncertain = float(Ms_max), float(Ms_max_uncertain)
         self.points_per_decade = int(points_per_decade)
         self.cache: dict[EnvelopePoint, LoopResponse | InfeasiblePointError] = {}
+        self.branches: dict[EnvelopePoint, float | None] = {}  # static gain of the stable steady state (folds)
+        self.bands: dict[EnvelopePoint, float | None] = {}  # the fold within the critical load band, if any
+        self.fold_tol = 1e-4  # width of the final bracket of a fold, a fraction of the load range
         self.n_trims = 0
         self.solver_messages: list[str] = []  # CasADi's solver warnings during the trims (KINSOL fallbacks)
 
@@ -140,7 +153,7 @@ class EnvelopeProblem:
         """
         return self.Ms_max_uncertain if point.corner else self.Ms_max
 
-    def point(self, case: tuple, z: Sequence[float]) -> EnvelopePoint:
+    def point(self, case: tuple, z: Sequence[float], clip: bool = True) -> EnvelopePoint:
         """The point of a search case ``(cylinder, direction, corner)`` at coordinates ``z``.
 
         Parameters
@@ -149,13 +162,19 @@ class EnvelopeProblem:
             ``(cylinder, direction, corner)``.
         z : sequence of float
             Coordinates in the case's box (speed, stroke, load[, held stroke]).
+        clip : bool
+            Clip ``z`` into the box (``False``: the boundary search's loads just outside it).
 
         Returns
         -------
         EnvelopePoint
             The point, its coordinates rounded to 1e-10 (cache keys).
         """
-        p = self.envelope.point(case[:2], z, case[2])
+        if clip:
+            p = self.envelope.point(case[:2], z, case[2])
+        else:
+            held = float(z[3]) if len(z) > 3 else None
+            p = EnvelopePoint(case[0], case[1], float(z[0]), float(z[1]), float(z[2]), held, tuple(case[2]))
         return EnvelopePoint(p.cylinder, p.direction, *(round(float(v), 10) for v in (p.speed, p.position, p.mass)),
                              None if p.held_position is None else round(p.held_position, 10), p.corner)
 
@@ -218,6 +237,68 @@ class EnvelopeProblem:
                 pass
         return out
 
+    def branch(self, point: EnvelopePoint) -> float | None:
+        """The signature of the stable steady state at a point: the plant's static gain (``None``: none).
+
+        Points the problem has trimmed are reused; the others are trimmed into a separate cache (the
+        boundary search's scans are not envelope evaluations).
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            The point.
+
+        Returns
+        -------
+        float or None
+            Static gain [(m/s)/(rad/s)] of the plant on a stable steady state, ``None`` where there is no
+            physical one or it is unstable.
+        """
+        hit = self.cache.get(point)
+        if hit is not None:
+            return hit.dc_gain if isinstance(hit, LoopResponse) and hit.open_loop_stable else None
+        if point not in self.branches:
+            params = self.uncertainty.overrides(point.corner) if self.uncertainty is not None else {}
+            self.n_trims += 1
+            with SolverChatter() as chatter:
+                try:
+                    r = LoopResponse(self.plant(point, params), 10)
+                    self.branches[point] = r.dc_gain if r.open_loop_stable else None
+                except InfeasiblePointError:
+                    self.branches[point] = None
+            self.solver_messages += chatter.messages
+        return self.branches[point]
+
+    def fold_near(self, point: EnvelopePoint) -> float | None:
+        """The load of a fold within the critical load band of a point, if there is one (cached).
+
+        The point is in the band when the stable branch through it ends (a fold,
+        :func:`~iehec_ocp.tuning.fold_search.nearest_folds` along the load at the same speed, stroke
+        and corner) at a load ``m_f`` with ``|m - m_f| < fold_margin m_f``.
+
+        Parameters
+        ----------
+        point : EnvelopePoint
+            A point with a stable steady state.
+
+        Returns
+        -------
+        float or None
+            The fold's load [kg], or ``None`` (not in the band, or no band: ``fold_margin = 0``).
+        """
+        f = self.envelope.fold_margin
+        if f <= 0.0:
+            return None
+        if point not in self.bands:
+            case, z = (point.cylinder, point.direction, point.corner), self.envelope.coordinates(point)
+            m = point.mass
+            tol = self.fold_tol * (self.envelope.masses[1] - self.envelope.masses[0])
+            folds = nearest_folds(lambda c, zz: self.branch(self.point(c, zz, clip=False)), case, z, 2,
+                                  max(0.0, m / (1.0 + f) - tol), m / (1.0 - f) + tol, tol=tol)
+            near = [mf for mf in folds if abs(m - mf) < f * mf]
+            self.bands[point] = min(near, key=lambda mf: abs(m - mf)) if near else None
+        return self.bands[point]
+
     def ms(self, point: EnvelopePoint, gains_at: GainsAt) -> float:
         """``Ms`` of the loop at a point with the gains the controller applies there.
 
@@ -238,13 +319,21 @@ class EnvelopeProblem:
         InfeasiblePointError
             Where no physical steady state exists; :class:`UnstablePlantError` where the steady
             state is unstable (a pole in the right half-plane: the middle branch of a fold, or a
-            mechanical mode with negative damping), which no PI loop can be certified on.
+            mechanical mode with negative damping), which no PI loop can be certified on;
+            :class:`CriticalLoadError` where ``Ms`` exceeds the point's bound and the point lies in
+            the envelope's critical load band (:meth:`fold_near`), which the envelope excludes.
         """
         r = self.response(point)
         if not r.open_loop_stable:
             raise UnstablePlantError(f"open-loop unstable at {point.label}: pole real part {r.growth_rate:.4g} 1/s")
         kp, ki = gains_at(point)
-        return r.ms(kp, ki)[0]
+        value = r.ms(kp, ki)[0]
+        if value > self.bound(point):
+            mf = self.fold_near(point)
+            if mf is not None:
+                raise CriticalLoadError(f"critical load band at {point.label}: a fold of the stable steady state at "
+                                        f"{mf:.2f} kg, within {100 * self.envelope.fold_margin:g} % (Ms = {value:.4g})")
+        return value
 
 
 def gains_function(gains: PIGains | GainSchedule) -> GainsAt:

@@ -28,7 +28,7 @@ from iehec_ocp.tuning.envelope import EnvelopeError, make_envelope
 from iehec_ocp.tuning.envelope_spec import refine_options
 from iehec_ocp.tuning.envelope_verify import verify_envelope
 from iehec_ocp.tuning.pi_design import PIDesign
-from iehec_ocp.tuning.robust import EnvelopeProblem, certify, tune_envelope
+from iehec_ocp.tuning.robust import EnvelopeProblem, certify, folds_of, tune_envelope
 from iehec_ocp.tuning.run import TuningResult, run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError, check_spec_model
@@ -84,7 +84,8 @@ def envelope_problem(spec: TuningSpec, system: SystemModel) -> EnvelopeProblem:
     try:
         env = make_envelope(system, cylinders=spec.cylinders, directions=spec.directions, speed_min=e.speed_min,
                             speed_max=e.speed_max, positions=e.positions, masses=e.masses,
-                            held_positions=e.held_positions, feed_margin=e.feed_margin, speed_cap=e.speed_cap)
+                            held_positions=e.held_positions, feed_margin=e.feed_margin, speed_cap=e.speed_cap,
+                            fold_margin=e.fold_margin)
     except EnvelopeError as exc:
         raise TuningSpecError(str(exc), path=spec.source, key="[envelope] speed_max", value=e.speed_max) from None
     unc = None
@@ -180,7 +181,7 @@ def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool
         if progress:
             print(f"  gain schedule: {spec.schedule.grid}", flush=True)
         sched, sched_cert = tune_schedule(problem, gains, options, spec.schedule.grid, corners=binding_corners(cert),
-                                          progress=progress)
+                                          folds=folds_of(cert), progress=progress)
     points = problem.usable(cert.design)
     plants = [problem.response(p).plant for p in points]
     metrics = [loop_metrics(G, gains) for G in plants]

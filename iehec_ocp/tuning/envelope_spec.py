@@ -74,6 +74,9 @@ class EnvelopeSpec:
         ``None``: the held cylinders stay at their initial state.
     grid : tuple of int
         Points per coordinate of the initial design grid (speed, stroke, load[, held stroke]).
+    fold_margin : float
+        The critical load band excluded: loads within this fraction of a fold's load
+        (:attr:`~iehec_ocp.tuning.envelope.Envelope.fold_margin`).
     """
 
     speed_min: float = 0.02
@@ -84,6 +87,7 @@ class EnvelopeSpec:
     masses: tuple[float, float] = (50.0, 500.0)
     held_positions: tuple[float, float] | None = None
     grid: tuple[int, ...] = (3, 3, 2)
+    fold_margin: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -143,6 +147,9 @@ class EnvelopeTable(SpecModel):
     grid : list of int
         Points per coordinate of the initial design grid (speed, stroke, load[, held stroke]), 3 or 4
         values in 1-9.
+    fold_margin : float
+        The critical load band excluded from the envelope: loads within this fraction of the load at
+        a fold of the stable steady state (the PO check valves' critical load region), in [0, 0.5).
     """
 
     speed_min: float = Field(0.02, gt=0, le=0.15, description="lowest speed [m/s]")
@@ -156,6 +163,7 @@ class EnvelopeTable(SpecModel):
     held_positions: list[_Fraction] | None = Field(None, min_length=2, max_length=2,
                                                    description="stroke range of the held cylinder (crane)")
     grid: list[Annotated[int, Field(ge=1, le=9)]] = Field([3, 3, 2], min_length=3, max_length=4)
+    fold_margin: float = Field(0.05, ge=0, lt=0.5, description="critical load band: fraction of a fold's load")
 
 
 class UncertaintyTable(SpecModel):
@@ -203,6 +211,10 @@ class RefineTable(SpecModel):
         Margin below the bound the back-off aims at [-], in [0, 0.1).
     seed : int
         Seed of the samples.
+    fold_lines, corner_fold_lines : int
+        Load lines of the boundary search per case (nominal), and per case and corner.
+    fold_scan : int
+        Loads scanned per line (2-50).
     """
 
     tolerance: float = Field(0.01, ge=0, lt=0.5)
@@ -217,6 +229,9 @@ class RefineTable(SpecModel):
     strict: bool = True
     backoff_margin: float = Field(0.002, ge=0, lt=0.1)
     seed: int = 0
+    fold_lines: int = Field(8, ge=0)
+    corner_fold_lines: int = Field(1, ge=0)
+    fold_scan: int = Field(9, ge=2, le=50)
 
 
 class ScheduleSpecTable(SpecModel):
@@ -267,7 +282,7 @@ def envelope_spec(t: EnvelopeTable) -> EnvelopeSpec:
     if t.positions[0] >= t.positions[1] or t.masses[0] >= t.masses[1]:
         raise ValueError("[envelope] positions and masses must be increasing ranges [low, high]")
     return EnvelopeSpec(t.speed_min, t.speed_max, t.feed_margin, t.speed_cap, tuple(t.positions), tuple(t.masses),
-                        tuple(t.held_positions) if t.held_positions else None, tuple(t.grid))
+                        tuple(t.held_positions) if t.held_positions else None, tuple(t.grid), t.fold_margin)
 
 
 def uncertainty_spec(t: UncertaintyTable) -> UncertaintySpec:
@@ -305,7 +320,8 @@ def refine_options(t: RefineTable | None, grid: tuple[int, ...]) -> RefineOption
     return RefineOptions(tolerance=t.tolerance, max_rounds=t.max_rounds, grid=grid, n_sample=t.n_sample,
                          n_starts=t.n_starts, corner_sample=t.corner_sample, corner_starts=t.corner_starts,
                          max_local=t.max_local, add_per_round=t.add_per_round, final_factor=t.final_factor,
-                         strict=t.strict, backoff_margin=t.backoff_margin, seed=t.seed)
+                         strict=t.strict, backoff_margin=t.backoff_margin, seed=t.seed, fold_lines=t.fold_lines,
+                         corner_fold_lines=t.corner_fold_lines, fold_scan=t.fold_scan)
 
 
 def schedule_spec(t: ScheduleSpecTable) -> ScheduleSpec:

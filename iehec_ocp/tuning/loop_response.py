@@ -52,6 +52,21 @@ class LoopResponse:
         return float(self.poles.real.max()) if self.poles.size else -math.inf
 
     @property
+    def dc_gain(self) -> float:
+        """Static gain ``G(0) = D - C A^-1 B`` of the plant (``inf`` with a pole at the origin).
+
+        Two steady states on different branches of a fold (the PO check valves' critical load
+        region) have different static gains; :mod:`iehec_ocp.tuning.fold_search` tells the
+        branches apart by it.
+        """
+        if self.A.size == 0:
+            return float(self.D[0, 0])
+        try:
+            return float(self.D[0, 0] - (self.C @ np.linalg.solve(self.A, self.B))[0, 0])
+        except np.linalg.LinAlgError:
+            return math.inf
+
+    @property
     def open_loop_stable(self) -> bool:
         """Whether every pole of the plant has a negative real part."""
         return self.growth_rate < 0.0

@@ -33,13 +33,15 @@ from iehec_ocp.tuning.envelope import (
     InfeasiblePointError,
 )
 from iehec_ocp.tuning.envelope_problem import EnvelopeProblem, GainsAt, RefineOptions, gains_function
+from iehec_ocp.tuning.fold_band import FoldSearch, fold_edges
 from iehec_ocp.tuning.loop_response import LoopResponse
 from iehec_ocp.tuning.migo import tune_migo
 from iehec_ocp.tuning.pi_design import PIDesign
 from iehec_ocp.tuning.worst_case import WorstCase, search_worst
 
-__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "certify",
-           "tune_envelope", "tune_design", "worst_violations", "scaled_gains", "back_off", "finish"]
+__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "boundary_search",
+           "certify",
+           "tune_envelope", "tune_design", "folds_of", "worst_violations", "scaled_gains", "back_off", "finish"]
 
 def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequence[tuple[float, ...]], *,
                     n_sample: int, n_starts: int, max_local: int, seed: int, per_case: bool = False,
@@ -98,10 +100,55 @@ def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tu
     return out
 
 
+def boundary_search(problem: EnvelopeProblem, options: RefineOptions, *, factor: int = 1, seed: int = 0,
+                    through: Iterable[EnvelopePoint] = ()) -> FoldSearch:
+    """The folds of the steady state and the critical load band's edges, nominal and at every corner.
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and cached plants.
+    options : RefineOptions
+        ``fold_lines`` (per case, nominal), ``corner_fold_lines`` (per case and corner), ``fold_scan``.
+    factor : int
+        Multiplier of the line counts (the certification's ``final_factor``).
+    seed : int
+        Seed of the lines.
+    through : iterable of EnvelopePoint
+        Further points whose load lines are scanned.
+
+    Returns
+    -------
+    FoldSearch
+        Lines, folds, and the edges every later search evaluates first
+        (:func:`~iehec_ocp.tuning.fold_band.fold_edges`).
+    """
+    through = list(through)
+    out = fold_edges(problem, [()], factor * options.fold_lines, n_scan=options.fold_scan, seed=seed,
+                     through=[p for p in through if not p.corner])
+    corners = problem.corners()
+    if corners:
+        out = out.merged(fold_edges(problem, corners, factor * options.corner_fold_lines, n_scan=options.fold_scan,
+                                    seed=seed + 1, through=[p for p in through if p.corner]))
+    return out
+
+
+def _no_steady_state(problem: EnvelopeProblem, n: int, seed: int) -> list[EnvelopePoint]:
+    """At most ``n`` of the visited points without a physical steady state (their load lines cross a fold)."""
+    pts = [p for p, r in problem.cache.items() if isinstance(r, InfeasiblePointError)]
+    if len(pts) <= n:
+        return pts
+    return [pts[i] for i in sorted(np.random.default_rng(seed).choice(len(pts), n, replace=False))]
+
+
 def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, *,
             rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = (), seconds: float = 0.0,
-            seed: int | None = None) -> Certificate:
+            seed: int | None = None, folds: FoldSearch | None = None, refresh: bool = True) -> Certificate:
     """The certificate of fixed gains or a schedule: every cached point and a fresh search (module docstring).
+
+    The search starts from a fresh boundary search (:func:`boundary_search`, ``final_factor`` times the
+    refinement's lines, and the lines through up to 64 visited points without a steady state) and
+    the edges of ``folds``; points in the critical load band are excluded and listed.
 
     Parameters
     ----------
@@ -119,31 +166,74 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
         Wall time of the tuning (for the record).
     seed : int, optional
         Seed of the fresh search (default: the options' seed + 1000).
+    folds : FoldSearch, optional
+        An earlier boundary search (the refinement's) whose edges are evaluated too.
+    refresh : bool
+        Run the fresh boundary search (``False``: only the edges of ``folds``, e.g. when certifying
+        backed-off gains again: the folds do not depend on the gains).
 
     Returns
     -------
     Certificate
-        Worst ``Ms`` nominal and per corner, where, evaluations, excluded points.
+        Worst ``Ms`` nominal and per corner, where, evaluations, excluded points, the boundary
+        search.
     """
     gains_at = gains_function(gains)
     seed = options.seed + 1000 if seed is None else seed
-    visited = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse)]
+    folds = folds or FoldSearch()
+    if refresh:
+        folds = folds.merged(boundary_search(problem, options, factor=options.final_factor, seed=seed + 2,
+                                             through=_no_steady_state(problem, 64, seed)))
+    visited = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse)] + folds.edges
     nominal = search_envelope(problem, gains_at, [()], n_sample=options.final_factor * options.n_sample,
                               n_starts=options.n_starts, max_local=options.max_local, seed=seed, per_case=True,
                               starts=visited)
     corners = problem.corners()
-    result = [] if not corners else _summaries(problem, search_envelope(
+    corner_results = [] if not corners else [search_envelope(
         problem, gains_at, corners, n_sample=options.final_factor * options.corner_sample,
         n_starts=options.final_factor * options.corner_starts, max_local=options.max_local, seed=seed + 1,
-        per_case=False, starts=visited), corners)
+        per_case=False, starts=visited)]
+    result = [] if not corners else _summaries(problem, corner_results[0], corners)
+    band = [(problem.point(e.case, e.z), e.note) for res in (nominal, *corner_results) for e in res.failures
+            if e.note.startswith("critical load band")]
     return Certificate(gains, problem.envelope, problem.uncertainty, problem.Ms_max, problem.Ms_max_uncertain,
                        options.tolerance, _summaries(problem, nominal, [()])[0], result, list(rounds), list(design),
                        problem.n_trims, seconds, cases=_summaries(problem, nominal, [()], by_case=True),
                        n_solver_messages=len(problem.solver_messages),
                        failures=[problem.point(e.case, e.z) for e in nominal.failures
-                                 if not e.note.startswith("open-loop unstable")],
+                                 if not e.note.startswith(("open-loop unstable", "critical load band"))],
                        unstable=[(problem.point(e.case, e.z), problem.response(problem.point(e.case, e.z)).growth_rate)
-                                 for e in nominal.failures if e.note.startswith("open-loop unstable")])
+                                 for e in nominal.failures if e.note.startswith("open-loop unstable")],
+                       folds=folds.folds, edges=_edge_values(problem, folds.edges, gains_at), band=band,
+                       fold_lines=folds.lines)
+
+
+def folds_of(cert: Certificate) -> FoldSearch:
+    """The boundary search a certificate holds (its lines, folds and band edges).
+
+    Parameters
+    ----------
+    cert : Certificate
+        A certificate of :func:`certify`.
+
+    Returns
+    -------
+    FoldSearch
+        Its boundary search, to be passed on to later certificates (``refresh=False``).
+    """
+    return FoldSearch(cert.fold_lines, cert.folds, [p for p, _ in cert.edges])
+
+
+def _edge_values(problem: EnvelopeProblem, edges: Sequence[EnvelopePoint], gains_at: GainsAt
+                 ) -> list[tuple[EnvelopePoint, float]]:
+    """``Ms`` at each edge of the critical load band (``nan`` where the edge has no stable steady state)."""
+    out = []
+    for p in edges:
+        try:
+            out.append((p, problem.ms(p, gains_at)))
+        except InfeasiblePointError:
+            out.append((p, math.nan))
+    return out
 
 
 def scaled_gains(gains: PIGains | GainSchedule, c: float) -> PIGains | GainSchedule:
@@ -199,7 +289,8 @@ def back_off(problem: EnvelopeProblem, gains: PIGains | GainSchedule, margin: fl
         return max((problem.ms(p, at) - problem.bound(p) + margin for p in points), default=-math.inf)
 
     at1 = gains_function(gains)
-    near = [p for p in pts if problem.ms(p, at1) > problem.bound(p) - margin - 0.05]
+    near = [p for p in pts if problem.response(p).ms(*at1(p))[0] > problem.bound(p) - margin - 0.05]
+    near = [p for p in near if problem.fold_near(p) is None]  # the critical load band is not certified
     if worst(gains, near) <= 0.0:
         return gains, 1.0
     lo, hi = 0.5, 1.0
@@ -234,7 +325,6 @@ def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Ref
         The refinement rounds (recorded in a new certificate).
     design : sequence of EnvelopePoint
         The final design grid (recorded in a new certificate).
-
     Returns
     -------
     gains : PIGains or GainSchedule
@@ -249,7 +339,8 @@ def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Ref
             break
         gains, c = back_off(problem, gains, options.backoff_margin)
         total *= c
-        cert = certify(problem, gains, options, rounds=rounds, design=design, seed=options.seed + 2000 + k)
+        cert = certify(problem, gains, options, rounds=rounds, design=design, seed=options.seed + 2000 + k,
+                       folds=folds_of(cert), refresh=False)
         cert.backoff = total
     return gains, cert
 
@@ -365,6 +456,10 @@ def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None
     design = problem.envelope.grid(options.grid)
     rounds: list[RoundRecord] = []
     corners = problem.corners()
+    folds = boundary_search(problem, options, seed=options.seed + 17)
+    if progress:
+        print(f"  boundary search: {folds.lines} load lines, {len(folds.folds)} folds of the steady state, "
+              f"{len(folds.edges)} band edges ({time.perf_counter() - t0:.1f} s)", flush=True)
     d = None
     for k in range(options.max_rounds):
         t_round = time.perf_counter()
@@ -372,11 +467,11 @@ def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None
         at = gains_function(d.gains)
         seed = options.seed + 7919 * k
         res = [search_envelope(problem, at, [()], n_sample=options.n_sample, n_starts=options.n_starts,
-                               max_local=options.max_local, seed=seed, per_case=True, starts=design)]
+                               max_local=options.max_local, seed=seed, per_case=True, starts=design + folds.edges)]
         if corners:
             res.append(search_envelope(problem, at, corners, n_sample=options.corner_sample,
                                        n_starts=options.corner_starts, max_local=options.max_local, seed=seed + 1,
-                                       starts=design))
+                                       starts=design + folds.edges))
         added = worst_violations(problem, res, options.tolerance, options.add_per_round)
         worst_c = res[1].value if corners else -math.inf
         rounds.append(RoundRecord(k + 1, len(design), d.gains.kp, d.gains.ki, res[0].value, worst_c, tuple(added),
@@ -386,7 +481,7 @@ def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None
                   f"worst Ms nominal {res[0].value:.4f}, corners {worst_c:.4f}; {len(added)} points added "
                   f"({time.perf_counter() - t_round:.1f} s)", flush=True)
         if not added:
-            cert = certify(problem, d.gains, options, rounds=rounds, design=design)
+            cert = certify(problem, d.gains, options, rounds=rounds, design=design, folds=folds)
             if cert.certified or k == options.max_rounds - 1:
                 break
             added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
@@ -395,7 +490,7 @@ def tune_envelope(problem: EnvelopeProblem, options: RefineOptions | None = None
                 break
         design = design + [p for p in added if p not in design]
     else:
-        cert = certify(problem, d.gains, options, rounds=rounds, design=design)
+        cert = certify(problem, d.gains, options, rounds=rounds, design=design, folds=folds)
     gains, cert = finish(problem, d.gains, options, cert, rounds=rounds, design=design)
     cert.seconds = time.perf_counter() - t0
     if gains is not d.gains:  # backed off: the MIGO metrics belong to other gains

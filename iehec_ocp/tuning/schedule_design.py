@@ -27,11 +27,13 @@ from iehec_ocp.control.gain_schedule import GainSchedule, ScheduleTable
 from iehec_ocp.control.gains import PIGains
 from iehec_ocp.tuning.certificate import Certificate, RoundRecord
 from iehec_ocp.tuning.envelope import EnvelopePoint
+from iehec_ocp.tuning.fold_band import FoldSearch
 from iehec_ocp.tuning.robust import (
     EnvelopeProblem,
     RefineOptions,
     certify,
     finish,
+    folds_of,
     gains_function,
     search_envelope,
     tune_design,
@@ -141,7 +143,7 @@ class _Schedule:
 
 def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOptions | None = None,
                   grid: ScheduleGrid | None = None, *, corners: Sequence[tuple[float, ...]] = (),
-                  progress: bool = False) -> tuple[GainSchedule, Certificate]:
+                  folds: FoldSearch | None = None, progress: bool = False) -> tuple[GainSchedule, Certificate]:
     """A gain schedule on speed and load whose interpolated gains keep ``Ms`` within bounds (module docstring).
 
     Parameters
@@ -157,6 +159,10 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
     corners : sequence of tuple, optional
         Uncertainty corners whose plants join every node's initial design points (e.g. the corners
         that bound the single gain set: they tend to bound the nodes too).
+    folds : FoldSearch, optional
+        The single gain set's boundary search (:func:`~iehec_ocp.tuning.robust.folds_of`): its band
+        edges start every search; the first certificate adds a fresh boundary search, later ones
+        reuse it (the folds do not depend on the gains).
     progress : bool
         Print one line per round.
 
@@ -175,6 +181,7 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
     sched.tune(list(sched.design))
     corners = problem.corners()
     rounds: list[RoundRecord] = []
+    folds, refresh = folds or FoldSearch(), True
     for k in range(grid.max_rounds):
         t_round = time.perf_counter()
         gs = sched.schedule()
@@ -182,11 +189,11 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
         seed = options.seed + 7919 * k
         starts = [p for pts in sched.design.values() for p in pts]
         res = [search_envelope(problem, at, [()], n_sample=options.n_sample, n_starts=options.n_starts,
-                               max_local=options.max_local, seed=seed, per_case=True, starts=starts)]
+                               max_local=options.max_local, seed=seed, per_case=True, starts=starts + folds.edges)]
         if corners:
             res.append(search_envelope(problem, at, corners, n_sample=options.corner_sample,
                                        n_starts=options.corner_starts, max_local=options.max_local, seed=seed + 1,
-                                       starts=starts))
+                                       starts=starts + folds.edges))
         added = worst_violations(problem, res, options.tolerance, grid.add_per_round)
         worst_c = res[1].value if corners else -math.inf
         rounds.append(RoundRecord(k + 1, len(starts), math.nan, math.nan, res[0].value, worst_c, tuple(added),
@@ -196,7 +203,8 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
                   f"{res[0].value:.4f}, corners {worst_c:.4f}; {len(added)} points added "
                   f"({time.perf_counter() - t_round:.1f} s)", flush=True)
         if not added:
-            cert = certify(problem, gs, options, rounds=rounds, design=starts)
+            cert = certify(problem, gs, options, rounds=rounds, design=starts, folds=folds, refresh=refresh)
+            folds, refresh = folds_of(cert), False
             if cert.certified or k == grid.max_rounds - 1:
                 break
             added = [c.point for c in [cert.nominal, *cert.corners] if not c.ok(options.tolerance)]
@@ -212,7 +220,7 @@ def tune_schedule(problem: EnvelopeProblem, base: PIGains, options: RefineOption
     else:
         gs = sched.schedule()
         starts = [p for pts in sched.design.values() for p in pts]
-        cert = certify(problem, gs, options, rounds=rounds, design=starts)
+        cert = certify(problem, gs, options, rounds=rounds, design=starts, folds=folds, refresh=refresh)
     gs, cert = finish(problem, gs, options, cert, rounds=rounds, design=starts)
     cert.seconds = time.perf_counter() - t0
     return gs, cert
