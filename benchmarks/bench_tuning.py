@@ -9,7 +9,9 @@
    without writing files): tuning time and certificate of the single gain set and of the schedule;
 2. certifies the *committed* gains file (the spec's ``output``, ``design/velocity_pi_tuned.toml``)
    and schedule file independently: a fresh worst-case search (another seed) over the whole
-   envelope at nominal parameters and at every corner of the uncertainty box, and checks the
+   envelope at nominal parameters and at every corner of the uncertainty box, started from a fresh
+   boundary search for the folds of the steady state (the critical load band's edges; the folds do
+   not depend on the gains, so the schedule's certificate reuses the gains'), and checks the
    issue's targets: ``Ms <= 1.4`` over the envelope at nominal parameters, ``<= 1.5`` at every
    corner; the worst points are re-checked with python-control's loop metrics.
 
@@ -81,11 +83,13 @@ def check_committed(spec, seed: int) -> bool:
     files = [("gains", spec.output, load_gains)]
     if spec.schedule is not None and spec.schedule.output is not None and spec.schedule.output.exists():
         files.append(("schedule", spec.schedule.output, load_schedule))
+    folds = None  # the boundary search does not depend on the gains: the first file's serves the second
     for label, path, load in files:
         problem = envelope_problem(spec, system)  # fresh: no points of the tuning run
         gains = load(path)
         t0 = time.perf_counter()
-        cert = certify(problem, gains, options, seed=seed)
+        cert = certify(problem, gains, options, seed=seed, folds=folds, refresh=folds is None)
+        folds = folds_of(cert)
         print(f"\n== committed {label} ({path.relative_to(ROOT)}), fresh search (seed {seed}), "
               f"{time.perf_counter() - t0:.1f} s")
         print(cert.table())

@@ -120,7 +120,8 @@ def test_critical_load_band_is_excluded_and_its_edges_are_certified():
     assert cert.nominal.value >= max(v for _, v in edges) - 1e-9
     assert cert.nominal.value <= 1.4 or prob.fold_near(w) is None
     # the band test itself
-    assert prob.fold_near(EnvelopePoint("syn", 1, 0.5, 0.5, 0.97 * m_fold(0.5))) == pytest.approx(m_fold(0.5), abs=1e-3)
+    mf = prob.fold_near(EnvelopePoint("syn", 1, 0.5, 0.5, 0.97 * m_fold(0.5)))  # bisected only until decided
+    assert mf is not None and 0.97 * m_fold(0.5) < mf < 0.97 * m_fold(0.5) / (1 - f)
     assert prob.fold_near(EnvelopePoint("syn", 1, 0.5, 0.5, 0.8 * m_fold(0.5))) is None
     with pytest.raises(CriticalLoadError, match="critical load band"):
         prob.ms(EnvelopePoint("syn", 1, 0.5, 0.5, m_fold(0.5) - 1e-4), gains_function(_gains()))
@@ -162,7 +163,7 @@ def test_critical_load_band_of_the_circuit_is_where_the_model_has_a_fold(circuit
     assert ms[0] < ms[1] < ms[2], ms
     # the band: within 5 % of the fold's load; its edge is outside, stable and on the same branch
     inside = EnvelopePoint("lift", 1, 0.0312, 0.05, m_f * 0.97)
-    assert prob.fold_near(inside) == pytest.approx(m_f, abs=2 * tol)
+    assert inside.mass < prob.fold_near(inside) < inside.mass / 0.95
     edge = [e for e in folds.edges if e.mass < m_f][0]
     assert edge.mass == pytest.approx(m_f * 0.95, abs=3 * tol)
     assert prob.fold_near(edge) is None and same_branch(prob.branch(edge), prob.branch(last), 1.5)

@@ -268,8 +268,8 @@ class Envelope:
                  f"{self.masses[1]:g} kg" + (f", held stroke {self.held_positions[0]:g}-{self.held_positions[1]:g}"
                                              if self.held_positions is not None else "")]
         if self.fold_margin > 0:
-            lines.append(f"  excluded: the critical load band, loads within {100 * self.fold_margin:g} % of the load at a "
-                         "fold of the stable steady state (the PO check valves' critical load region, Fig. 3.2)")
+            lines.append(f"  excluded: the critical load band, loads within {100 * self.fold_margin:g} % of the load "
+                         "at a fold of the stable steady state (the PO check valves' critical load region, Fig. 3.2)")
         by_case = {(f.cylinder, f.direction): f for f in self.limits}
         for case, (lo, hi) in self.speeds.items():
             f = by_case.get(case)

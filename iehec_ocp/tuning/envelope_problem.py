@@ -284,7 +284,8 @@ class EnvelopeProblem:
         Returns
         -------
         float or None
-            The fold's load [kg], or ``None`` (not in the band, or no band: ``fold_margin = 0``).
+            The fold's load [kg] (the middle of a bracket bisected only until it lies wholly within the
+            band), or ``None`` (not in the band, or no band: ``fold_margin = 0``).
         """
         f = self.envelope.fold_margin
         if f <= 0.0:
@@ -293,8 +294,12 @@ class EnvelopeProblem:
             case, z = (point.cylinder, point.direction, point.corner), self.envelope.coordinates(point)
             m = point.mass
             tol = self.fold_tol * (self.envelope.masses[1] - self.envelope.masses[0])
+            def inside(x: float) -> bool:
+                return abs(m - x) < f * x
+
             folds = nearest_folds(lambda c, zz: self.branch(self.point(c, zz, clip=False)), case, z, 2,
-                                  max(0.0, m / (1.0 + f) - tol), m / (1.0 - f) + tol, tol=tol)
+                                  max(0.0, m / (1.0 + f) - tol), m / (1.0 - f) + tol, tol=tol,
+                                  decided=lambda a, b: inside(a) == inside(b))
             near = [mf for mf in folds if abs(m - mf) < f * mf]
             self.bands[point] = min(near, key=lambda mf: abs(m - mf)) if near else None
         return self.bands[point]
@@ -331,7 +336,7 @@ class EnvelopeProblem:
         if value > self.bound(point):
             mf = self.fold_near(point)
             if mf is not None:
-                raise CriticalLoadError(f"critical load band at {point.label}: a fold of the stable steady state at "
+                raise CriticalLoadError(f"critical load band at {point.label}: a fold of the stable steady state near "
                                         f"{mf:.2f} kg, within {100 * self.envelope.fold_margin:g} % (Ms = {value:.4g})")
         return value
 

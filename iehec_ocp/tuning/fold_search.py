@@ -83,21 +83,23 @@ def _at(z: Sequence[float], axis: int, value: float) -> np.ndarray:
 
 
 def _bisect(branch: Branch, case: Hashable, z: Sequence[float], axis: int, inside: float, outside: float,
-            sig: float, tol: float, jump: float) -> tuple[float, float, float] | None:
+            sig: float, tol: float, jump: float, decided: Callable[[float, float], bool] | None = None
+            ) -> tuple[float, float, float] | None:
     """Bisect between ``inside`` (on the branch, signature ``sig``) and ``outside`` (off it).
 
     Returns the final bracket ``(inside, outside)`` and the last inside signature, or ``None`` when
-    the bracket closes on a smooth change (both ends on one branch: a slow drift, no fold).
+    the bracket closes on a smooth change (both ends on one branch: a slow drift, no fold).  With
+    ``decided(a, b)`` true the bisection stops early (the caller only needs the bracket).
     """
     a, b, s_a = inside, outside, sig
-    while abs(b - a) > tol:
+    while abs(b - a) > tol and not (decided is not None and decided(a, b)):
         c = 0.5 * (a + b)
         s_c = branch(case, _at(z, axis, c))
         if same_branch(s_c, s_a, jump):
             a, s_a = c, s_c
         else:
             b = c
-    if same_branch(branch(case, _at(z, axis, b)), s_a, jump):
+    if abs(b - a) <= tol and same_branch(branch(case, _at(z, axis, b)), s_a, jump):
         return None
     return a, b, s_a
 
@@ -148,7 +150,8 @@ def folds_on_line(branch: Branch, case: Hashable, z: Sequence[float], axis: int,
 
 
 def nearest_folds(branch: Branch, case: Hashable, z: Sequence[float], axis: int, lo: float, hi: float, *,
-                  n: int = 3, tol: float = 0.05, jump: float = 1.5) -> list[float]:
+                  n: int = 3, tol: float = 0.05, jump: float = 1.5,
+                  decided: Callable[[float, float], bool] | None = None) -> list[float]:
     """Where the stable branch through ``z`` ends below and above it, within ``[lo, hi]``.
 
     The branch is followed outwards in ``n`` equal steps to each limit; the first step off it is
@@ -172,6 +175,9 @@ def nearest_folds(branch: Branch, case: Hashable, z: Sequence[float], axis: int,
         Width of the final bracket of a fold.
     jump : float
         Largest ratio of the static gains on one branch.
+    decided : callable, optional
+        ``decided(a, b)``: stop a bisection once its bracket ``(a, b)`` answers the caller's question
+        (e.g. lies wholly within a band); the fold value returned is then the bracket's middle.
 
     Returns
     -------
@@ -192,7 +198,7 @@ def nearest_folds(branch: Branch, case: Hashable, z: Sequence[float], axis: int,
                 break
             s = branch(case, _at(z, axis, v))
             if not same_branch(s, s_prev, jump):
-                hit = _bisect(branch, case, z, axis, prev, v, s_prev, tol, jump)
+                hit = _bisect(branch, case, z, axis, prev, v, s_prev, tol, jump, decided)
                 if hit is not None:
                     out.append(0.5 * (hit[0] + hit[1]))
                     break
