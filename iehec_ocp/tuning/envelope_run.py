@@ -131,9 +131,9 @@ def _verification(spec: TuningSpec, result: TuningResult, problem: EnvelopeProbl
     ver = verify_envelope(problem.system, sets, points, params, step=spec.step, step_duration=spec.step_duration,
                           cycle_duration=spec.cycle_duration, envelope=problem.envelope, progress=progress)
     options = dataclasses.replace(refine_options(spec.refine, spec.envelope.grid), final_factor=1)
-    for label, g in sets.items():  # the same worst-case search for the gains not tuned here
+    for label, g in sets.items():  # the same worst-case search (and band edges) for the gains not tuned here
         if label not in ("envelope", "schedule"):
-            ver.certificates[label] = certify(problem, g, options)
+            ver.certificates[label] = certify(problem, g, options, folds=folds_of(cert), refresh=False)
     result.verification = ver
     result.steps = ver.steps["envelope"]
     c_t, c_h = ver.cycles["envelope"], ver.cycles["hand"]
