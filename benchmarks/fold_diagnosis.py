@@ -6,7 +6,7 @@ For the two points where the first independent certificate of the envelope gains
 3.87 (lift lifting at 0.0312 m/s, 5 % stroke, 215.4 kg, nominal; tilt lowering at 0.0958 m/s, 5 %
 stroke, 381.1 kg at the corner beta_e x0.5, volumes x1.5, valve_tau x0.7, shaft_tau x1.3,
 friction x2) the load line is bisected to the fold of the stable steady state
-(:func:`iehec_ocp.tuning.fold_search.nearest_folds`), and at loads approaching it the script
+(:func:`iehec_ocp.tuning.fold_search.nearest_folds`, to 5 g), and at loads approaching it the script
 prints the slowest real poles of the exact linearisation, its static gain and its gain at 30 rad/s,
 ``Ms`` of the given gains and of the committed gains scaled down, the smallest ``Ms`` over a
 ``(Kp, Ki)`` grid, and the largest ``Ki`` at the gains' ``Kp`` that keeps ``Ms`` within the bound.
@@ -25,6 +25,7 @@ from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.tuning.envelope import EnvelopePoint, InfeasiblePointError
 from iehec_ocp.tuning.envelope_run import envelope_problem
+from iehec_ocp.tuning.fold_search import nearest_folds
 from iehec_ocp.tuning.spec import load_tuning_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +36,10 @@ POINTS = [EnvelopePoint("lift", 1, 0.0312, 0.05, 215.4), EnvelopePoint("tilt", -
 def diagnose(problem, point: EnvelopePoint, kp: float, ki: float) -> None:
     """One point: its fold, then the plant and the reachable Ms at loads approaching it."""
     bound = problem.bound(point)
-    fold = problem.fold_near(point)
+    case, z = (point.cylinder, point.direction, point.corner), problem.envelope.coordinates(point)
+    folds = nearest_folds(lambda c, zz: problem.branch(problem.point(c, zz, clip=False)), case, z, 2,
+                          point.mass / 1.05, point.mass / 0.95, tol=0.005)
+    fold = min(folds, key=lambda m: abs(m - point.mass))
     print(f"\n== {point.label}: fold of the stable steady state at {fold:.3f} kg; bound Ms <= {bound}")
     side = 1.0 if point.mass > fold else -1.0
     kps, kis = np.concatenate([[0.0], np.logspace(0, 3.5, 22)]), np.concatenate([[0.0], np.logspace(0, 4.5, 28)])
