@@ -325,6 +325,7 @@ def finish(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Ref
         The refinement rounds (recorded in a new certificate).
     design : sequence of EnvelopePoint
         The final design grid (recorded in a new certificate).
+
     Returns
     -------
     gains : PIGains or GainSchedule
