@@ -167,3 +167,25 @@ def test_critical_load_band_of_the_circuit_is_where_the_model_has_a_fold(circuit
     edge = [e for e in folds.edges if e.mass < m_f][0]
     assert edge.mass == pytest.approx(m_f * 0.95, abs=3 * tol)
     assert prob.fold_near(edge) is None and same_branch(prob.branch(edge), prob.branch(last), 1.5)
+
+
+def test_fold_margin_in_the_spec_reaches_the_envelope_and_is_checked(tmp_path, circuit):
+    from pathlib import Path
+
+    from iehec_ocp.tuning.envelope_run import envelope_problem
+    from iehec_ocp.tuning.spec import TuningSpecError, load_tuning_spec
+
+    text = Path("design/tune_velocity_pi.toml").read_text()
+    assert "fold_margin = 0.05" in text
+    good = tmp_path / "design" / "x.toml"
+    good.parent.mkdir()
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "iehec_mass.toml").write_text(Path("models/iehec_mass.toml").read_text())
+    good.write_text(text.replace("fold_margin = 0.05", "fold_margin = 0.1"))
+    env = envelope_problem(load_tuning_spec(good), circuit).envelope
+    assert env.fold_margin == 0.1 and "within 10 % of the load at a fold" in env.describe()
+    good.write_text(text.replace("fold_margin = 0.05", ""))
+    assert envelope_problem(load_tuning_spec(good), circuit).envelope.fold_margin == 0.05  # the default
+    good.write_text(text.replace("fold_margin = 0.05", "fold_margin = 0.7"))
+    with pytest.raises(TuningSpecError, match=r"\[envelope\] fold_margin = 0.7.*allowed: in \[0, 0.5\)"):
+        load_tuning_spec(good)
