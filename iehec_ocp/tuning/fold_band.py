@@ -23,11 +23,11 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from scipy.stats import qmc
 
-from iehec_ocp.tuning.envelope import EnvelopePoint
-from iehec_ocp.tuning.envelope_problem import EnvelopeProblem
+from iehec_ocp.tuning.envelope import EnvelopePoint, InfeasiblePointError
+from iehec_ocp.tuning.envelope_problem import EnvelopeProblem, RefineOptions
 from iehec_ocp.tuning.fold_search import folds_on_line
 
-__all__ = ["FoldSearch", "fold_edges"]
+__all__ = ["FoldSearch", "fold_edges", "boundary_search", "no_steady_state"]
 
 _LOAD = 2  # index of the load in the envelope's coordinates (speed, stroke, load[, held stroke])
 
@@ -137,3 +137,59 @@ def fold_edges(problem: EnvelopeProblem, corners: Sequence[tuple[float, ...]], n
             if m_lo <= edge.mass <= m_hi and edge not in edges:
                 edges.append(edge)
     return FoldSearch(len(lines), folds, edges)
+
+
+def boundary_search(problem: EnvelopeProblem, options: RefineOptions, *, factor: int = 1, seed: int = 0,
+                    through: Iterable[EnvelopePoint] = ()) -> FoldSearch:
+    """The folds of the steady state and the critical load band's edges, nominal and at every corner.
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The model, envelope, uncertainty and cached plants.
+    options : RefineOptions
+        ``fold_lines`` (per case, nominal), ``corner_fold_lines`` (per case and corner), ``fold_scan``.
+    factor : int
+        Multiplier of the line counts (the certification's ``final_factor``).
+    seed : int
+        Seed of the lines.
+    through : iterable of EnvelopePoint
+        Further points whose load lines are scanned.
+
+    Returns
+    -------
+    FoldSearch
+        Lines, folds, and the edges every later search evaluates first
+        (:func:`fold_edges`).
+    """
+    through = list(through)
+    out = fold_edges(problem, [()], factor * options.fold_lines, n_scan=options.fold_scan, seed=seed,
+                     through=[p for p in through if not p.corner])
+    corners = problem.corners()
+    if corners:
+        out = out.merged(fold_edges(problem, corners, factor * options.corner_fold_lines, n_scan=options.fold_scan,
+                                    seed=seed + 1, through=[p for p in through if p.corner]))
+    return out
+
+
+def no_steady_state(problem: EnvelopeProblem, n: int, seed: int) -> list[EnvelopePoint]:
+    """At most ``n`` of the visited points without a physical steady state (their load lines cross a fold).
+
+    Parameters
+    ----------
+    problem : EnvelopeProblem
+        The problem (its cache of visited points).
+    n : int
+        Largest number of points returned.
+    seed : int
+        Seed of the random choice when there are more.
+
+    Returns
+    -------
+    list of EnvelopePoint
+        The points, in the cache's order.
+    """
+    pts = [p for p, r in problem.cache.items() if isinstance(r, InfeasiblePointError)]
+    if len(pts) <= n:
+        return pts
+    return [pts[i] for i in sorted(np.random.default_rng(seed).choice(len(pts), n, replace=False))]

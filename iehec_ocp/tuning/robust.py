@@ -33,14 +33,13 @@ from iehec_ocp.tuning.envelope import (
     InfeasiblePointError,
 )
 from iehec_ocp.tuning.envelope_problem import EnvelopeProblem, GainsAt, RefineOptions, gains_function
-from iehec_ocp.tuning.fold_band import FoldSearch, fold_edges
+from iehec_ocp.tuning.fold_band import FoldSearch, boundary_search, no_steady_state
 from iehec_ocp.tuning.loop_response import LoopResponse
 from iehec_ocp.tuning.migo import tune_migo
 from iehec_ocp.tuning.pi_design import PIDesign
 from iehec_ocp.tuning.worst_case import WorstCase, search_worst
 
-__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "boundary_search",
-           "certify",
+__all__ = ["RefineOptions", "EnvelopeProblem", "GainsAt", "gains_function", "search_envelope", "certify",
            "tune_envelope", "tune_design", "folds_of", "worst_violations", "scaled_gains", "back_off", "finish"]
 
 def search_envelope(problem: EnvelopeProblem, gains_at: GainsAt, corners: Sequence[tuple[float, ...]], *,
@@ -100,47 +99,6 @@ def _summaries(problem: EnvelopeProblem, result: WorstCase, corners: Sequence[tu
     return out
 
 
-def boundary_search(problem: EnvelopeProblem, options: RefineOptions, *, factor: int = 1, seed: int = 0,
-                    through: Iterable[EnvelopePoint] = ()) -> FoldSearch:
-    """The folds of the steady state and the critical load band's edges, nominal and at every corner.
-
-    Parameters
-    ----------
-    problem : EnvelopeProblem
-        The model, envelope, uncertainty and cached plants.
-    options : RefineOptions
-        ``fold_lines`` (per case, nominal), ``corner_fold_lines`` (per case and corner), ``fold_scan``.
-    factor : int
-        Multiplier of the line counts (the certification's ``final_factor``).
-    seed : int
-        Seed of the lines.
-    through : iterable of EnvelopePoint
-        Further points whose load lines are scanned.
-
-    Returns
-    -------
-    FoldSearch
-        Lines, folds, and the edges every later search evaluates first
-        (:func:`~iehec_ocp.tuning.fold_band.fold_edges`).
-    """
-    through = list(through)
-    out = fold_edges(problem, [()], factor * options.fold_lines, n_scan=options.fold_scan, seed=seed,
-                     through=[p for p in through if not p.corner])
-    corners = problem.corners()
-    if corners:
-        out = out.merged(fold_edges(problem, corners, factor * options.corner_fold_lines, n_scan=options.fold_scan,
-                                    seed=seed + 1, through=[p for p in through if p.corner]))
-    return out
-
-
-def _no_steady_state(problem: EnvelopeProblem, n: int, seed: int) -> list[EnvelopePoint]:
-    """At most ``n`` of the visited points without a physical steady state (their load lines cross a fold)."""
-    pts = [p for p, r in problem.cache.items() if isinstance(r, InfeasiblePointError)]
-    if len(pts) <= n:
-        return pts
-    return [pts[i] for i in sorted(np.random.default_rng(seed).choice(len(pts), n, replace=False))]
-
-
 def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: RefineOptions, *,
             rounds: Sequence[RoundRecord] = (), design: Sequence[EnvelopePoint] = (), seconds: float = 0.0,
             seed: int | None = None, folds: FoldSearch | None = None, refresh: bool = True) -> Certificate:
@@ -183,7 +141,7 @@ def certify(problem: EnvelopeProblem, gains: PIGains | GainSchedule, options: Re
     folds = folds or FoldSearch()
     if refresh:
         folds = folds.merged(boundary_search(problem, options, factor=options.final_factor, seed=seed + 2,
-                                             through=_no_steady_state(problem, 64, seed)))
+                                             through=no_steady_state(problem, 64, seed)))
     visited = [p for p, r in problem.cache.items() if isinstance(r, LoopResponse)] + folds.edges
     nominal = search_envelope(problem, gains_at, [()], n_sample=options.final_factor * options.n_sample,
                               n_starts=options.n_starts, max_local=options.max_local, seed=seed, per_case=True,
