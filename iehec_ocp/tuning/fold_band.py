@@ -13,7 +13,9 @@ loads within ``fold_margin`` of a fold's load (:attr:`~iehec_ocp.tuning.envelope
 so the points the certificate must hold at are the band's edges, ``m_f (1 +- fold_margin)`` on the
 stable side; with ``fold_margin = 0`` the edges are the last stable points themselves, within the
 bisection's tolerance of the fold.  The edges are evaluated first in every search of the refinement
-and of the certification (:mod:`iehec_ocp.tuning.robust`).
+and of the certification (:mod:`iehec_ocp.tuning.robust`); :func:`boundary_search` runs
+:func:`fold_edges` at nominal parameters and at every uncertainty corner with the refinement's
+line counts.
 """
 
 from __future__ import annotations
