@@ -9,7 +9,9 @@
    without writing files): tuning time and certificate of the single gain set and of the schedule;
 2. certifies the *committed* gains file (the spec's ``output``, ``design/velocity_pi_tuned.toml``)
    and schedule file independently: a fresh worst-case search (another seed) over the whole
-   envelope at nominal parameters and at every corner of the uncertainty box, and checks the
+   envelope at nominal parameters and at every corner of the uncertainty box, started from a fresh
+   boundary search for the folds of the steady state (the critical load band's edges; the folds do
+   not depend on the gains, so the schedule's certificate reuses the gains'), and checks the
    issue's targets: ``Ms <= 1.4`` over the envelope at nominal parameters, ``<= 1.5`` at every
    corner; the worst points are re-checked with python-control's loop metrics.
 
@@ -30,7 +32,7 @@ from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.tuning.envelope_run import binding_corners, envelope_problem
 from iehec_ocp.tuning.envelope_spec import refine_options
-from iehec_ocp.tuning.robust import certify, gains_function, tune_envelope
+from iehec_ocp.tuning.robust import certify, folds_of, gains_function, tune_envelope
 from iehec_ocp.tuning.run import run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import load_tuning_spec
@@ -68,7 +70,7 @@ def tune(spec, t_baseline: float, schedule: bool) -> None:
     if spec.schedule is not None:
         t0 = time.perf_counter()
         _, sc = tune_schedule(problem, design.gains, options, spec.schedule.grid, corners=binding_corners(cert),
-                              progress=True)
+                              folds=folds_of(cert), progress=True)
         print(sc.table())
         print(f"== tuning time, schedule: {time.perf_counter() - t0:.1f} s")
 
@@ -81,11 +83,13 @@ def check_committed(spec, seed: int) -> bool:
     files = [("gains", spec.output, load_gains)]
     if spec.schedule is not None and spec.schedule.output is not None and spec.schedule.output.exists():
         files.append(("schedule", spec.schedule.output, load_schedule))
+    folds = None  # the boundary search does not depend on the gains: the first file's serves the second
     for label, path, load in files:
         problem = envelope_problem(spec, system)  # fresh: no points of the tuning run
         gains = load(path)
         t0 = time.perf_counter()
-        cert = certify(problem, gains, options, seed=seed)
+        cert = certify(problem, gains, options, seed=seed, folds=folds, refresh=folds is None)
+        folds = folds_of(cert)
         print(f"\n== committed {label} ({path.relative_to(ROOT)}), fresh search (seed {seed}), "
               f"{time.perf_counter() - t0:.1f} s")
         print(cert.table())

@@ -28,7 +28,7 @@ from iehec_ocp.tuning.envelope import EnvelopeError, make_envelope
 from iehec_ocp.tuning.envelope_spec import refine_options
 from iehec_ocp.tuning.envelope_verify import verify_envelope
 from iehec_ocp.tuning.pi_design import PIDesign
-from iehec_ocp.tuning.robust import EnvelopeProblem, certify, tune_envelope
+from iehec_ocp.tuning.robust import EnvelopeProblem, certify, folds_of, tune_envelope
 from iehec_ocp.tuning.run import TuningResult, run_tuning
 from iehec_ocp.tuning.schedule_design import tune_schedule
 from iehec_ocp.tuning.spec import TuningSpec, TuningSpecError, check_spec_model
@@ -84,7 +84,8 @@ def envelope_problem(spec: TuningSpec, system: SystemModel) -> EnvelopeProblem:
     try:
         env = make_envelope(system, cylinders=spec.cylinders, directions=spec.directions, speed_min=e.speed_min,
                             speed_max=e.speed_max, positions=e.positions, masses=e.masses,
-                            held_positions=e.held_positions, feed_margin=e.feed_margin, speed_cap=e.speed_cap)
+                            held_positions=e.held_positions, feed_margin=e.feed_margin, speed_cap=e.speed_cap,
+                            fold_margin=e.fold_margin)
     except EnvelopeError as exc:
         raise TuningSpecError(str(exc), path=spec.source, key="[envelope] speed_max", value=e.speed_max) from None
     unc = None
@@ -130,9 +131,9 @@ def _verification(spec: TuningSpec, result: TuningResult, problem: EnvelopeProbl
     ver = verify_envelope(problem.system, sets, points, params, step=spec.step, step_duration=spec.step_duration,
                           cycle_duration=spec.cycle_duration, envelope=problem.envelope, progress=progress)
     options = dataclasses.replace(refine_options(spec.refine, spec.envelope.grid), final_factor=1)
-    for label, g in sets.items():  # the same worst-case search for the gains not tuned here
+    for label, g in sets.items():  # the same worst-case search (and band edges) for the gains not tuned here
         if label not in ("envelope", "schedule"):
-            ver.certificates[label] = certify(problem, g, options)
+            ver.certificates[label] = certify(problem, g, options, folds=folds_of(cert), refresh=False)
     result.verification = ver
     result.steps = ver.steps["envelope"]
     c_t, c_h = ver.cycles["envelope"], ver.cycles["hand"]
@@ -180,7 +181,7 @@ def run_envelope_tuning(spec: TuningSpec, *, verify: bool = True, progress: bool
         if progress:
             print(f"  gain schedule: {spec.schedule.grid}", flush=True)
         sched, sched_cert = tune_schedule(problem, gains, options, spec.schedule.grid, corners=binding_corners(cert),
-                                          progress=progress)
+                                          folds=folds_of(cert), progress=progress)
     points = problem.usable(cert.design)
     plants = [problem.response(p).plant for p in points]
     metrics = [loop_metrics(G, gains) for G in plants]
