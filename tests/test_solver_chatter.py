@@ -52,3 +52,24 @@ def test_an_unfinished_block_is_not_swallowed(monkeypatch):
         sys.stderr.write("CasADi - but no source location follows\n")
     assert err.getvalue() == "CasADi - but no source location follows\n"
     assert not chatter.messages
+
+
+def test_a_nan_residual_in_kinsol_is_counted_not_printed(monkeypatch):
+    """KINSOL's ``func failed: ... not-a-number`` lines (a residual that is NaN) are one captured message."""
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    z = ca.SX.sym("z")
+    G = ca.rootfinder("g", "kinsol", ca.Function("f", [z], [ca.sqrt(z) - 1.0]), {"error_on_fail": False})
+    with SolverChatter() as chatter:
+        print("before", file=sys.stderr)
+        G(-4.0)  # sqrt of a negative number: NaN at the first call
+        G(-9.0)
+        print("func failed is only a block with its colon-space; this line is plain", file=sys.stderr)
+        print("after", file=sys.stderr)
+    text = err.getvalue()
+    assert "not-a-number" not in text and "func failed: " not in text, text
+    assert "The system function failed" not in text, text
+    assert text.startswith("before\n") and text.endswith("after\n")
+    assert "this line is plain\n" in text
+    assert chatter.counts["KINSol"] >= 2, chatter.counts
+    assert all("not-a-number" in m for m in chatter.messages if m.startswith("func failed: "))
