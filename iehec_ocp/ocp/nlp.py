@@ -181,9 +181,17 @@ class TranscribedNlp:
                 self._add_rows(ca.dot(ca.DM(sel), self.T), self.problem.min_dwell, np.inf, "min dwell")
 
     def _regularisation(self):
-        """``rho * sum (delta omega_ref / n_max)^2`` [J]."""
+        """``rho * sum (delta omega_ref / n_max)^2`` [J], plus the mixing penalty of the relaxed weights.
+
+        Mixing penalty ``rho_mix * sum_i sum_m w[i, m] (1 - w[i, m])`` [J per slot] (``[solver]
+        mixing_penalty``, relaxed problem only): concave, zero at every one-hot slot, so that the
+        relaxation prefers modes a slot can realise (Sager's penalty homotopy for MIOCPs).
+        """
         dom = self.Om[:, 1:] - self.Om[:, :-1] if self.N > 1 else ca.MX(0)
-        return self.problem.regularisation * ca.sumsqr(dom)
+        reg = self.problem.regularisation * ca.sumsqr(dom)
+        if self.fixed or not self.problem.mixing_penalty > 0:
+            return reg
+        return reg + self.problem.mixing_penalty * ca.sum1(ca.sum2(self.W * (1.0 - self.W)))
 
     def _control_vars(self) -> list:
         return [ca.vec(self.Om), *[ca.vec(v) for v in self._wvars], *[ca.vec(v) for v in self._tvars]]

@@ -31,6 +31,7 @@ A problem file is a TOML document::
     starts = ["thesis", "sequential"]  # warm starts of the relaxation (solved in parallel, best kept)
     transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
     mass_matrix = "explicit"   # or "implicit": a load's M(q) qdd = Q as collocation defects (the crane)
+    mixing_penalty = 0.0       # J per slot * sum_m w (1 - w): relaxed weights pushed to one mode
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -205,6 +206,8 @@ class OcpProblem:
         One of :data:`TRANSCRIPTION_NAMES`.
     mass_matrix : str
         One of :data:`MASS_MATRIX_FORMS` (collocation only; loads without a mass matrix ignore it).
+    mixing_penalty : float
+        Relaxed problem: ``mixing_penalty * sum w (1 - w)`` [J per slot] against mixed mode weights.
     conventional_model : pathlib.Path or None
         The valve-controlled baseline's model file.
     initial : dict
@@ -252,6 +255,7 @@ class OcpProblem:
     starts: tuple[str, ...] = DEFAULT_STARTS
     transcription: str = "collocation"
     mass_matrix: str = "explicit"
+    mixing_penalty: float = 0.0
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
@@ -335,6 +339,7 @@ class _Solver(SpecModel):
     starts: list[Literal[STARTS]] | None = Field(None, min_length=1)
     transcription: Literal[TRANSCRIPTION_NAMES] | None = None
     mass_matrix: Literal[MASS_MATRIX_FORMS] | None = None
+    mixing_penalty: float | None = Field(None, ge=0)
 
 
 class _TargetTable(SpecModel):
