@@ -30,6 +30,7 @@ from iehec_ocp.mpc.controller import Decision, MpcController
 from iehec_ocp.mpc.tip_commands import piston_speeds
 from iehec_ocp.ocp.baselines import DEFAULT_GAINS
 from iehec_ocp.ocp.signals import signal_function
+from iehec_ocp.ocp.tip_targets import TIP_OUTPUTS
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationError, SimulationResult, Simulator
 
@@ -316,6 +317,7 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
     trace = resolve_tip_trace(trace, plant, x0, pp, h, controller.settings.v_max)
     outs = controller.model.load_outputs
     load_fn = signal_function(plant, outs, pp) if outs else None
+    tip_fn = signal_function(plant, TIP_OUTPUTS, pp) if trace.tip is not None else None  # built once, asked every slot
     K = int(round(trace.duration / h))
     lo, hi = stroke_box(plant, pp)
     x = np.asarray(x0, float).copy()
@@ -333,7 +335,7 @@ def run_closed_loop(plant: SystemModel, controller: MpcController, trace: Comman
         v_cmd = trace.at(t)
         if trace.tip is not None:  # the tip velocity through the Jacobian at the measured pose (Eq. 4.35)
             try:
-                v_cmd = np.clip(piston_speeds(plant, pp, dict(zip(names, pos, strict=True)), trace.tip.at(t)),
+                v_cmd = np.clip(piston_speeds(plant, pp, dict(zip(names, pos, strict=True)), trace.tip.at(t), tip_fn),
                                 -controller.settings.v_max, controller.settings.v_max)
             except ValueError:  # near a singular pose: the tip path's piston speeds
                 unmapped += 1

@@ -159,7 +159,8 @@ def tip_commands_from_schedule(plant: SystemModel, sched: Schedule, path: str | 
                        tuple(sched.row_name(k) for k in range(sched.times.size)))
 
 
-def piston_speeds(plant: SystemModel, params: np.ndarray, strokes: dict[str, float], v_tip) -> np.ndarray:
+def piston_speeds(plant: SystemModel, params: np.ndarray, strokes: dict[str, float], v_tip,
+                  tip_fn=None) -> np.ndarray:
     """The piston speeds that move the tip at ``v_tip`` at the pose ``strokes``: ``J^-1 v_tip`` (Eq. 4.35).
 
     Parameters
@@ -172,6 +173,8 @@ def piston_speeds(plant: SystemModel, params: np.ndarray, strokes: dict[str, flo
         Cylinder -> stroke position [m] (netlist order; the measured pose).
     v_tip : array_like (2,)
         Tip velocity ``(vx, vz)`` [m/s].
+    tip_fn : casadi.Function, optional
+        The tip outputs' function (:func:`~iehec_ocp.ocp.tip_targets.tip_jacobian`), built once per run.
 
     Returns
     -------
@@ -183,7 +186,7 @@ def piston_speeds(plant: SystemModel, params: np.ndarray, strokes: dict[str, flo
     ValueError
         Near a singular pose (the tip's directions per stroke within :data:`SINGULAR_SINE` of parallel).
     """
-    J = tip_jacobian(plant, params, strokes)
+    J = tip_jacobian(plant, params, strokes, tip_fn=tip_fn)
     a, b = J[:, 0], J[:, 1]
     sine = abs(float(a[0] * b[1] - a[1] * b[0])) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-12)
     if sine < SINGULAR_SINE:

@@ -27,7 +27,8 @@ __all__ = ["TIP_OUTPUTS", "resolve_tip_targets", "tip_errors", "tip_jacobian"]
 TIP_OUTPUTS = ("load.tip_x", "load.tip_y")
 
 
-def tip_jacobian(plant: SystemModel, params: np.ndarray, strokes: dict[str, float], step: float = 1e-4) -> np.ndarray:
+def tip_jacobian(plant: SystemModel, params: np.ndarray, strokes: dict[str, float], step: float = 1e-4,
+                 tip_fn=None) -> np.ndarray:
     """The tip's Jacobian ``d (tip_x, tip_z) / d stroke`` at rest at the stroke positions (central differences).
 
     Parameters
@@ -40,13 +41,15 @@ def tip_jacobian(plant: SystemModel, params: np.ndarray, strokes: dict[str, floa
         Cylinder -> stroke position [m] (the pose).
     step : float
         Difference step [m].
+    tip_fn : casadi.Function, optional
+        ``signal_function(plant, TIP_OUTPUTS, params)``, built once by a caller that asks at many poses.
 
     Returns
     -------
     ndarray (2, n)
         One column per cylinder of ``strokes``, in its order [m/m].
     """
-    F = signal_function(plant, TIP_OUTPUTS, params)
+    F = tip_fn if tip_fn is not None else signal_function(plant, TIP_OUTPUTS, params)
     names = list(strokes)
     J = np.zeros((2, len(names)))
     for k, c in enumerate(names):
