@@ -18,7 +18,7 @@ from iehec_ocp.apps.optimize_cli import optimize_command
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp.collocation import Collocation, radau_matrices
-from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
+from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, neighbours, tightened
 from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.ocp import Ocp, initial_state, transcription_for
@@ -375,3 +375,15 @@ def _write_problem(folder, text):
     path = folder / "problem.toml"
     path.write_text(text)
     return path
+
+
+def test_neighbours_add_a_switch_only_at_the_ends_of_the_horizon():
+    """The switch search's moves: a switch moved by one slot, two runs swapped, and (given the number of
+    modes) the first or last slot given another mode, the one move that adds a switch."""
+    flat = np.array([2, 2, 2, 2])
+    assert neighbours(flat) == []
+    assert {tuple(c) for c in neighbours(flat, 3)} == {(0, 2, 2, 2), (1, 2, 2, 2), (2, 2, 2, 0), (2, 2, 2, 1)}
+    two = {tuple(c) for c in neighbours(np.array([1, 1, 2, 2]), 3)}
+    assert {(1, 2, 2, 2), (1, 1, 1, 2), (2, 2, 1, 1)} <= two  # moved either way, runs swapped
+    assert {(0, 1, 2, 2), (2, 1, 2, 2), (1, 1, 2, 0), (1, 1, 2, 1)} <= two  # end slots
+    assert len(two) == 7

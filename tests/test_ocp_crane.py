@@ -1,7 +1,11 @@
 """Energy-optimal switching on the log crane (issue 12) on tiny problems.
 
 The tiny crane problem: 4 slots of 100 ms, modes none / lift / tilt, the tilt 15 mm in by 0.4 s
-(folding the jib up against gravity) with a 250 kg log at the tip, at most one switch.  The
+(folding the jib up against gravity) with a 250 kg log at the tip, at most one switch, from the
+static equilibrium (``settled``: the model file's 20 bar start lets the booms drop, and the
+optimiser then spends the lift's fall), with the switch search and the final re-solve on the
+model with the valve signal states, as the mass load's tiny problem (measured: without the valve
+states the lift-first schedule it finds cavitates on the full model at -1.1 bar).  The
 piston positions and speeds are outputs of the crane's joint states; the physical bound is the
 potential energy of boom, jib, extension and log.
 """
@@ -19,11 +23,13 @@ from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp import pipeline
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, fixed_mode_solve, tightened
+from iehec_ocp.ocp.models import optimiser_model
 from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
 from iehec_ocp.ocp.verification import verify_schedule
+from iehec_ocp.simulation.energy import drive_efficiencies
 from iehec_ocp.simulation.simulator import SimulationError, Simulator
 
 from .conftest import ROOT
@@ -35,6 +41,7 @@ TINY = """
 name = "crane_tiny"
 model = "MODEL"
 payload_kg = 250.0
+settled = true
 horizon = 0.4
 slot = 0.1
 [constraints]
@@ -42,6 +49,8 @@ max_switches = 1
 [solver]
 elements_per_slot = 1
 max_iter = 300
+switch_search = 16
+valve_dynamics = true
 TARGETS
 """
 
@@ -91,7 +100,12 @@ def test_relaxed_below_integer_and_verified_above_the_physical_bound(tiny):
     v = sol.verification
     assert v.targets_met, sol.table()
     assert v.feasible, sol.table()
-    assert v.bound > 0.0  # folding the jib up lifts jib, extension and log
+    # the bound integrates the potential energy of boom, jib and log (the optimum may let the lift sink, which has
+    # no target): lifting over eta_pump, lowering times eta_regen, so never below the net change times eta_regen
+    eta_pump, eta_regen = drive_efficiencies(v.result)
+    pe = v.result.output("mech.potential")
+    assert v.bound != 0.0
+    assert v.bound >= (pe[-1] - pe[0]) * eta_regen - 1e-9
     assert v.energy_iehec >= v.bound
     assert v.balance < 1e-4
     assert v.energy_iehec < sol.thesis.energy_iehec
@@ -116,15 +130,18 @@ def test_crane_figures_are_written(tiny, tmp_path):
     assert all(f.stat().st_size > 0 and f.with_suffix(".pdf").exists() for f in files)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the pipeline keeps the rounded sequence tilt x4 and its re-solve "
-                   "ends at 115.6 J, a worse local optimum of that sequence than the brute force's 100.0 J; the "
-                   "best sequence, lift x2 then tilt x2 (89.3 J), pre-loads the lift first: not found by CIA")
 def test_integer_optimum_equals_brute_force_on_the_crane(crane, tiny):
     """Every admissible mode sequence (<= 1 switch, connecting the tilt) re-solved with the same
-    fixed-mode switching-time problem: the pipeline's integer optimum is the best of them."""
+    fixed-mode switching-time problem: the pipeline's integer optimum is the best of them.
+
+    The rounding gives tilt x3 then lift (100.0 J on the slot grid); the switch search, as on the mass
+    load's tiny problem, reaches the best sequence, lift for one slot then tilt (80.5 J), through the
+    end-slot moves of :func:`~iehec_ocp.ocp.fixed_mode.neighbours`."""
     ocp, sol = tiny
     s = ocp.setup(log=lambda m: None)
     prob = tightened(s.problem, TOLERANCE_SHARE)
+    red = optimiser_model(s.plant, s.topology, valve_dynamics=prob.valve_dynamics)  # the final model
+    x0 = s.x0[red.metadata["kept_states"]]
     n, m = prob.n_slots, len(s.modes)
     energies, failed = {}, {}
     for seq in itertools.product(range(m), repeat=n):
@@ -132,9 +149,9 @@ def test_integer_optimum_equals_brute_force_on_the_crane(crane, tiny):
             continue
         if "tilt" not in {s.modes[k].cylinder for k in seq}:
             continue
-        res, _ = fixed_mode_solve(s.model, prob, s.modes, s.params, s.x0_model, np.array(seq), sol.relaxed)
+        res, _ = fixed_mode_solve(red, prob, s.modes, s.params, x0, np.array(seq), sol.relaxed)
         if not res.success:
-            res, _ = fixed_mode_solve(s.model, prob, s.modes, s.params, s.x0_model, np.array(seq), sol.relaxed,
+            res, _ = fixed_mode_solve(red, prob, s.modes, s.params, x0, np.array(seq), sol.relaxed,
                                       ipopt_options={"mu_init": 1e-2})
         (energies if res.success else failed)[seq] = res.energy if res.success else res.status
     assert energies, f"no fixed-mode solve succeeded: {failed}"
@@ -248,8 +265,8 @@ def test_settled_start_holds_the_crane_at_rest(crane, tmp_path):
     model file's 20 bar start drops the jib onto its trapped oil (tilt_B.p below 3 bar within 20 ms)."""
     start = crane.initial_value("tilt.x")
     targets = TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}")
-    plain = Ocp(crane, _problem(tmp_path, targets))
-    settled = Ocp(crane, _problem(tmp_path, targets).with_(settled=True))
+    plain = Ocp(crane, _problem(tmp_path, targets).with_(settled=False))
+    settled = Ocp(crane, _problem(tmp_path, targets))
     changed = {crane.state_names[i] for i in np.flatnonzero(settled.x0 != plain.x0)}
     assert changed == {"lift_A.p", "tilt_B.p"}
     assert settled.x0[crane.state("lift_A.p")] > plain.x0[crane.state("lift_A.p")]
