@@ -387,3 +387,18 @@ def test_neighbours_add_a_switch_only_at_the_ends_of_the_horizon():
     assert {(1, 2, 2, 2), (1, 1, 1, 2), (2, 2, 1, 1)} <= two  # moved either way, runs swapped
     assert {(0, 1, 2, 2), (2, 1, 2, 2), (1, 1, 2, 0), (1, 1, 2, 1)} <= two  # end slots
     assert len(two) == 7
+
+
+def test_a_dynamics_failure_names_the_state_and_time_of_the_largest_defect(tiny, tiny_problem, plant):
+    """A solve that fails on its collocation equations says where: the relaxed optimum with one collocation
+    value of ``lift.x`` moved by 2 mm gives the largest defect in that state, inside that element."""
+    nlp = Ocp(plant, tiny_problem).relaxed_nlp()
+    x = tiny.relaxed.primal.copy()
+    st, k = nlp.model.state("lift.x"), 3
+    x[k * nlp.model.nx + st] += 2e-3 / nlp.nom[st]  # first collocation point of element 3 (0.15 .. 0.2 s)
+    res = nlp.unpack(x, {"return_status": "test"}, 0.0)
+    sentence = nlp.worst_violation(res)
+    assert "largest in lift.x at t = " in sentence, sentence
+    t = float(sentence.split("largest in lift.x at t = ")[1].split(" s")[0])
+    h = tiny_problem.slot / tiny_problem.elements_per_slot
+    assert k * h < t <= (k + 1) * h + 1e-9

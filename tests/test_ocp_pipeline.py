@@ -158,3 +158,4 @@ def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     assert v.energy_iehec + v.energy_boost < conv.energy
     # the replayed schedule is the verified one
     assert sol.to_schedule().times[-1] == pytest.approx(prob.horizon)
+

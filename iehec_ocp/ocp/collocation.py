@@ -331,6 +331,17 @@ class CollocationNlp(TranscribedNlp):
         e_exact = float(np.sum(he * (pel @ self.B)))
         return self._result(xopt, stats, wall, lam_g, lam_x, t, xs, e_exact)
 
+    def _largest_defect(self, res: NlpResult) -> str | None:
+        if res.primal is None:
+            return None
+        g = np.asarray(self._fun_g(res.primal)).ravel()
+        dyn = np.abs(g[self._gname == "dynamics"])  # rows: point j, element k, state (as _defect_rows adds them)
+        if dyn.size != self.d * self.K * self.model.nx:
+            return None
+        j, k, st = np.unravel_index(int(np.argmax(dyn)), (self.d, self.K, self.model.nx))
+        t = self.collocation_times(res.slot_lengths)[j, k]
+        return f"{self.model.state_names[st]} at t = {t:.2f} s"
+
     def _most_binding(self, res: NlpResult) -> str | None:
         if res.dual_x is None or res.primal is None:
             return None

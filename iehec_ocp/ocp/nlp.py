@@ -430,6 +430,10 @@ class TranscribedNlp:
         """The state bound with the largest multiplier, as a sentence (transcription-specific)."""
         return None
 
+    def _largest_defect(self, res: NlpResult) -> str | None:
+        """``"<state> at t = ... s"`` of the largest dynamics defect (transcription-specific; None: unknown)."""
+        return None
+
     def worst_violation(self, res: NlpResult) -> str:
         """A sentence naming the constraint violated most at ``res`` (for infeasible problems).
 
@@ -455,7 +459,9 @@ class TranscribedNlp:
                              f"(reached {reached * 1e3:.1f} mm, tolerance {t.tolerance * 1e3:g} mm)"))
         worst_dyn = res.violation.get("dynamics", 0.0)
         if worst_dyn > 1e-4:
-            msgs.append((worst_dyn, f"model dynamics (defect {worst_dyn:.2g} in scaled states)"))
+            where = self._largest_defect(res)
+            msgs.append((worst_dyn, f"model dynamics (defect {worst_dyn:.2g} in scaled states"
+                         + (f", largest in {where}" if where else "") + ")"))
         for n in self.pressure_nodes:
             p = x[:, self.model.state(f"{n}.p")]
             if p.max() > self.p_max * 1.001:
