@@ -352,4 +352,4 @@ class CollocationNlp(TranscribedNlp):
         idx = int(np.argmax(lam))
         j, rest = divmod(idx, nx * K)
         k, st = divmod(rest, nx)
-        return self.binding_sentence(idx, st, self.collocation_times(res.slot_lengths)[j, k], res)
+        return self._binding_sentence(idx, st, self.collocation_times(res.slot_lengths)[j, k], res)

@@ -475,25 +475,9 @@ class TranscribedNlp:
         msgs.sort(key=lambda m: -m[0])
         return "; ".join(m[1] for m in msgs[:3])
 
-    def binding_sentence(self, idx: int, state: int, time_: float, res: NlpResult) -> str:
-        """``most binding: target/bound <state> <side> <value> <unit> at t = ...`` for primal index ``idx``.
-
-        Parameters
-        ----------
-        idx : int
-            Primal index of the binding variable.
-        state : int
-            State index (optimiser-model order).
-        time_ : float
-            Time of the point [s].
-        res : NlpResult
-            The solution.
-
-        Returns
-        -------
-        str
-            The sentence.
-        """
+    def _binding_sentence(self, idx: int, state: int, time_: float, res: NlpResult) -> str:
+        """``most binding: target/bound <state> <side> <value> <unit> at t = ...`` of primal index ``idx``
+        (state index ``state`` in optimiser-model order, at time ``time_`` [s]); for the ``_most_binding`` hooks."""
         z = res.primal[idx]
         side = "upper" if abs(z - self.ubx[idx]) < abs(z - self.lbx[idx]) else "lower"
         bound = (self.ubx if side == "upper" else self.lbx)[idx] * self.nom[state]

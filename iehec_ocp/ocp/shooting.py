@@ -339,4 +339,4 @@ class ShootingNlp(TranscribedNlp):
             return None
         idx = int(np.argmax(lam))
         k, st = divmod(idx, nx)
-        return self.binding_sentence(idx, st, float(np.sum(res.slot_lengths[:k + 1])), res)
+        return self._binding_sentence(idx, st, float(np.sum(res.slot_lengths[:k + 1])), res)
