@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import io
 from pathlib import Path
 
-from iehec_ocp.apps.ocp_figures import ocp_figures
+from iehec_ocp.apps.ocp_study import solution_artifacts, solve_quietly, summary_table
 from iehec_ocp.apps.report import Artifact
-from iehec_ocp.io.files import write_atomic
 from iehec_ocp.ocp.problem import load_problem
-from iehec_ocp.ocp.solve import solve_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Energy-optimal switching of the on/off valves and shaft speed (relaxation, CIA, re-solve, verification)"
@@ -25,34 +20,11 @@ def run(out: Path, quick: bool) -> list[Artifact]:
     out.mkdir(parents=True, exist_ok=True)
     artifacts, summaries = [], {}
     for problem in problems:
-        log = io.StringIO()
-        with contextlib.redirect_stdout(log):
-            sol = solve_problem(problem, log=lambda m: print(m))
-        sub = out / problem.name
-        sub.mkdir(parents=True, exist_ok=True)
-        write_atomic(sub / "result.txt", sol.table() + "\n")
-        sol.to_schedule().to_csv(sub / "schedule.csv")
+        sol = solve_quietly(problem)
         summaries[problem.name] = sol.summary()
-        figs = ocp_figures(sol, sub)
-        cap = f"problem {problem.name}, {problem.horizon:g} s in {problem.n_slots} slots"
-        artifacts += [
-            Artifact("figure", figs[0], f"Relaxed mode weights, integer modes, valve signals and shaft speed of the "
-                     f"energy-optimal schedule against the thesis schedule with the velocity PI ({cap})."),
-            Artifact("figure", figs[1], f"Positions with their targets, pressures and electric power of the "
-                     f"optimal schedule on the full model against the thesis schedule and the conventional "
-                     f"circuit ({cap})."),
-        ]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    names = list(summaries)
-    w.writerow(["quantity", *names])
-    for key in summaries[names[0]]:
-        vals = [summaries[n].get(key) for n in names]
-        if all(isinstance(v, int | float) for v in vals):
-            w.writerow([key, *(repr(float(v)) for v in vals)])
-    write_atomic(out / "summary.csv", buf.getvalue())
-    artifacts.append(Artifact("table", out / "summary.csv", "Energies [J] per problem: relaxed optimum, integer "
-                              "solution on the grid and after switching-time optimisation, the verified schedule, "
-                              "the thesis and sequential schedules, the conventional circuit, the physical bound, "
-                              "the gaps, and the solve times [s]."))
+        artifacts += solution_artifacts(sol, out / problem.name)
+    artifacts.append(summary_table(summaries, out / "summary.csv", "Energies [J] per problem: relaxed optimum, "
+                                   "integer solution on the grid and after switching-time optimisation, the verified "
+                                   "schedule, the thesis and sequential schedules, the conventional circuit, the "
+                                   "physical bound, the gaps, and the solve times [s]."))
     return artifacts

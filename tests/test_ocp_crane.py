@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from iehec_ocp.apps.ocp_figures import ocp_figures
+from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.io.schedule import Schedule
 from iehec_ocp.ocp import pipeline
@@ -75,10 +76,13 @@ def crane():
 
 
 @pytest.fixture(scope="module")
-def tiny(crane, tmp_path_factory):
-    start = crane.initial_value("tilt.x")
-    problem = _problem(tmp_path_factory.mktemp("crane"), TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}"))
-    ocp = Ocp(crane, problem)
+def tiny(crane):
+    """``design/ocp_crane_tiny.toml`` (the report's quick crane study): this file's problem with the crane-tuned PI
+    references and the conventional crane circuit."""
+    problem = load_problem(ROOT / "design" / "ocp_crane_tiny.toml")
+    assert problem.targets[0].position == pytest.approx(crane.initial_value("tilt.x") - 0.015)
+    ocp = Ocp(crane, problem, conventional=load_model(problem.conventional_model).system,
+              gains=load_gains(problem.gains))
     return ocp, ocp.solve(log=lambda m: None)
 
 
