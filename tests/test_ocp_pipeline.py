@@ -159,3 +159,21 @@ def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     # the replayed schedule is the verified one
     assert sol.to_schedule().times[-1] == pytest.approx(prob.horizon)
 
+
+
+def test_relaxation_restarts_with_the_exact_hessian_when_lbfgs_stops(plant, monkeypatch):
+    """Every L-BFGS start stopped by its iteration limit (here 10): the relaxation is restarted from the last
+    iterate with the exact Hessian and converges (collocation defects closed)."""
+    from functools import partial
+
+    from iehec_ocp.ocp import pipeline
+    from iehec_ocp.ocp.ocp import Ocp
+
+    logs: list[str] = []
+    s = Ocp(plant, load_problem(ROOT / "design" / "ocp_tiny.toml")).setup(log=logs.append)
+    refs = pipeline.reference_schedules(s)
+    monkeypatch.setattr(pipeline, "race", lambda tasks, done: [partial(t, max_iter=10)() for t in tasks])
+    relaxed, _ = pipeline.solve_relaxation(s, refs)
+    assert any("from the thesis schedule: Maximum_Iterations_Exceeded" in m for m in logs), logs
+    assert any("restarted from the last iterate with the exact Hessian: Solve_Succeeded" in m for m in logs), logs
+    assert relaxed.success and relaxed.violation["dynamics"] < 1e-6

@@ -294,6 +294,14 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     starts = [r for r in raced if r is not None]
     solved = [r for r in starts if r.success]
     relaxed = min(solved, key=lambda r: r.energy) if solved else starts[0]  # non-convex: the best local optimum
+    if not solved and (s.hessian or prob.hessian) == "limited-memory" and relaxed.primal is not None:
+        # measured on the crane tip path (another machine's BLAS): L-BFGS stopped at 800 iterations with a defect
+        # of 2.3; the exact Hessian from its last iterate converged in 297 iterations (28 s), from the start in 131
+        again = nlp.solve(relaxed.primal, hessian="exact", print_level=s.print_level, max_iter=s.max_iter)
+        s.log(f"      restarted from the last iterate with the exact Hessian: {again.status}, {again.iterations} "
+              f"iterations, {again.wall:.2f} s; energy {again.energy / 1e3:.3f} kJ")
+        if again.success:
+            relaxed = again
     s.log(f"      relaxed optimum {relaxed.energy / 1e3:.3f} kJ (exact rule at the states "
           f"{relaxed.energy_exact / 1e3:.3f} kJ)")
     if not relaxed.success:
