@@ -1,11 +1,13 @@
 """Energy-optimal switching on the log crane (issue 12) on tiny problems.
 
-The tiny crane problem: 4 slots of 100 ms, modes none / lift / tilt, the tilt 15 mm in by 0.4 s
-(folding the jib up against gravity) with a 250 kg log at the tip, at most one switch, from the
-static equilibrium (``settled``: the model file's 20 bar start lets the booms drop, and the
-optimiser then spends the lift's fall), with the switch search and the final re-solve on the
-model with the valve signal states, as the mass load's tiny problem (measured: without the valve
-states the lift-first schedule it finds cavitates on the full model at -1.1 bar).  The
+The tiny crane problem (``design/ocp_crane_tiny.toml``, the report's quick crane study): 4 slots of
+100 ms, modes none / lift / tilt, the tilt 15 mm in by 0.4 s (folding the jib up against gravity) with a
+250 kg log at the tip, at most one switch, from the static equilibrium (``settled``: the model file's
+20 bar start lets the booms drop, and the optimiser then spends the lift's fall), with the switch search
+and the final re-solve on the model with the valve signal states, as the mass load's tiny problem
+(measured: without the valve states the lift-first schedule it finds cavitates on the full model at
+-1.1 bar).  ``TINY`` below is the same cycle from the model file's start, the template of the tests of
+single features (tip targets, tip-speed rows, joint limits, errors).  The
 piston positions and speeds are outputs of the crane's joint states; the physical bound is the
 potential energy of boom, jib, extension and log.
 """
@@ -42,7 +44,6 @@ TINY = """
 name = "crane_tiny"
 model = "MODEL"
 payload_kg = 250.0
-settled = true
 horizon = 0.4
 slot = 0.1
 [constraints]
@@ -50,8 +51,6 @@ max_switches = 1
 [solver]
 elements_per_slot = 1
 max_iter = 300
-switch_search = 16
-valve_dynamics = true
 TARGETS
 """
 
@@ -77,8 +76,8 @@ def crane():
 
 @pytest.fixture(scope="module")
 def tiny(crane):
-    """``design/ocp_crane_tiny.toml`` (the report's quick crane study): this file's problem with the crane-tuned PI
-    references and the conventional crane circuit."""
+    """``design/ocp_crane_tiny.toml`` solved, with its crane-tuned PI references and the conventional crane
+    circuit."""
     problem = load_problem(ROOT / "design" / "ocp_crane_tiny.toml")
     assert problem.targets[0].position == pytest.approx(crane.initial_value("tilt.x") - 0.015)
     ocp = Ocp(crane, problem, conventional=load_model(problem.conventional_model).system,
@@ -269,8 +268,8 @@ def test_settled_start_holds_the_crane_at_rest(crane, tmp_path):
     model file's 20 bar start drops the jib onto its trapped oil (tilt_B.p below 3 bar within 20 ms)."""
     start = crane.initial_value("tilt.x")
     targets = TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}")
-    plain = Ocp(crane, _problem(tmp_path, targets).with_(settled=False))
-    settled = Ocp(crane, _problem(tmp_path, targets))
+    plain = Ocp(crane, _problem(tmp_path, targets))
+    settled = Ocp(crane, _problem(tmp_path, targets).with_(settled=True))
     changed = {crane.state_names[i] for i in np.flatnonzero(settled.x0 != plain.x0)}
     assert changed == {"lift_A.p", "tilt_B.p"}
     assert settled.x0[crane.state("lift_A.p")] > plain.x0[crane.state("lift_A.p")]

@@ -160,7 +160,6 @@ def test_benchmark_cycles_meet_targets_and_beat_the_references(name):
     assert sol.to_schedule().times[-1] == pytest.approx(prob.horizon)
 
 
-
 def test_relaxation_restarts_with_the_exact_hessian_when_lbfgs_stops(plant, monkeypatch):
     """Every L-BFGS start stopped by its iteration limit (here 10): the relaxation is restarted from the last
     iterate with the exact Hessian and converges (collocation defects closed)."""
