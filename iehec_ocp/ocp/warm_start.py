@@ -42,7 +42,8 @@ from iehec_ocp.ocp.modes import Mode
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
 
-__all__ = ["ramp_profile", "speed_limits", "smooth_motion_guess", "settle_pressures", "SAMPLES_PER_SLOT"]
+__all__ = ["ramp_profile", "speed_limits", "few_switch_blocks", "mode_index", "smooth_motion_guess", "settle_pressures",
+           "SAMPLES_PER_SLOT"]
 
 #: Trajectory samples per slot of the warm start.
 SAMPLES_PER_SLOT = 8
@@ -123,14 +124,33 @@ def speed_limits(model: SystemModel, topology: IehecTopology, problem: OcpProble
     return out
 
 
-def _blocks(model: SystemModel, topology: IehecTopology, problem: OcpProblem, x0: np.ndarray,
-            params: np.ndarray, ramp_time: float) -> list[tuple[float, float, int | None, float]]:
+def few_switch_blocks(model: SystemModel, topology: IehecTopology, problem: OcpProblem, x0: np.ndarray,
+                      params: np.ndarray, ramp_time: float) -> list[tuple[float, float, int | None, float]]:
     """(start, end, cylinder index or None, travel [m]) of a few-switch schedule within the speed limits.
 
     Between consecutive target times each moving cylinder is connected once (the straight paths of
     :func:`~iehec_ocp.ocp.baselines.straight_paths`), for a share of the interval in proportion to
     the time it needs at its speed limit (:func:`speed_limits`, the ramps included), whole slots; the
     last cylinder of one interval is the first of the next.
+
+    Parameters
+    ----------
+    model : SystemModel
+        The optimiser model.
+    topology : IehecTopology
+        The IEHEC roles at ``params``.
+    problem : OcpProblem
+        Targets, horizon, slots and ``v_max``.
+    x0, params : ndarray
+        Initial state and parameter vector of ``model``.
+    ramp_time : float
+        Length of each raised-cosine ramp [s].
+
+    Returns
+    -------
+    list of (float, float, int or None, float)
+        Block start and end [s], the connected cylinder's index in ``topology.cylinders`` (None: no
+        cylinder moves in that interval) and its travel [m].
     """
     names = topology.names
     start = cylinder_positions(model, topology, x0, params)
@@ -162,8 +182,21 @@ def _blocks(model: SystemModel, topology: IehecTopology, problem: OcpProblem, x0
     return out
 
 
-def _mode_index(modes: tuple[Mode, ...], cylinder: str | None) -> int:
-    """The mode that connects ``cylinder`` (its first variant), or 0 (all closed)."""
+def mode_index(modes: tuple[Mode, ...], cylinder: str | None) -> int:
+    """The mode that connects ``cylinder`` (its first variant), or 0 (all closed).
+
+    Parameters
+    ----------
+    modes : tuple of Mode
+        The modes (``modes[0]`` has every valve closed).
+    cylinder : str or None
+        Cylinder name; None for the mode with every valve closed.
+
+    Returns
+    -------
+    int
+        Index into ``modes``.
+    """
     if cylinder is None:
         return 0
     return next(i for i, m in enumerate(modes) if m.cylinder == cylinder)
@@ -216,7 +249,7 @@ def smooth_motion_guess(model: SystemModel, topology: IehecTopology, problem: Oc
     pos = {c.name: np.full(t.size, start[c.name]) for c in cyls}
     vel = {c.name: np.zeros(t.size) for c in cyls}
     active = np.full(t.size, -1)
-    for a, b, k, dx in _blocks(model, topology, problem, x0, params, ramp_time):
+    for a, b, k, dx in few_switch_blocks(model, topology, problem, x0, params, ramp_time):
         inside = (t > a + 1e-12) & (t <= b + 1e-12)
         if k is None or not inside.any():
             continue
@@ -229,7 +262,7 @@ def smooth_motion_guess(model: SystemModel, topology: IehecTopology, problem: Oc
         active[inside] = k
     X = _assemble_states(model, topology, params, x0, t, pos, vel, active, p_max)
     U = np.array([model.inputs_with({f"{topology.pump}.omega_ref": float(X[i, model.state(f"{topology.pump}.omega")]),
-                                     **modes[_mode_index(modes, None if k < 0 else cyls[k].name)].commands})
+                                     **modes[mode_index(modes, None if k < 0 else cyls[k].name)].commands})
                   for i, k in enumerate(active)])
     vstates = tuple(dict.fromkeys(model.state(s_.velocity_state) for s_ in model.topology.load.slots))
     accel = {k: np.gradient(X[:, k], t) for k in vstates}  # the profile's accelerations
@@ -242,7 +275,7 @@ def smooth_motion_guess(model: SystemModel, topology: IehecTopology, problem: Oc
     for i in range(N):
         ks = active[i * SAMPLES_PER_SLOT + 1:(i + 1) * SAMPLES_PER_SLOT + 1]
         k = int(np.bincount(ks + 1).argmax()) - 1
-        w[i, _mode_index(modes, None if k < 0 else cyls[k].name)] = 1.0
+        w[i, mode_index(modes, None if k < 0 else cyls[k].name)] = 1.0
     return t, X, om_slot, w
 
 
