@@ -13,8 +13,10 @@ Example
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
@@ -27,13 +29,17 @@ from iehec_ocp.ocp.feasibility import check_problem_feasibility
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, tightened
 from iehec_ocp.ocp.fixed_mode_steps import search_switches, solve_fixed_modes, solve_slot_grid
 from iehec_ocp.ocp.initial_rest import holding_state
-from iehec_ocp.ocp.models import optimiser_model
+from iehec_ocp.ocp.models import optimiser_model, relief_setting
 from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
+from iehec_ocp.ocp.parallel import available_workers, run_parallel
 from iehec_ocp.ocp.pipeline import (
     OcpSetup,
+    References,
+    profile_integer,
     reference_schedules,
     round_relaxation,
+    solve_profiles,
     solve_relaxation,
     verify_and_correct,
 )
@@ -41,11 +47,15 @@ from iehec_ocp.ocp.problem import TRANSCRIPTION_NAMES, OcpProblem, ProblemError
 from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solution import OcpSolution
 from iehec_ocp.ocp.tip_targets import resolve_tip_targets
+from iehec_ocp.ocp.verification import modes_to_schedule, verify_schedule
 
 __all__ = ["Ocp", "initial_state", "problem_params", "check_joint_limits", "TRANSCRIPTIONS", "transcription_for"]
 
 #: Names of the transcriptions (``[solver] transcription`` of a problem file).
 TRANSCRIPTIONS = TRANSCRIPTION_NAMES
+#: Wall time of the profile stage and of the relaxation beside it [s] (the issue's 120 s budget from the
+#: start, less the reference runs).
+PROFILE_BUDGET = 90.0
 
 
 def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcription:
@@ -293,6 +303,8 @@ class Ocp:
         t1 = lap("setup", t0)
         refs = reference_schedules(s)
         t1 = lap("thesis_sim", t1)
+        if self.problem.integer_stage == "profile":
+            return self._solve_profiles(s, refs, timings, t0, t1)
         relaxed, relaxed_nlp = solve_relaxation(s, refs)
         t1 = lap("relaxed", t1)
         slot_modes, cia = round_relaxation(s, relaxed)
@@ -315,3 +327,34 @@ class Ocp:
                            omega_ref=omega, correction=correction, sequential=refs.sequential,
                            conventional=refs.conventional, relaxed_p_max=relaxed_nlp.p_max,
                            transcription=self.transcription.describe())
+
+    def _solve_profiles(self, s: OcpSetup, refs: References, timings: dict[str, float], t0: float,
+                        t1: float) -> OcpSolution:
+        """``integer_stage = "profile"``: the profile shooting beside the relaxation, then the verification.
+
+        The relaxation (reported, not built on) runs in this process with the profile's time budget;
+        the profile shooting runs in a worker with serial gradients, so the two share the two cores.
+        """
+        p_max = relief_setting(s.model, s.params) - s.problem.relief_margin
+        budget = PROFILE_BUDGET
+        tasks = [partial(solve_relaxation, s, refs, required=False, wall_limit=budget),
+                 partial(solve_profiles, s, p_max, parallel=available_workers() < 2, time_budget=budget)]
+        (relaxed, relaxed_nlp), prof = run_parallel(tasks)
+        t1 = time.perf_counter()
+        timings["relaxed"] = timings["fixed_mode"] = t1 - t0 - sum(timings.values())
+        sched = modes_to_schedule(s.modes, prof.slot_modes, prof.slot_lengths, prof.omega_ref, s.topology.pump)
+        ver = verify_schedule(s.plant, s.problem, sched, s.x0, s.params, p_max=p_max)
+        s.log(f"[5/5] verified on the full model: IEHEC {ver.energy_iehec / 1e3:.3f} kJ, targets "
+              + ("met" if ver.targets_met else "MISSED") + " ("
+              + ", ".join(f"{k} {e * 1e3:+.2f} mm" for k, e in ver.target_errors.items()) + ")")
+        timings["verify"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
+        integer = profile_integer(s, prof, ver)
+        n_sw = int(np.sum(np.diff(prof.slot_modes) != 0))
+        cia = {"sur": math.nan, "bnb": math.nan, "method": "none (profile shooting)", "optimal": False,
+               "switches": n_sw, "nodes": 0, "sur_switches": 0}
+        return OcpSolution(self.problem, self.modes, relaxed, prof.slot_modes, cia, integer, ver, refs.thesis,
+                           timings, self.topology.pump, refs.thesis_schedule, grid=None, reduced_integer=None,
+                           final_stage="smooth-profile shooting, full model", omega_ref=prof.omega_ref,
+                           correction=None, sequential=refs.sequential, conventional=refs.conventional,
+                           relaxed_p_max=relaxed_nlp.p_max, transcription=self.transcription.describe())

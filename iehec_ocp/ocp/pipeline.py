@@ -10,6 +10,10 @@
    fixed-mode re-solves (beside the switching-time one the relaxation from the integer point);
 5. :func:`verify_and_correct`: the schedule on the full model, corrected where it misses a target.
 
+With ``[solver] integer_stage = "profile"`` steps 3-5 are replaced by :func:`solve_profiles` (the
+smooth-profile shooting on the full model, :mod:`iehec_ocp.ocp.profile_shooting`), run beside the
+relaxation, which is then only reported (:func:`profile_integer` wraps its schedule).
+
 :class:`~iehec_ocp.ocp.ocp.Ocp` runs them in order.
 """
 
@@ -34,13 +38,15 @@ from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
 from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.parallel import available_workers, race
 from iehec_ocp.ocp.problem import OcpProblem
+from iehec_ocp.ocp.profile_shooting import ProfileResult, profile_layout, shoot_profiles
 from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
 from iehec_ocp.ocp.warm_start import smooth_motion_guess
 from iehec_ocp.simulation.simulator import SimulationError
 
 __all__ = ["OcpError", "OcpSetup", "References", "MAX_CORRECTIONS", "reference_schedules",
-           "reference_guess", "smooth_guess", "solve_relaxation", "round_relaxation", "verify_and_correct"]
+           "reference_guess", "smooth_guess", "solve_relaxation", "round_relaxation", "verify_and_correct",
+           "solve_profiles", "profile_integer"]
 
 #: Newton steps of the full-model target correction (:func:`~iehec_ocp.ocp.correction.correct_targets`).
 MAX_CORRECTIONS = 3
@@ -253,7 +259,8 @@ def smooth_guess(s: OcpSetup, nlp: TranscribedNlp) -> np.ndarray:
     return nlp.guess(t, x, om, weights=w)
 
 
-def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, TranscribedNlp]:
+def solve_relaxation(s: OcpSetup, refs: References, *, required: bool = True,
+                     wall_limit: float | None = None) -> tuple[NlpResult, TranscribedNlp]:
     """The relaxed NLP from every warm start of ``problem.starts`` at once; the best local optimum.
 
     The relaxation has the fixed-mode problems' targets (``TOLERANCE_SHARE`` of each tolerance), so
@@ -267,6 +274,11 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
         The problem, plant, models and settings the pipeline steps share.
     refs : References
         The reference runs (warm starts).
+    required : bool
+        Raise :class:`OcpError` when no start converges (else log it and return the best iterate:
+        the profile stage does not build on the relaxation, which is then only reported).
+    wall_limit : float, optional
+        IPOPT's wall-time limit per start [s].
 
     Returns
     -------
@@ -277,6 +289,8 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     """
     prob = s.problem
     nlp = s.transcription.build(s.model, s.tight, s.modes, s.params, s.x0_model)
+    if wall_limit is not None:
+        nlp.ipopt_options["max_wall_time"] = float(wall_limit)
     bases = {"thesis": refs.thesis, "sequential": refs.sequential}
     guesses = [smooth_guess(s, nlp) if name == "smooth" else reference_guess(nlp, bases[name], s.modes, s.topology.pump)
                for name in prob.starts]
@@ -294,7 +308,7 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     starts = [r for r in raced if r is not None]
     solved = [r for r in starts if r.success]
     relaxed = min(solved, key=lambda r: r.energy) if solved else starts[0]  # non-convex: the best local optimum
-    if not solved and (s.hessian or prob.hessian) == "limited-memory" and relaxed.primal is not None:
+    if not solved and required and (s.hessian or prob.hessian) == "limited-memory" and relaxed.primal is not None:
         # measured on the crane tip path (another machine's BLAS): L-BFGS stopped at 800 iterations with a defect
         # of 2.3; the exact Hessian from its last iterate converged in 297 iterations (28 s), from the start in 131
         again = nlp.solve(relaxed.primal, hessian="exact", print_level=s.print_level, max_iter=s.max_iter)
@@ -305,8 +319,10 @@ def solve_relaxation(s: OcpSetup, refs: References) -> tuple[NlpResult, Transcri
     s.log(f"      relaxed optimum {relaxed.energy / 1e3:.3f} kJ (exact rule at the states "
           f"{relaxed.energy_exact / 1e3:.3f} kJ)")
     if not relaxed.success:
-        raise OcpError(f"{prob.source}: relaxed problem not solved ({relaxed.status}): "
-                       f"{nlp.worst_violation(relaxed)}")
+        why = f"relaxed problem not solved ({relaxed.status}): {nlp.worst_violation(relaxed)}"
+        if required:
+            raise OcpError(f"{prob.source}: {why}")
+        s.log(f"      {why}; its energy is no lower bound (reported only: the profile stage does not use it)")
     return relaxed, nlp
 
 
@@ -394,3 +410,63 @@ def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
         return ver, None, integer.omega_ref
     s.log(f"      corrected on the full model ({corr.simulations} simulations): {report(corr.verification)}")
     return corr.verification, corr, corr.omega_ref
+
+
+def solve_profiles(s: OcpSetup, p_max: float, *, parallel: bool = True,
+                   time_budget: float = 90.0) -> ProfileResult:
+    """The smooth-profile shooting on the full model (:mod:`iehec_ocp.ocp.profile_shooting`).
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem, plant, models and settings the pipeline steps share.
+    p_max : float
+        Upper pressure bound [Pa].
+    parallel : bool
+        Spread each gradient's runs over the cores (False while the relaxation runs beside it).
+    time_budget : float
+        Wall time after which no new iteration starts [s].
+
+    Returns
+    -------
+    ProfileResult
+        The best accepted schedule (plain data).
+    """
+    layout, shares = profile_layout(s.model, s.topology, s.problem, s.modes, s.params, s.x0_model)
+    names = " / ".join(st.cylinder or "none" for st in layout.stages)
+    s.log(f"[4/5] smooth-profile shooting on the full model: stages {names}, {layout.n_vars} variables")
+
+    def verify(slot_modes: np.ndarray, slot_lengths: np.ndarray, omega_ref: np.ndarray) -> Verification:
+        sched = modes_to_schedule(s.modes, slot_modes, slot_lengths, omega_ref, s.topology.pump)
+        return verify_schedule(s.plant, s.problem, sched, s.x0, s.params, p_max=p_max)
+
+    res = shoot_profiles(layout, shares, s.problem, verify, p_max=p_max, parallel=parallel, time_budget=time_budget,
+                         log=s.log)
+    s.log(f"      profile shooting: {res.message}; {res.iterations} iterations, {res.simulations} full-model runs, "
+          f"{res.wall:.1f} s; " + (f"accepted {res.energy / 1e3:.3f} kJ" if res.accepted else "no accepted schedule"))
+    return res
+
+
+def profile_integer(s: OcpSetup, res: ProfileResult, ver: Verification) -> NlpResult:
+    """The profile schedule as the pipeline's integer solution (energies of the full model).
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem's setup.
+    res : ProfileResult
+        The profile shooting's result.
+    ver : Verification
+        Its replay on the full model.
+
+    Returns
+    -------
+    NlpResult
+        Modes one-hot, the slot lengths and speeds of the profile, the trajectory of the replay on
+        the optimiser model's states.
+    """
+    r = ver.result
+    x = r.x[:, s.model.metadata["kept_states"]]
+    weights = np.eye(len(s.modes))[res.slot_modes]
+    return NlpResult(res.accepted, f"profile shooting: {res.message}", ver.energy_iehec, ver.energy_iehec, 0.0,
+                     weights, res.omega_ref, res.slot_lengths, r.t, x, res.iterations, res.wall, 0.0, {})

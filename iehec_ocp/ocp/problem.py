@@ -32,6 +32,8 @@ A problem file is a TOML document::
     transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
     mass_matrix = "explicit"   # or "implicit": a load's M(q) qdd = Q as collocation defects (the crane)
     mixing_penalty = 0.0       # J per slot * sum_m w (1 - w): relaxed weights pushed to one mode
+    integer_stage = "collocation"  # or "profile": smooth-profile shooting on the full model
+                                   # (ocp/profile_shooting.py) instead of the fixed-mode NLPs
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -81,7 +83,7 @@ from iehec_ocp.io.errors import InputFileError, did_you_mean
 from iehec_ocp.io.specs import ExistingFile, SpecModel, load_spec
 
 __all__ = ["ProblemError", "Target", "TipTarget", "OcpProblem", "load_problem", "validate_problem", "VALVE_OPTIONS",
-           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES", "MASS_MATRIX_FORMS"]
+           "HESSIANS", "STARTS", "DEFAULT_STARTS", "TRANSCRIPTION_NAMES", "MASS_MATRIX_FORMS", "INTEGER_STAGES"]
 
 #: Allowed values of ``[constraints] valves``.
 VALVE_OPTIONS = ("two", "one", "choice")
@@ -98,6 +100,10 @@ TRANSCRIPTION_NAMES = ("collocation", "shooting")
 #: Allowed values of ``[solver] mass_matrix``: the load's mass matrix solved in closed form in the
 #: equations of motion, or its Lagrange equations ``M(q) qdd = Q`` as collocation defects.
 MASS_MATRIX_FORMS = ("explicit", "implicit")
+#: Allowed values of ``[solver] integer_stage``: the fixed-mode NLPs on the slot collocation after the
+#: rounding, or the smooth-profile shooting on the full model (:mod:`iehec_ocp.ocp.profile_shooting`:
+#: for loads whose sealed phases ring, the crane comparison cycle).
+INTEGER_STAGES = ("collocation", "profile")
 
 
 class ProblemError(InputFileError):
@@ -208,6 +214,8 @@ class OcpProblem:
         One of :data:`MASS_MATRIX_FORMS` (collocation only; loads without a mass matrix ignore it).
     mixing_penalty : float
         Relaxed problem: ``mixing_penalty * sum w (1 - w)`` [J per slot] against mixed mode weights.
+    integer_stage : str
+        One of :data:`INTEGER_STAGES`.
     conventional_model : pathlib.Path or None
         The valve-controlled baseline's model file.
     initial : dict
@@ -256,6 +264,7 @@ class OcpProblem:
     transcription: str = "collocation"
     mass_matrix: str = "explicit"
     mixing_penalty: float = 0.0
+    integer_stage: str = "collocation"
     conventional_model: Path | None = None
     initial: dict[str, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
@@ -340,6 +349,7 @@ class _Solver(SpecModel):
     transcription: Literal[TRANSCRIPTION_NAMES] | None = None
     mass_matrix: Literal[MASS_MATRIX_FORMS] | None = None
     mixing_penalty: float | None = Field(None, ge=0)
+    integer_stage: Literal[INTEGER_STAGES] | None = None
 
 
 class _TargetTable(SpecModel):
@@ -463,6 +473,7 @@ def validate_problem(prob: OcpProblem) -> None:
     _choice(prob, "[solver] hessian", prob.hessian, HESSIANS)
     _choice(prob, "[solver] transcription", prob.transcription, TRANSCRIPTION_NAMES)
     _choice(prob, "[solver] mass_matrix", prob.mass_matrix, MASS_MATRIX_FORMS)
+    _choice(prob, "[solver] integer_stage", prob.integer_stage, INTEGER_STAGES)
     if not prob.targets and not prob.tip_targets:
         raise ProblemError("no target: at least one target position is needed", path=src, key="[[targets]]")
     for t in prob.tip_targets:

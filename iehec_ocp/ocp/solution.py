@@ -127,7 +127,8 @@ class OcpSolution:
         """
         v, th = self.verification, self.thesis
         return {
-            "relaxed_energy_J": self.relaxed.energy, "integer_energy_J": self.integer.energy,
+            "relaxed_energy_J": self.relaxed.energy, "relaxed_converged": bool(self.relaxed.success),
+            "final_stage": self.final_stage, "integer_energy_J": self.integer.energy,
             "grid_energy_J": self.grid.energy if self.grid is not None else math.nan,
             "gap": self.gap, "gap_sto": self.gap_sto, "verified_energy_J": v.energy_iehec,
             "thesis_energy_J": th.energy_iehec,
@@ -147,8 +148,10 @@ class OcpSolution:
             One line per solution and reference: energy, targets, constraints.
         """
         v, th = self.verification, self.thesis
+        relaxed_label = ("relaxed optimum (best local, quasi-static valves, slot grid)" if self.relaxed.success
+                         else "relaxed, NOT converged (no bound; reported only)")
         rows = [
-            ("relaxed optimum (best local, quasi-static valves, slot grid)", self.relaxed.energy),
+            (relaxed_label, self.relaxed.energy),
             ("integer, CIA modes on the slot grid (quasi-static valves)",
              self.grid.energy if self.grid is not None else math.nan),
             (f"integer, final re-solve ({self.final_stage})", self.integer.energy),
@@ -164,8 +167,9 @@ class OcpSolution:
                  f"{self.problem.slot * 1e3:g} ms, modes {[m.name for m in self.modes]}",
                  f"{'IEHEC electric energy (0.90/0.86 rule)':<60} {'kJ':>9}", "-" * 70]
         lines += [f"{name:<60} {e / 1e3:>9.3f}" for name, e in rows]
-        lines.append(f"{'integrality gap on the grid (integer - relaxed) / relaxed':<60} {100 * self.gap:>8.2f}%")
-        lines.append(f"{'gap after switching-time optimisation':<60} {100 * self.gap_sto:>8.2f}%")
+        if self.relaxed.success:  # an unconverged relaxation is no bound: no gap to it
+            lines.append(f"{'integrality gap on the grid (integer - relaxed) / relaxed':<60} {100 * self.gap:>8.2f}%")
+            lines.append(f"{'gap after switching-time optimisation':<60} {100 * self.gap_sto:>8.2f}%")
         saving = 1 - v.energy_iehec / th.energy_iehec if th.energy_iehec > 0 else math.nan
         lines.append(f"{'saving against the thesis schedule (full model)':<60} {100 * saving:>8.1f}%")
         if self.sequential is not None and self.sequential.energy_iehec > 0:
