@@ -11,8 +11,10 @@ recommended tolerances (rtol 1e-6, atol 1e-7):
 * the references on the same cycle, each timed: the thesis's 100 ms alternation with the
   crane-tuned velocity PI (``design/velocity_pi_crane_tuned.toml``, the baseline the ratio is
   taken against), the sequential few-switch schedule with the same PI, the Cartesian joystick
-  controller's flow-proportional time sharing (section 5.5; on the tip-path cycle, whose tip line
-  is the joystick's), the conventional valve-controlled circuit with the crane load
+  controller's flow-proportional time sharing (section 5.5: on the tip-path cycle its own tip line;
+  on a cycle of cylinder targets the same duties on the straight cylinder paths,
+  :func:`~iehec_ocp.ocp.baselines.flow_sharing_baseline`), the conventional valve-controlled circuit
+  with the crane load
   (``models/conventional_crane.toml``);
 * the optimiser (:func:`~iehec_ocp.ocp.solve.solve_problem`), wall time from start to a
   verified schedule, its energy, the physical bound (potential energy of boom, jib, extension and
@@ -33,6 +35,7 @@ import numpy as np
 
 from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
+from iehec_ocp.ocp.baselines import flow_sharing_baseline
 from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.pipeline import reference_schedules
 from iehec_ocp.ocp.problem import MASS_MATRIX_FORMS, load_problem
@@ -66,6 +69,15 @@ def joystick_reference(ocp: Ocp) -> dict:
             "path_error": err, "duration": cycle.duration, "length": far}
 
 
+def flow_sharing_reference(ocp: Ocp, s) -> dict:
+    """The joystick layer's flow-proportional time sharing on a cycle of cylinder targets
+    (:func:`~iehec_ocp.ocp.baselines.flow_sharing_baseline`): IEHEC energy, bound, targets, wall time."""
+    t0 = time.perf_counter()
+    ver, _ = flow_sharing_baseline(s.plant, s.problem, s.x0, s.params, gains=ocp.gains)
+    return {"energy": ver.energy_iehec, "bound": ver.bound, "wall": time.perf_counter() - t0,
+            "errors": ver.target_errors, "met": ver.targets_met}
+
+
 def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
     """References and the optimiser on ``design/ocp_<name>.toml`` (or a problem file); the issue's checks printed.
 
@@ -93,9 +105,10 @@ def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
         print(f"   target {t.cylinder} = {t.position * 1e3:.1f} mm at {t.time:g} s "
               f"(tolerance {t.tolerance * 1e3:.2f} mm)")
     t0 = time.perf_counter()
-    refs = reference_schedules(ocp.setup(log=lambda m: None))
+    setup = ocp.setup(log=lambda m: None)
+    refs = reference_schedules(setup)
     t_refs = time.perf_counter() - t0
-    joy = joystick_reference(ocp) if prob.tip_targets else None
+    joy = joystick_reference(ocp) if prob.tip_targets else flow_sharing_reference(ocp, setup)
     t0 = time.perf_counter()
     sol, failure = None, ""
     try:
@@ -107,8 +120,10 @@ def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
     print("   IEHEC electric energy [kJ] (full crane model, recommended tolerances)")
     rows = [("thesis alternation + crane PI", thesis.energy_iehec, thesis.bound, thesis.targets_met),
             ("sequential few-switch + crane PI", seq.energy_iehec, seq.bound, seq.targets_met)]
-    if joy is not None:
+    if prob.tip_targets:
         rows.append(("joystick line, flow time sharing", joy["energy"], joy["bound"], None))
+    else:
+        rows.append(("joystick flow time sharing, cylinder paths", joy["energy"], joy["bound"], joy["met"]))
     if conv is not None:
         rows.append(("conventional valve circuit (all electric)", conv.energy, math.nan,
                      all(abs(e) <= t.tolerance for e, t in zip(conv.target_errors.values(), prob.targets,
@@ -123,10 +138,12 @@ def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
           + _errs(seq.target_errors))
     if conv is not None:
         print("   conventional errors (mm): " + _errs(conv.target_errors))
-    if joy is not None:
+    if prob.tip_targets:
         print(f"   joystick line: {joy['length']:.2f} m out and back in {joy['duration']:g} s, path error "
               f"{joy['path_error']}")
-    print(f"   wall [s]: references {t_refs:.1f}" + (f", joystick {joy['wall']:.1f}" if joy else "")
+    else:
+        print("   joystick flow sharing errors (mm): " + _errs(joy["errors"]))
+    print(f"   wall [s]: references {t_refs:.1f}" + f", joystick {joy['wall']:.1f}"
           + f", optimiser {wall:.1f} (ratio optimiser / references {wall / max(t_refs, 1e-9):.1f})")
     if sol is None:
         print(f"   optimiser FAILED: {failure}")
@@ -141,8 +158,7 @@ def bench_cycle(name: str, mass_matrix: str | None = None) -> dict:
               "energy balance closes to 1e-4": v.balance < 1e-4}
     if "comparison" in name:
         checks[">= 40 % less than the thesis alternation"] = saving >= 0.40
-    if joy is not None:
-        checks["below the joystick reference"] = v.energy_iehec < joy["energy"]
+    checks["below the joystick reference"] = v.energy_iehec < joy["energy"]
     for k, ok in checks.items():
         print(f"   [{'ok' if ok else 'MISSED'}] {k}")
     print(f"   saving against the thesis alternation {100 * saving:.1f} %, balance {v.balance:.1e}")

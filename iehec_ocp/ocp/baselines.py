@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from iehec_ocp.control.gains import PIGains, load_gains
+from iehec_ocp.control.joystick import flow_duties
 from iehec_ocp.control.modes import alternating_modes, mode_schedule
 from iehec_ocp.control.position import close_valve_position_loop
 from iehec_ocp.control.velocity_pi import close_velocity_loop
@@ -41,8 +42,8 @@ from iehec_ocp.ocp.verification import Verification, assess_result
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator, default_tolerances
 
-__all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "sequential_modes", "straight_paths",
-           "ConventionalRun", "conventional_baseline", "REFERENCE_RTOL", "reference_tolerances"]
+__all__ = ["DEFAULT_GAINS", "thesis_baseline", "sequential_baseline", "flow_sharing_baseline", "sequential_modes",
+           "straight_paths", "ConventionalRun", "conventional_baseline", "REFERENCE_RTOL", "reference_tolerances"]
 
 DEFAULT_GAINS = bundled_file(BUNDLED_GAINS)  #: the bundled thesis gains (beside the package, not the working folder)
 
@@ -220,6 +221,67 @@ def sequential_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray,
     times, modes, refs = sequential_modes(plant, problem, x0, params)
     valves = mode_schedule(iehec_topology(plant, params), times, modes)
     return _run_with_pi(plant, problem, x0, params, valves.merged(Schedule(times, refs)), gains)
+
+
+def flow_sharing_baseline(plant: SystemModel, problem: OcpProblem, x0: np.ndarray, params: np.ndarray,
+                          *, gains: PIGains | str | Path = DEFAULT_GAINS, period: float = 0.1,
+                          min_duty: float = 0.15) -> tuple[Verification, Schedule]:
+    """Flow-proportional time sharing (the joystick layer's, thesis section 5.5) on the problem's cycle.
+
+    The Cartesian joystick layer maps a tip-velocity command to cylinder velocities and shares each
+    valve period between the cylinders in proportion to the flows they need
+    (:func:`~iehec_ocp.control.joystick.flow_duties`, ``Q_i = a_1 |v_i|``, each at least ``min_duty``).
+    On a cycle given by cylinder targets the tip command of the straight cylinder paths maps back to
+    those paths, so this is that controller on the cycle: per interval between target times the
+    duties of the straight-path velocities; in each period the cylinders connected in netlist order
+    for their duty; each one's velocity reference its path velocity over its duty; the velocity PI.
+
+    Parameters
+    ----------
+    plant : SystemModel
+        The full model (valve dynamics).
+    problem : OcpProblem
+        The cycle, targets and constraints.
+    x0 : numpy.ndarray
+        Initial state of ``plant``.
+    params : numpy.ndarray
+        Parameter vector of ``plant``.
+    gains : PIGains or str or Path, optional
+        Velocity-PI gains, or a gains file.
+    period : float, optional
+        Valve period [s] (the joystick layer's 100 ms).
+    min_duty : float, optional
+        Smallest duty of a cylinder.
+
+    Returns
+    -------
+    verification : Verification
+        The schedule replayed on the full model.
+    schedule : Schedule
+        Valve commands and velocity references.
+    """
+    topo = iehec_topology(plant, params)
+    cyls = topo.cylinders
+    starts, vel = straight_paths(problem, cylinder_positions(plant, topo, x0, params))
+    ends = np.append(starts[1:], problem.horizon)
+    times, modes, ref_t = [], [], []
+    refs: dict[str, list[float]] = {f"{c.name}.v_ref": [] for c in cyls}
+    for q, (a, b) in enumerate(zip(starts, ends, strict=True)):
+        v = np.array([vel[c.name][q] for c in cyls])
+        duty = flow_duties([c.area_line1 * abs(vi) for c, vi in zip(cyls, v, strict=True)], min_duty=min_duty)
+        ref_t.append(a)
+        for c, vi, d in zip(cyls, v, duty, strict=True):
+            refs[f"{c.name}.v_ref"].append(vi / d)  # connected a share d of the time: the mean is vi
+        n_periods = max(int(round((b - a) / period)), 1)
+        for k in range(n_periods):
+            t = a + k * (b - a) / n_periods
+            for i, d in enumerate(duty):
+                times.append(t)
+                modes.append(i + 1)
+                t += d * (b - a) / n_periods
+    valves = mode_schedule(topo, np.array(times), np.array(modes, int))
+    sched = valves.merged(Schedule(np.array(ref_t), {k: np.array(x) for k, x in refs.items()}))
+    return _run_with_pi(plant, problem, x0, params, sched, gains)
 
 
 def straight_paths(problem: OcpProblem, x_start: dict[str, float]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
