@@ -1,14 +1,14 @@
 """Smooth-profile shooting on the full model (``[solver] integer_stage = "profile"``, issue 12).
 
-The profile family (``ocp/profile_shooting.py``): one stage per cylinder move between target times,
-each a raised-cosine trapezoid of the shaft speed whose integral is the stage's shaft angle ``W``
-(Eq. 3.2: the displaced volume ``V_p eta_vol W``).  Checked here: the layout's bookkeeping (every
-stage turns its shaft angle, the intervals keep their lengths, the shaft is near rest where the
-valves switch), the kinematic guess against the full model (Eq. 3.2 inverted: the guessed angles
-move each cylinder about its target travel), the attribution of a failed run to a stage, the
-problem-file key, and the pipeline on the tiny mass-load and crane problems: the schedule it returns
-meets the targets on the full model without a violation, never below the physical bound, and uses
-less energy than the sequential reference.
+The profile family (``ocp/profile_layout.py``, optimised by ``ocp/profile_shooting.py``): one stage per
+cylinder move between target times, each a raised-cosine trapezoid of the shaft speed whose integral is
+the stage's shaft angle ``W`` (Eq. 3.2: the displaced volume ``V_p eta_vol W``).  Checked here: the
+layout's bookkeeping (every stage turns its shaft angle, the intervals keep their lengths, the shaft is
+near rest where the valves switch), the kinematic guess against the full model (Eq. 3.2 inverted: the
+guessed angles move each cylinder about its target travel), the attribution of a failed run to a stage,
+the problem-file key, and the pipeline on the tiny mass-load and crane problems: the schedule it returns
+meets the targets on the full model without a violation, never below the physical bound, and uses less
+energy than the sequential reference.
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ from iehec_ocp.control.gains import load_gains
 from iehec_ocp.io.model_file import load_model
 from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.problem import ProblemError, load_problem
-from iehec_ocp.ocp.profile_shooting import (
+from iehec_ocp.ocp.profile_layout import (
     ANGLE_FACTOR_BOUNDS,
     RAMP_BOUNDS,
     ProfileLayout,
     ProfileStage,
-    _stage_at,
     profile_layout,
+    stage_at,
 )
 from iehec_ocp.ocp.verification import modes_to_schedule, verify_schedule
 from iehec_ocp.simulation.simulator import SimulationError
@@ -90,8 +90,8 @@ def test_a_failed_run_is_blamed_on_the_stage_running_then():
     z = np.concatenate([np.ones(4), np.full(4, 0.3), [0.6, 0.5]])  # lift 0..3 s, tilt 3..5, tilt 5..7.5, lift
     for t, stage in ((1.0, 0), (4.0, 1), (6.0, 2), (9.4, 3)):
         exc = SimulationError(f"lift left its stroke at t = {t} s: piston at -10.8 mm")
-        assert _stage_at(layout, z, exc) == stage
-    assert _stage_at(layout, z, SimulationError("CVODES failed")) is None
+        assert stage_at(layout, z, exc) == stage
+    assert stage_at(layout, z, SimulationError("CVODES failed")) is None
 
 
 def test_the_kinematic_guess_moves_each_cylinder_about_its_travel_on_the_full_model():

@@ -53,9 +53,10 @@ __all__ = ["Ocp", "initial_state", "problem_params", "check_joint_limits", "TRAN
 
 #: Names of the transcriptions (``[solver] transcription`` of a problem file).
 TRANSCRIPTIONS = TRANSCRIPTION_NAMES
-#: Wall time of the profile stage and of the relaxation beside it [s] (the issue's 120 s budget from the
-#: start, less the reference runs).
-PROFILE_BUDGET = 90.0
+#: Wall time of the profile stage and of the relaxation beside it [s]: the issue's 120 s from the start,
+#: less the references (3-4 s) and the overrun of the last iteration (up to 11 runs, 5 s), with room for
+#: a loaded machine.  Measured on the crane comparison cycle: the best accepted schedule came at 40 s.
+PROFILE_BUDGET = 75.0
 
 
 def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcription:

@@ -38,7 +38,8 @@ from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
 from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.parallel import available_workers, race
 from iehec_ocp.ocp.problem import OcpProblem
-from iehec_ocp.ocp.profile_shooting import ProfileResult, profile_layout, shoot_profiles
+from iehec_ocp.ocp.profile_layout import profile_layout
+from iehec_ocp.ocp.profile_shooting import ProfileResult, shoot_profiles
 from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
 from iehec_ocp.ocp.warm_start import smooth_motion_guess
