@@ -31,7 +31,7 @@ from iehec_ocp.ocp.ocp import Ocp
 from iehec_ocp.ocp.pipeline import smooth_guess
 from iehec_ocp.ocp.problem import ProblemError, load_problem
 from iehec_ocp.ocp.signals import cylinder_positions, signal_function
-from iehec_ocp.ocp.verification import verify_schedule
+from iehec_ocp.ocp.verification import path_limit_slacks, verify_schedule
 from iehec_ocp.simulation.energy import drive_efficiencies
 from iehec_ocp.simulation.simulator import SimulationError, Simulator
 
@@ -281,3 +281,25 @@ def test_settled_start_holds_the_crane_at_rest(crane, tmp_path):
     assert runs[0]["tilt_B.p"].min() < 3e5
     assert np.abs(runs[1]["crane.omega1"]).max() < 1e-9 and np.abs(runs[1]["crane.omega2"]).max() < 1e-9
     assert np.ptp(runs[1]["tilt_B.p"]) < 1.0 and np.ptp(runs[1]["lift_A.p"]) < 1.0  # Pa
+
+
+def test_the_verification_checks_stroke_margin_joint_limits_and_tip_speed(crane, tmp_path):
+    """A crane held at rest from the settled start (valves closed, pump stopped) with a tilt target at
+    0.4 s: the tilt stands on its extended end, so it breaks a 2 mm stroke margin by 2 mm; a joint limit
+    0.01 rad above the lift's angle is broken by 0.01 rad; the tip does not move, so its speed keeps the
+    whole limit."""
+    start = crane.initial_value("tilt.x")
+    targets = TILT_TARGET.replace("POS", f"{start * 1e3 - 15.0:.3f}")
+    base = Ocp(crane, _problem(tmp_path, targets).with_(settled=True))
+    theta1 = float(base.x0[crane.state("crane.theta1")])
+    problem = base.problem.with_(stroke_margin=2e-3, tip_speed_max=0.5, joint_limits={"lift": (theta1 + 0.01, 1.5)})
+    closed = {n: 0.0 for n in crane.input_names if n.endswith(".U_in")}
+    closed[f"{base.topology.pump}.omega_ref"] = 0.0
+    sched = Schedule(np.array([0.0]), {n: np.array([v]) for n, v in closed.items()})
+    ver = verify_schedule(crane, problem, sched, base.x0, base.params, p_max=230e5)
+    assert ver.violations["stroke margin"] == pytest.approx(2e-3, abs=1e-6)
+    assert ver.violations["joint limits"] == pytest.approx(0.01, abs=1e-6)
+    assert ver.violations["tip speed"] == 0.0
+    slacks = path_limit_slacks(ver.result, crane, problem)
+    assert slacks["tip speed"] == pytest.approx(0.5, abs=1e-6)
+    assert not ver.feasible

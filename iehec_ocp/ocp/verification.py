@@ -3,8 +3,9 @@
 A schedule (shaft-speed reference and every valve command per slot) is
 replayed open loop by the foundation's simulator on the full model (valve
 signal dynamics, all compressible volumes); target errors, constraint
-violations (pressures, piston speed, relief flow) and the energy account are
-reported.
+violations (pressures, piston speed, relief flow; where the problem sets them
+the stroke margin, the joint limits and the tip speed: :func:`path_limit_slacks`) and the energy account
+are reported.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from iehec_ocp.ocp.tip_targets import tip_errors
 from iehec_ocp.simulation.energy import energy_account
 from iehec_ocp.simulation.simulator import SimulationResult, Simulator
 
-__all__ = ["Verification", "modes_to_schedule", "verify_schedule", "assess_result", "main_relief_valves"]
+__all__ = ["Verification", "modes_to_schedule", "verify_schedule", "assess_result", "path_limit_slacks",
+           "main_relief_valves"]
 
 
 @dataclass
@@ -192,11 +194,58 @@ def assess_result(res: SimulationResult, plant: SystemModel, problem: OcpProblem
     viol = {"pressure max": max(pmax - p_max, 0.0), "pressure min": max(problem.p_min - pmin, 0.0),
             "piston speed": max(vmax - problem.v_max, 0.0),
             "relief flow": relief_vol if relief_vol > 1e-9 else 0.0}  # m^3; below 1 mm^3 is numerical noise
+    viol.update({k: max(-v, 0.0) for k, v in path_limit_slacks(res, plant, problem).items()})
     tips = tip_errors(res, problem.tip_targets)
     balance = abs(acc.residual) / max(abs(acc.electric.get("total", 0.0)), 1e-12)
     return Verification(res, acc.electric.get("iehec", 0.0), acc.electric.get("boost", 0.0), acc.electric_drawn,
                         acc.electric_regenerated, acc.bound, errs, bool(met), pmax, pmin, vmax, relief_vol, viol,
                         tips, balance)
+
+
+def path_limit_slacks(res: SimulationResult, plant: SystemModel, problem: OcpProblem) -> dict[str, float]:
+    """The smallest distance of a run from the problem's stroke margin, joint limits and tip-speed limit.
+
+    Only the limits the problem sets are reported, each as its smallest slack over the run (negative
+    where the limit is broken): ``"stroke margin"`` [m] (each cylinder within ``[margin, stroke -
+    margin]`` from its first target on, as the optimiser's slot bounds), ``"joint limits"`` [rad]
+    (the angle of the joint a cylinder drives) and ``"tip speed"`` [m/s] (the tip outputs differenced
+    on the output grid).
+
+    Parameters
+    ----------
+    res : SimulationResult
+        Simulation of ``plant``.
+    plant : SystemModel
+        The full model.
+    problem : OcpProblem
+        The limits.
+
+    Returns
+    -------
+    dict
+        Limit name -> smallest slack.
+    """
+    topo = iehec_topology(plant, res.params)
+    out: dict[str, float] = {}
+    if problem.stroke_margin > 0:
+        slack = np.inf
+        for c in topo.cylinders:
+            first = min((t.time for t in problem.targets if t.cylinder == c.name), default=None)
+            if first is not None:
+                x = np.asarray(res[c.position])[res.t >= first - 1e-9]
+                slack = min(slack, float(np.min(x - problem.stroke_margin)),
+                            float(np.min(c.stroke - problem.stroke_margin - x)))
+        out["stroke margin"] = slack
+    if problem.joint_limits:
+        slack = np.inf
+        for cyl, (lo, hi) in problem.joint_limits.items():
+            angle = np.asarray(res[plant.topology.load.slot(topo.cylinder(cyl).slot).position_state])
+            slack = min(slack, float(np.min(angle - lo)), float(np.min(hi - angle)))
+        out["joint limits"] = slack
+    if problem.tip_speed_max is not None:
+        speed = np.hypot(np.diff(res["load.tip_x"]), np.diff(res["load.tip_y"])) / np.diff(res.t)
+        out["tip speed"] = problem.tip_speed_max - float(np.max(speed, initial=0.0))
+    return out
 
 
 def main_relief_valves(plant: SystemModel) -> list[str]:
