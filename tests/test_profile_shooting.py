@@ -140,3 +140,34 @@ def test_the_profile_stage_returns_a_verified_schedule(path):
     assert again.energy_iehec == pytest.approx(ver.energy_iehec, rel=1e-6)
     assert sol.summary()["final_stage"] == sol.final_stage
     assert abs(ver.balance) < 1e-4
+
+
+def test_auto_falls_back_to_the_profile_stage(monkeypatch):
+    """``integer_stage = "auto"``: when the collocation stages fail (an ``OcpError``), or when their
+    schedule breaks a constraint on the full model, the profile stage's verified schedule is returned;
+    in the second case with the collocation's relaxation."""
+    from dataclasses import replace
+
+    from iehec_ocp.ocp.pipeline import OcpError
+
+    prob = load_problem(TINY_MASS).with_(integer_stage="auto")
+    plant = load_model(prob.model).system
+    real = Ocp._solve_collocation
+
+    def failing(self, *args):
+        raise OcpError("forced failure of the fixed-mode re-solve")
+
+    monkeypatch.setattr(Ocp, "_solve_collocation", failing)
+    sol = Ocp(plant, prob).solve(quick=True, log=lambda m: None)
+    assert sol.final_stage.startswith("smooth-profile") and sol.verification.feasible
+
+    def infeasible(self, *args):
+        sol = real(self, *args)
+        return replace(sol, verification=replace(sol.verification, violations={"pressure min": 1e5}))
+
+    monkeypatch.setattr(Ocp, "_solve_collocation", infeasible)
+    lines: list[str] = []
+    sol = Ocp(plant, prob).solve(quick=True, log=lines.append)
+    assert sol.final_stage.startswith("smooth-profile") and sol.verification.feasible
+    assert sol.relaxed.success  # the collocation's relaxation, reused
+    assert any("does not hold on the full model (pressure min)" in m for m in lines)

@@ -34,6 +34,7 @@ from iehec_ocp.ocp.modes import build_modes
 from iehec_ocp.ocp.nlp import TranscribedNlp, Transcription
 from iehec_ocp.ocp.parallel import available_workers, run_parallel
 from iehec_ocp.ocp.pipeline import (
+    OcpError,
     OcpSetup,
     References,
     profile_integer,
@@ -182,6 +183,12 @@ def initial_state(plant: SystemModel, problem: OcpProblem, params: np.ndarray) -
     return plant.state_with_positions(positions, params, base=x0) if positions else x0
 
 
+def _lap(timings: dict[str, float], name: str, t_start: float) -> float:
+    """Record the time since ``t_start`` under ``name``; the time now."""
+    timings[name] = time.perf_counter() - t_start
+    return time.perf_counter()
+
+
 class Ocp:
     """The energy-optimal switching OCP of one plant and one problem.
 
@@ -297,29 +304,48 @@ class Ocp:
         t0 = time.perf_counter()
         s = self.setup(quick=quick, log=log, print_level=print_level, hessian=hessian)
 
-        def lap(name: str, t_start: float) -> float:
-            timings[name] = time.perf_counter() - t_start
-            return time.perf_counter()
-
-        t1 = lap("setup", t0)
+        t1 = _lap(timings, "setup", t0)
         refs = reference_schedules(s)
-        t1 = lap("thesis_sim", t1)
-        if self.problem.integer_stage == "profile":
-            return self._solve_profiles(s, refs, timings, t0, t1)
+        t1 = _lap(timings, "thesis_sim", t1)
+        stage = self.problem.integer_stage
+        if stage == "profile":
+            return self._solve_profiles(s, refs, timings, t0)
+        try:
+            sol = self._solve_collocation(s, refs, timings, t0, t1)
+        except OcpError as exc:
+            if stage != "auto":
+                raise
+            s.log(f"      the collocation stages failed ({exc}); the smooth-profile stage instead")
+            return self._solve_profiles(s, refs, timings, t0)
+        if stage == "auto" and not sol.verification.feasible:
+            broken = [k for k, v in sol.verification.violations.items() if v > 0]
+            s.log("      the collocation schedule does not hold on the full model ("
+                  + ", ".join(broken + ([] if sol.verification.targets_met else ["targets"]))
+                  + "); the smooth-profile stage instead")
+            alt = self._solve_profiles(s, refs, dict(timings), t0, relaxed=sol)
+            if alt.verification.feasible:
+                return alt
+            s.log("      the profile stage found no accepted schedule either; the collocation schedule is reported")
+        return sol
+
+    def _solve_collocation(self, s: OcpSetup, refs: References, timings: dict[str, float], t0: float,
+                           t1: float) -> OcpSolution:
+        """The relaxation, the CIA rounding, the fixed-mode NLPs and the verification (steps 2-5)."""
+
         relaxed, relaxed_nlp = solve_relaxation(s, refs)
-        t1 = lap("relaxed", t1)
+        t1 = _lap(timings, "relaxed", t1)
         slot_modes, cia = round_relaxation(s, relaxed)
-        t1 = lap("cia", t1)
+        t1 = _lap(timings, "cia", t1)
         grid, grid_nlp = solve_slot_grid(s, slot_modes, relaxed, cia)
-        t1 = lap("fixed_grid", t1)
+        t1 = _lap(timings, "fixed_grid", t1)
         fixed = solve_fixed_modes(s, slot_modes, grid, grid_nlp, relaxed, relaxed_nlp)
-        t1 = lap("fixed_mode", t1)
+        t1 = _lap(timings, "fixed_mode", t1)
         if self.problem.switch_search > 0:
             slot_modes = search_switches(s, slot_modes, fixed)
-            t1 = lap("switch_search", t1)
+            t1 = _lap(timings, "switch_search", t1)
         ver, correction, omega = verify_and_correct(s, slot_modes, fixed.integer, relaxed_nlp.p_max)
-        lap("verify", t1)
-        lap("total", t0)
+        _lap(timings, "verify", t1)
+        _lap(timings, "total", t0)
         final = (("switching times" if fixed.nlp.switching_times else "slot grid") + ", "
                  + ("valve dynamics" if fixed.valve_dynamics else "quasi-static valves"))
         return OcpSolution(self.problem, self.modes, fixed.relaxed, slot_modes, cia, fixed.integer, ver, refs.thesis,
@@ -330,19 +356,25 @@ class Ocp:
                            transcription=self.transcription.describe())
 
     def _solve_profiles(self, s: OcpSetup, refs: References, timings: dict[str, float], t0: float,
-                        t1: float) -> OcpSolution:
-        """``integer_stage = "profile"``: the profile shooting beside the relaxation, then the verification.
+                        relaxed: OcpSolution | None = None) -> OcpSolution:
+        """The profile shooting (beside the relaxation unless ``relaxed`` brings one), then the verification.
 
         The relaxation (reported, not built on) runs in this process with the profile's time budget;
         the profile shooting runs in a worker with serial gradients, so the two share the two cores.
+        ``relaxed``: a collocation solution whose relaxation is reused (``integer_stage = "auto"``).
         """
         p_max = relief_setting(s.model, s.params) - s.problem.relief_margin
         budget = PROFILE_BUDGET
-        tasks = [partial(solve_relaxation, s, refs, required=False, wall_limit=budget),
-                 partial(solve_profiles, s, p_max, parallel=available_workers() < 2, time_budget=budget)]
-        (relaxed, relaxed_nlp), prof = run_parallel(tasks)
+        if relaxed is None:
+            tasks = [partial(solve_relaxation, s, refs, required=False, wall_limit=budget),
+                     partial(solve_profiles, s, p_max, parallel=available_workers() < 2, time_budget=budget)]
+            (relaxation, relaxed_nlp), prof = run_parallel(tasks)
+            relaxed_p_max = relaxed_nlp.p_max
+        else:
+            relaxation, relaxed_p_max = relaxed.relaxed, relaxed.relaxed_p_max
+            prof = solve_profiles(s, p_max, time_budget=budget)
         t1 = time.perf_counter()
-        timings["relaxed"] = timings["fixed_mode"] = t1 - t0 - sum(timings.values())
+        timings["relaxed"], timings["profile"] = relaxation.wall, prof.wall  # side by side, not in sequence
         sched = modes_to_schedule(s.modes, prof.slot_modes, prof.slot_lengths, prof.omega_ref, s.topology.pump)
         ver = verify_schedule(s.plant, s.problem, sched, s.x0, s.params, p_max=p_max)
         s.log(f"[5/5] verified on the full model: IEHEC {ver.energy_iehec / 1e3:.3f} kJ, targets "
@@ -354,8 +386,8 @@ class Ocp:
         n_sw = int(np.sum(np.diff(prof.slot_modes) != 0))
         cia = {"sur": math.nan, "bnb": math.nan, "method": "none (profile shooting)", "optimal": False,
                "switches": n_sw, "nodes": 0, "sur_switches": 0}
-        return OcpSolution(self.problem, self.modes, relaxed, prof.slot_modes, cia, integer, ver, refs.thesis,
+        return OcpSolution(self.problem, self.modes, relaxation, prof.slot_modes, cia, integer, ver, refs.thesis,
                            timings, self.topology.pump, refs.thesis_schedule, grid=None, reduced_integer=None,
                            final_stage="smooth-profile shooting, full model", omega_ref=prof.omega_ref,
                            correction=None, sequential=refs.sequential, conventional=refs.conventional,
-                           relaxed_p_max=relaxed_nlp.p_max, transcription=self.transcription.describe())
+                           relaxed_p_max=relaxed_p_max, transcription=self.transcription.describe())

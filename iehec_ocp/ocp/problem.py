@@ -32,7 +32,7 @@ A problem file is a TOML document::
     transcription = "collocation"      # or "shooting" (direct multiple shooting, CVODES; slower)
     mass_matrix = "explicit"   # or "implicit": a load's M(q) qdd = Q as collocation defects (the crane)
     mixing_penalty = 0.0       # J per slot * sum_m w (1 - w): relaxed weights pushed to one mode
-    integer_stage = "collocation"  # or "profile": smooth-profile shooting on the full model
+    integer_stage = "collocation"  # or "profile" (full-model profile shooting), "auto" (profile if collocation fails)
 
     [initial]                  # optional: state overrides (SI, names of the model's states)
     "lift.x" = 0.0
@@ -99,9 +99,9 @@ TRANSCRIPTION_NAMES = ("collocation", "shooting")
 #: Allowed values of ``[solver] mass_matrix``: the load's mass matrix solved in closed form in the
 #: equations of motion, or its Lagrange equations ``M(q) qdd = Q`` as collocation defects.
 MASS_MATRIX_FORMS = ("explicit", "implicit")
-#: Allowed values of ``[solver] integer_stage``: the fixed-mode NLPs on the slot collocation, or the
-#: smooth-profile shooting on the full model (:mod:`iehec_ocp.ocp.profile_shooting`).
-INTEGER_STAGES = ("collocation", "profile")
+#: Allowed values of ``[solver] integer_stage``: the fixed-mode NLPs on the slot collocation, the smooth-profile
+#: shooting on the full model (:mod:`iehec_ocp.ocp.profile_shooting`), or the first and the second where it fails.
+INTEGER_STAGES = ("collocation", "profile", "auto")
 
 
 class ProblemError(InputFileError):

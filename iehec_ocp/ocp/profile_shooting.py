@@ -44,7 +44,7 @@ from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE
 from iehec_ocp.ocp.parallel import run_parallel
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.profile_layout import ANGLE_FACTOR_BOUNDS, ProfileLayout, stage_at
-from iehec_ocp.ocp.verification import Verification
+from iehec_ocp.ocp.verification import Verification, path_limit_slacks
 from iehec_ocp.simulation.simulator import SimulationError
 
 __all__ = ["ProfileResult", "shoot_profiles"]
@@ -79,7 +79,7 @@ class ProfileResult:
     accepted : bool
         The full model meets every target within its tolerance with no constraint violation.
     iterations : int
-        SLSQP iterations.
+        ``trust-constr`` iterations.
     simulations : int
         Full-model runs.
     wall : float
@@ -99,17 +99,29 @@ class ProfileResult:
     message: str
 
 
+#: Scales of the path limits' slacks in the constraint vector [m, rad, m/s].
+LIMIT_SCALES = {"stroke margin": 1e-3, "joint limits": 1e-2, "tip speed": 0.1}
+
+
+def _n_constraints(problem: OcpProblem) -> int:
+    """Length of the constraint vector of :func:`_measures`."""
+    limits = (problem.stroke_margin > 0) + bool(problem.joint_limits) + (problem.tip_speed_max is not None)
+    return 2 * len(problem.targets) + 4 + limits
+
+
 def _measures(ver: Verification, problem: OcpProblem, p_max: float, omega: np.ndarray, n_max: float,
               share: float) -> np.ndarray:
     """Scaled constraint values (>= 0 where met) of one full-model run."""
     tol = np.array([t.tolerance for t in problem.targets])
     err = np.array(list(ver.target_errors.values()))
+    slacks = path_limit_slacks(ver.result, ver.result.system, problem)
     return np.concatenate([
         (share * tol - err) / tol, (share * tol + err) / tol,   # each target within share * tolerance
         [(p_max - ver.max_pressure) / 1e6,                      # [10 bar]
          (ver.min_pressure - problem.p_min) / 1e5,              # [bar]
          10.0 * (problem.v_max - ver.max_speed) / problem.v_max,
-         10.0 * (n_max - float(np.max(np.abs(omega), initial=0.0))) / n_max]])
+         10.0 * (n_max - float(np.max(np.abs(omega), initial=0.0))) / n_max],
+        [min(slacks[k] / LIMIT_SCALES[k], 100.0) for k in LIMIT_SCALES if k in slacks]])  # inf: limits nobody
 
 
 def _calibrate(layout: ProfileLayout, z: np.ndarray, problem: OcpProblem,
@@ -120,7 +132,8 @@ def _calibrate(layout: ProfileLayout, z: np.ndarray, problem: OcpProblem,
     Stage ``j`` serves its cylinder's target at the end of its interval; an error ``e`` there asks
     for the travel ``dx - e`` instead of ``dx`` (the travel is nearly proportional to the shaft
     angle, Eq. 3.2).  A run that leaves the model's validity (a boom driven into its end stop)
-    shrinks every angle by 10 % and is tried again.
+    shrinks by 10 % the angle of the stage running at the failure time (every angle when the message
+    names no time) and caps it below the failed value.
     """
     cuts = sorted({0.0, problem.horizon} | {t.time for t in problem.targets})
     keys = {f"{t.cylinder}@{t.time:g}s": t for t in problem.targets}
@@ -191,7 +204,7 @@ def shoot_profiles(layout: ProfileLayout, shares: list[float], problem: OcpProbl
     cache: dict[bytes, tuple[float, np.ndarray, bool]] = {}
     best: dict = {}
     sims = 0
-    n_g = 2 * len(problem.targets) + 4
+    n_g = _n_constraints(problem)
 
     def run(z: np.ndarray) -> tuple[float, np.ndarray, bool]:
         modes_z, h, om = layout.schedule(z)
