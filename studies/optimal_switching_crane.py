@@ -1,8 +1,8 @@
 """Energy-optimal switching on the log crane: the tip path of section 5.5 and the comparison cycle (issue 12).
 
 Full run: ``design/ocp_crane_tip_path.toml`` (the joystick line of section 5.5, out to a point and back,
-250 kg log, settled start; about 100 s) and ``design/ocp_crane_comparison.toml`` (each cylinder 0.2 m in
-5 s and back, the smooth-profile stage on the full model; about 100 s).  Quick run:
+250 kg log, settled start; about 160 s) and ``design/ocp_crane_comparison.toml`` (each cylinder 0.2 m in
+5 s and back, the smooth-profile stage on the full model; about 90 s).  Quick run:
 ``design/ocp_crane_tiny.toml`` (4 slots, the jib folded up 15 mm; a few seconds).  Each solution is
 verified on the full crane model and shown beside the thesis alternation and the sequential schedule with
 the crane-tuned velocity PI and the conventional circuit: modes, valves and shaft speed, joint angles and

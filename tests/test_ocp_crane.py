@@ -303,3 +303,17 @@ def test_the_verification_checks_stroke_margin_joint_limits_and_tip_speed(crane,
     slacks = path_limit_slacks(ver.result, crane, problem)
     assert slacks["tip speed"] == pytest.approx(0.5, abs=1e-6)
     assert not ver.feasible
+
+
+def test_the_tip_speed_back_off_keeps_the_limit_on_the_full_model(crane):
+    """The tiny crane problem with ``tip_speed_max = 0.25`` m/s: the optimiser's rows hold it at the
+    collocation points, but the full model runs faster (about 0.32 m/s); the back-off lowers the rows until
+    the replay keeps the limit, at a higher energy than without a limit."""
+    problem = load_problem(ROOT / "design" / "ocp_crane_tiny.toml").with_(tip_speed_max=0.25)
+    lines: list[str] = []
+    sol = Ocp(crane, problem, gains=load_gains(problem.gains)).solve(log=lines.append)
+    r = sol.verification.result
+    speed = np.hypot(np.diff(r["load.tip_x"]), np.diff(r["load.tip_y"])) / np.diff(r.t)
+    assert any("tip-speed back-off" in m for m in lines)
+    assert speed.max() <= 0.25 and sol.verification.feasible and sol.verification.targets_met
+    assert sol.verification.energy_iehec >= sol.verification.bound

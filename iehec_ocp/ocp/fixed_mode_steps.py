@@ -3,14 +3,16 @@
 :func:`solve_slot_grid` solves the shaft speed on the slot grid for the rounded modes;
 :func:`solve_fixed_modes` optimises the switching times (then on the valve-state model when the
 problem asks) and, beside it, re-solves the relaxation from the integer point;
-:func:`search_switches` re-solves neighbouring sequences.  Each step is a small function on one
+:func:`search_switches` re-solves neighbouring sequences; :func:`back_off_tip_speed` lowers the tip-speed row
+until the full model keeps the limit.  Each step is a small function on one
 :class:`~iehec_ocp.ocp.pipeline.OcpSetup`; the other steps are in :mod:`iehec_ocp.ocp.pipeline`,
 and :class:`~iehec_ocp.ocp.ocp.Ocp` runs them in order.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -22,8 +24,10 @@ from iehec_ocp.ocp.nlp import TranscribedNlp
 from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.parallel import run_parallel
 from iehec_ocp.ocp.pipeline import OcpError, OcpSetup
+from iehec_ocp.ocp.verification import Verification, path_limit_slacks
 
-__all__ = ["FixedModeOutcome", "solve_slot_grid", "solve_fixed_modes", "search_switches"]
+__all__ = ["FixedModeOutcome", "solve_slot_grid", "solve_fixed_modes", "search_switches", "back_off_tip_speed",
+           "BACK_OFF_ROUNDS"]
 
 
 def solve_slot_grid(s: OcpSetup, slot_modes: np.ndarray, relaxed: NlpResult,
@@ -193,3 +197,55 @@ def search_switches(s: OcpSetup, slot_modes: np.ndarray, fixed: FixedModeOutcome
     s.log(f"      switch search: {tried} neighbouring sequences re-solved; energy {fixed.integer.energy / 1e3:.3f} "
           f"kJ, {int(np.sum(np.diff(slot_modes) != 0))} switches")
     return slot_modes
+
+
+#: Rounds of the tip-speed back-off (:func:`back_off_tip_speed`).
+BACK_OFF_ROUNDS = 3
+
+
+def back_off_tip_speed(s: OcpSetup, slot_modes: np.ndarray, fixed: FixedModeOutcome, ver: Verification,
+                       verify: Callable[[NlpResult], tuple]) -> tuple[NlpResult, tuple] | None:
+    """Re-solve the switching times with a lower tip-speed row until the full model keeps the limit.
+
+    The optimiser holds ``|tip speed| <= tip_speed_max`` at its collocation points; the full model runs
+    faster between them and rings after the switches (measured on the tip path: 0.503 m/s against
+    0.4 m/s; with 0.32 m/s in the optimiser still 0.434 m/s).  So each round scales the optimiser's
+    limit by ``limit / measured`` (2 % below it), re-solves the switching times of the same sequence
+    from the last solution, and verifies it (with the full-model target correction) again.
+
+    Parameters
+    ----------
+    s : OcpSetup
+        The problem's setup (``tight.tip_speed_max`` is the optimiser's limit).
+    slot_modes : numpy.ndarray
+        The mode sequence.
+    fixed : FixedModeOutcome
+        The fixed-mode outcome (its model and the solution to start from).
+    ver : Verification
+        The full-model replay of ``fixed.integer`` (it breaks the tip-speed limit).
+    verify : callable
+        ``verify(integer) -> (Verification, correction, omega_ref)``: the replay with the correction.
+
+    Returns
+    -------
+    tuple or None
+        ``(integer, verify(integer))`` of the first solution whose replay keeps every limit, or None.
+    """
+    limit = s.problem.tip_speed_max
+    row, warm = s.tight.tip_speed_max, fixed.integer
+    for k in range(BACK_OFF_ROUNDS):
+        measured = limit - path_limit_slacks(ver.result, ver.result.system, s.problem)["tip speed"]
+        row *= 0.98 * limit / measured
+        tighter = replace(s, tight=s.tight.with_(tip_speed_max=row))
+        res, _ = tighter.fixed_mode(fixed.model, fixed.x0, slot_modes, warm, simulate_guess=False)
+        s.log(f"      tip-speed back-off {k + 1}: {measured:.3f} m/s on the full model (limit {limit:g}); "
+              f"optimiser row {row:.3f} m/s: {res.status}, {res.iterations} iterations, energy "
+              f"{res.energy / 1e3:.3f} kJ")
+        if not res.success:
+            return None
+        warm = res
+        out = verify(warm)
+        ver = out[0]
+        if ver.feasible:
+            return warm, out
+    return None

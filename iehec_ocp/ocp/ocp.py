@@ -27,7 +27,7 @@ from iehec_ocp.ocp.baselines import DEFAULT_GAINS
 from iehec_ocp.ocp.collocation import Collocation
 from iehec_ocp.ocp.feasibility import check_problem_feasibility
 from iehec_ocp.ocp.fixed_mode import TOLERANCE_SHARE, tightened
-from iehec_ocp.ocp.fixed_mode_steps import search_switches, solve_fixed_modes, solve_slot_grid
+from iehec_ocp.ocp.fixed_mode_steps import back_off_tip_speed, search_switches, solve_fixed_modes, solve_slot_grid
 from iehec_ocp.ocp.initial_rest import holding_state
 from iehec_ocp.ocp.models import optimiser_model, relief_setting
 from iehec_ocp.ocp.modes import build_modes
@@ -344,6 +344,11 @@ class Ocp:
             slot_modes = search_switches(s, slot_modes, fixed)
             t1 = _lap(timings, "switch_search", t1)
         ver, correction, omega = verify_and_correct(s, slot_modes, fixed.integer, relaxed_nlp.p_max)
+        if ver.violations.get("tip speed", 0.0) > 0 and fixed.nlp.switching_times:
+            backed = back_off_tip_speed(s, slot_modes, fixed, ver,
+                                        lambda res: verify_and_correct(s, slot_modes, res, relaxed_nlp.p_max))
+            if backed is not None:
+                fixed.integer, (ver, correction, omega) = backed
         _lap(timings, "verify", t1)
         _lap(timings, "total", t0)
         final = (("switching times" if fixed.nlp.switching_times else "slot grid") + ", "

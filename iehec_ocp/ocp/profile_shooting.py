@@ -56,8 +56,10 @@ FD_STEP = 1e-3
 #: schedule used 13.29 kJ with the lift 4.64 mm short of a 5 mm tolerance; with 0.5, 13.43 kJ and
 #: every target within 1.6 mm.
 TARGET_SHARE = TOLERANCE_SHARE
-#: Initial trust radius in ``z`` (angle factors, ramp and cut shares are all of order 1).
-TRUST_RADIUS = 0.05
+#: Initial trust radius in ``z`` (angle factors, ramp and cut shares are all of order 1).  Measured on the
+#: crane comparison cycle (75 s, parallel gradients): 0.05 accepted 15.11 kJ, 0.15 14.25 kJ and still
+#: improving, 0.3 stalled on a cavitating chamber (the lowest pressure is flat on the vapour floor).
+TRUST_RADIUS = 0.15
 #: Full-model runs without a better accepted schedule after which the search stops.
 STALL_RUNS = 120
 
@@ -99,14 +101,20 @@ class ProfileResult:
     message: str
 
 
-#: Scales of the path limits' slacks in the constraint vector [m, rad, m/s].
+#: Scales of the path limits' slacks in the constraint vector [m, rad, m/s].  Each scaled slack is capped
+#: at 1: a limit farther than its scale does not act.  Measured on the crane comparison cycle: with the
+#: stroke-margin and joint-limit slacks uncapped (3 and 20 scaled, far from binding) the interior-point
+#: iterates took another way and no run was accepted in 75 s (14.07 kJ, -1.0 bar).
 LIMIT_SCALES = {"stroke margin": 1e-3, "joint limits": 1e-2, "tip speed": 0.1}
 
 
-def _n_constraints(problem: OcpProblem) -> int:
-    """Length of the constraint vector of :func:`_measures`."""
-    limits = (problem.stroke_margin > 0) + bool(problem.joint_limits) + (problem.tip_speed_max is not None)
-    return 2 * len(problem.targets) + 4 + limits
+def _constraint_names(problem: OcpProblem) -> list[str]:
+    """Names of the entries of :func:`_measures` (progress lines)."""
+    names = [f"{t.cylinder}@{t.time:g}s {side}" for side in ("high", "low") for t in problem.targets]
+    names += ["p_max", "p_min", "v_max", "n_max"]
+    used = {"stroke margin": problem.stroke_margin > 0, "joint limits": bool(problem.joint_limits),
+            "tip speed": problem.tip_speed_max is not None}
+    return names + [k for k in LIMIT_SCALES if used[k]]
 
 
 def _measures(ver: Verification, problem: OcpProblem, p_max: float, omega: np.ndarray, n_max: float,
@@ -121,7 +129,7 @@ def _measures(ver: Verification, problem: OcpProblem, p_max: float, omega: np.nd
          (ver.min_pressure - problem.p_min) / 1e5,              # [bar]
          10.0 * (problem.v_max - ver.max_speed) / problem.v_max,
          10.0 * (n_max - float(np.max(np.abs(omega), initial=0.0))) / n_max],
-        [min(slacks[k] / LIMIT_SCALES[k], 100.0) for k in LIMIT_SCALES if k in slacks]])  # inf: limits nobody
+        [min(slacks[k] / LIMIT_SCALES[k], 1.0) for k in LIMIT_SCALES if k in slacks]])  # flat when far (note)
 
 
 def _calibrate(layout: ProfileLayout, z: np.ndarray, problem: OcpProblem,
@@ -204,7 +212,8 @@ def shoot_profiles(layout: ProfileLayout, shares: list[float], problem: OcpProbl
     cache: dict[bytes, tuple[float, np.ndarray, bool]] = {}
     best: dict = {}
     sims = 0
-    n_g = _n_constraints(problem)
+    names = _constraint_names(problem)
+    n_g = len(names)
 
     def run(z: np.ndarray) -> tuple[float, np.ndarray, bool]:
         modes_z, h, om = layout.schedule(z)
@@ -273,7 +282,7 @@ def shoot_profiles(layout: ProfileLayout, shares: list[float], problem: OcpProbl
         iterations += 1
         e, g = evaluate(intermediate_result.x)
         log(f"      profile shooting {iterations}: IEHEC {e / 1e3:.3f} kJ, worst scaled constraint "
-            f"{float(np.min(g)):+.3f}, best accepted "
+            f"{float(np.min(g)):+.3f} ({names[int(np.argmin(g))]}), best accepted "
             + (f"{best['energy'] / 1e3:.3f} kJ" if best else "none")
             + f" ({sims} full-model runs, {time.perf_counter() - t0:.1f} s)")
         if time.perf_counter() - t0 > time_budget:
