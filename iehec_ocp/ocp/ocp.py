@@ -56,7 +56,7 @@ __all__ = ["Ocp", "initial_state", "problem_params", "check_joint_limits", "TRAN
 TRANSCRIPTIONS = TRANSCRIPTION_NAMES
 #: Wall time of the profile stage and of the relaxation beside it [s]: the issue's 120 s from the start,
 #: less the references (3-4 s) and the overrun of the last iteration (up to 11 runs, 5 s), with room for
-#: a loaded machine.  Measured on the crane comparison cycle: the best accepted schedule came at 40 s.
+#: a loaded machine.  Measured on the crane comparison cycle: accepted 14.35 kJ, still improving at 75 s.
 PROFILE_BUDGET = 75.0
 
 
@@ -331,7 +331,6 @@ class Ocp:
     def _solve_collocation(self, s: OcpSetup, refs: References, timings: dict[str, float], t0: float,
                            t1: float) -> OcpSolution:
         """The relaxation, the CIA rounding, the fixed-mode NLPs and the verification (steps 2-5)."""
-
         relaxed, relaxed_nlp = solve_relaxation(s, refs)
         t1 = _lap(timings, "relaxed", t1)
         slot_modes, cia = round_relaxation(s, relaxed)

@@ -10,9 +10,11 @@
    fixed-mode re-solves (beside the switching-time one the relaxation from the integer point);
 5. :func:`verify_and_correct`: the schedule on the full model, corrected where it misses a target.
 
-With ``[solver] integer_stage = "profile"`` steps 3-5 are replaced by :func:`solve_profiles` (the
-smooth-profile shooting on the full model, :mod:`iehec_ocp.ocp.profile_shooting`), run beside the
-relaxation, which is then only reported (:func:`profile_integer` wraps its schedule).
+Where the replay breaks the tip-speed limit, the switching times are re-solved with a lower limit
+(:func:`~iehec_ocp.ocp.fixed_mode_steps.back_off_tip_speed`).  With ``[solver] integer_stage = "profile"``
+steps 3-5 are replaced by :func:`solve_profiles` (the smooth-profile shooting on the full model,
+:mod:`iehec_ocp.ocp.profile_shooting`), run beside the relaxation, which is then only reported
+(:func:`profile_integer` wraps its schedule); with ``"auto"`` that is done where steps 3-5 fail.
 
 :class:`~iehec_ocp.ocp.ocp.Ocp` runs them in order.
 """
