@@ -45,6 +45,7 @@ from iehec_ocp.ocp.pipeline import (
     verify_and_correct,
 )
 from iehec_ocp.ocp.problem import TRANSCRIPTION_NAMES, OcpProblem, ProblemError
+from iehec_ocp.ocp.profile_shooting import PROFILE_BUDGET
 from iehec_ocp.ocp.shooting import MultipleShooting
 from iehec_ocp.ocp.solution import OcpSolution
 from iehec_ocp.ocp.tip_targets import resolve_tip_targets
@@ -54,10 +55,6 @@ __all__ = ["Ocp", "initial_state", "problem_params", "check_joint_limits", "TRAN
 
 #: Names of the transcriptions (``[solver] transcription`` of a problem file).
 TRANSCRIPTIONS = TRANSCRIPTION_NAMES
-#: Wall time of the profile stage and of the relaxation beside it [s]: the issue's 120 s from the start,
-#: less the references (3-4 s) and the overrun of the last iteration (up to 11 runs, 5 s), with room for
-#: a loaded machine.  Measured on the crane comparison cycle: accepted 14.35 kJ, still improving at 75 s.
-PROFILE_BUDGET = 75.0
 
 
 def transcription_for(problem: OcpProblem, name: str | None = None) -> Transcription:
@@ -368,7 +365,7 @@ class Ocp:
         ``relaxed``: a collocation solution whose relaxation is reused (``integer_stage = "auto"``).
         """
         p_max = relief_setting(s.model, s.params) - s.problem.relief_margin
-        budget = PROFILE_BUDGET
+        budget = PROFILE_BUDGET  # the relaxation beside the profile stage gets the same wall time
         if relaxed is None:
             tasks = [partial(solve_relaxation, s, refs, required=False, wall_limit=budget),
                      partial(solve_profiles, s, p_max, parallel=available_workers() < 2, time_budget=budget)]

@@ -41,7 +41,7 @@ from iehec_ocp.ocp.nlp_result import NlpResult
 from iehec_ocp.ocp.parallel import available_workers, race
 from iehec_ocp.ocp.problem import OcpProblem
 from iehec_ocp.ocp.profile_layout import profile_layout
-from iehec_ocp.ocp.profile_shooting import ProfileResult, shoot_profiles
+from iehec_ocp.ocp.profile_shooting import PROFILE_BUDGET, ProfileResult, shoot_profiles
 from iehec_ocp.ocp.signals import cylinder_positions
 from iehec_ocp.ocp.verification import Verification, modes_to_schedule, verify_schedule
 from iehec_ocp.ocp.warm_start import smooth_motion_guess
@@ -416,7 +416,7 @@ def verify_and_correct(s: OcpSetup, slot_modes: np.ndarray, integer: NlpResult,
 
 
 def solve_profiles(s: OcpSetup, p_max: float, *, parallel: bool = True,
-                   time_budget: float = 90.0) -> ProfileResult:
+                   time_budget: float = PROFILE_BUDGET) -> ProfileResult:
     """The smooth-profile shooting on the full model (:mod:`iehec_ocp.ocp.profile_shooting`).
 
     Parameters

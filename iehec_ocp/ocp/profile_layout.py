@@ -30,6 +30,7 @@ RAMP_BOUNDS = (0.1, 0.5)
 #: Smallest share of its target interval a stage keeps.
 MIN_STAGE_SHARE = 0.1
 
+
 @dataclass(frozen=True)
 class ProfileStage:
     """One cylinder move (or an idle interval) of the profile family.

@@ -47,7 +47,7 @@ from iehec_ocp.ocp.profile_layout import ANGLE_FACTOR_BOUNDS, ProfileLayout, sta
 from iehec_ocp.ocp.verification import Verification, path_limit_slacks
 from iehec_ocp.simulation.simulator import SimulationError
 
-__all__ = ["ProfileResult", "shoot_profiles"]
+__all__ = ["ProfileResult", "shoot_profiles", "PROFILE_BUDGET", "TARGET_SHARE", "STALL_RUNS"]
 
 #: Relative forward-difference step of the gradients (the full model's tolerance is 1e-6).
 FD_STEP = 1e-3
@@ -62,6 +62,10 @@ TARGET_SHARE = TOLERANCE_SHARE
 TRUST_RADIUS = 0.15
 #: Full-model runs without a better accepted schedule after which the search stops.
 STALL_RUNS = 120
+#: Wall time of the search [s] (and, in ``optimize``, of the relaxation beside it): the issue's 120 s from
+#: the start, less the references (3-4 s) and the overrun of the last iteration (up to 11 runs, 5 s), with
+#: room for a loaded machine.  Measured on the crane comparison cycle: 14.35 kJ, still improving at 75 s.
+PROFILE_BUDGET = 75.0
 
 
 @dataclass
@@ -176,7 +180,7 @@ def _calibrate(layout: ProfileLayout, z: np.ndarray, problem: OcpProblem,
 
 def shoot_profiles(layout: ProfileLayout, shares: list[float], problem: OcpProblem,
                    verify: Callable[[np.ndarray, np.ndarray, np.ndarray], Verification], *, p_max: float,
-                   max_iter: int = 40, time_budget: float = 90.0, share: float = TARGET_SHARE,
+                   max_iter: int = 40, time_budget: float = PROFILE_BUDGET, share: float = TARGET_SHARE,
                    parallel: bool = True, log: Callable[[str], None] = lambda m: None) -> ProfileResult:
     """Minimise the IEHEC energy of the profile family on the full model (module docstring).
 
@@ -227,7 +231,7 @@ def shoot_profiles(layout: ProfileLayout, shares: list[float], problem: OcpProbl
         cache[np.asarray(z, float).tobytes()] = out
         e, _, ok = out
         if ok and (not best or e < best["energy"]):
-            best.update(energy=e, z=np.array(z, float), at=time.perf_counter() - t0, sims=sims)
+            best.update(energy=e, z=np.array(z, float), sims=sims)
 
     def evaluate(z: np.ndarray) -> tuple[float, np.ndarray]:
         nonlocal sims

@@ -167,7 +167,8 @@ class OcpSolution:
                  f"{self.problem.slot * 1e3:g} ms, modes {[m.name for m in self.modes]}",
                  f"{'IEHEC electric energy (0.90/0.86 rule)':<60} {'kJ':>9}", "-" * 70]
         lines += [f"{name:<60} {e / 1e3:>9.3f}" for name, e in rows]
-        if self.relaxed.success:  # an unconverged relaxation is no bound: no gap to it
+        if self.relaxed.success and self.grid is not None:  # no gap to an unconverged relaxation, nor across
+            # models (the profile stage's energy is the full model's)
             lines.append(f"{'integrality gap on the grid (integer - relaxed) / relaxed':<60} {100 * self.gap:>8.2f}%")
             lines.append(f"{'gap after switching-time optimisation':<60} {100 * self.gap_sto:>8.2f}%")
         saving = 1 - v.energy_iehec / th.energy_iehec if th.energy_iehec > 0 else math.nan
